@@ -1,0 +1,1 @@
+"""Agents that choose markers for MarsExploreEnv (see the baselines issue)."""

@@ -1,0 +1,191 @@
+"""Moving towards the target: Algorithm A1 with obstacle avoidance and target abandonment
+(Sec. 4.4, 4.5; SPEC §7).
+
+Each pose the controller picks the wheel speeds (px per pose):
+- during the initial 360 deg rotation, vR = -vL = vM;
+- with free access to the target, it aims straight at it and drops any planned path;
+- without, it plans once (A5, or A* where A5 finds nothing or after a stall), drives to the
+  waypoints one by one, and when they are used up goes straight for the target;
+- it turns in place while the heading error is large, else steers proportionally at up to vM.
+
+Obstacle avoidance (a reading <= mOd within +-25 deg, on a collision course) is a safety net: the
+evasion turns towards the freer side until the way ahead is clear, then drives on for mOd before it
+aims again, so that it cannot alternate "turn away" and "turn back" in place (SPEC §7's deadlock).
+A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with A*; after
+``max_plans`` such replans the target is abandoned.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import state as S
+from ._jit import njit
+from .planning import astar, pathfind_a5
+from .selection import free_access
+
+__all__ = ["choose_wheel_speeds", "front_blocked", "ACT_MOVE", "ACT_ABANDON", "ACT_REACHED"]
+
+ACT_MOVE = 0
+ACT_ABANDON = 1
+ACT_REACHED = 2
+SOFT_COST = 2.0  # A*: extra cost per step on cells closer than mOd to a known obstacle
+
+
+@njit
+def front_blocked(readings, rel_angles, cone, obstacle_dist, radius):
+    """Sec. 4.4: a reading <= mOd within +-cone that driving straight on would run into."""
+    for b in range(rel_angles.shape[0]):
+        a = rel_angles[b]
+        if -cone <= a <= cone and readings[b] <= obstacle_dist:
+            if readings[b] * abs(math.sin(a)) < radius + 1.0:
+                return True
+    return False
+
+
+@njit
+def evade_direction(readings, rel_angles):
+    """+1 to turn towards positive angles (the freer side by summed ranges), -1 otherwise."""
+    left = 0.0
+    right = 0.0
+    for b in range(rel_angles.shape[0]):
+        if rel_angles[b] > 0:
+            left += readings[b]
+        elif rel_angles[b] < 0:
+            right += readings[b]
+    return 1 if left >= right else -1
+
+
+@njit
+def _plan(ist, fst, prm, grid, d2, x, y, px, py):
+    """A5 (with A* where it fails) or A*; returns (wx, wy, ok) and sets PATH_ENDS_AT_TARGET."""
+    r = prm[S.P_RADIUS]
+    if prm[S.P_PLANNER] == 0 and ist[S.FORCE_ASTAR] == 0:
+        wx, wy, ok = pathfind_a5(px, py, ist[S.K], ist[S.TARGET_BORN], int(prm[S.P_SEARCH_STEP]),
+                                 grid, d2, r * r)
+        if ok and wx.shape[0] > 0:  # an empty A5 path (target seen from here) gives way to A*
+            ist[S.A5_PLANS] += 1
+            ist[S.PATH_ENDS_AT_TARGET] = 0
+            return wx, wy, True
+    ist[S.ASTAR_PLANS] += 1
+    mod = prm[S.P_OBSTACLE]
+    wx, wy, ok = astar(grid, d2, x, y, fst[S.TX], fst[S.TY], prm[S.P_REACH], (r + 1.0) * (r + 1.0),
+                       r * r, mod * mod, SOFT_COST)
+    ist[S.PATH_ENDS_AT_TARGET] = 1
+    return wx, wy, ok
+
+
+@njit
+def _turn(speed, direction):
+    return -speed * direction, speed * direction
+
+
+@njit
+def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angles, px, py,
+                        path_x, path_y):
+    """Wheel speeds for the next pose; returns (vL, vR, action, path_x, path_y)."""
+    speed = prm[S.P_SPEED]
+    if ist[S.ROTATING] != 0:
+        return -speed, speed, ACT_MOVE, path_x, path_y
+    radius = prm[S.P_RADIUS]
+    mod = prm[S.P_OBSTACLE]
+    cone = prm[S.P_CONE]
+    # --- evasion in progress
+    if ist[S.EVADE_PHASE] == 1:
+        if front_blocked(readings, rel_angles, cone, mod, radius):
+            vl, vr = _turn(speed, ist[S.EVADE_DIR])
+            return vl, vr, ACT_MOVE, path_x, path_y
+        ist[S.EVADE_PHASE] = 2
+        ist[S.EVADE_TIMER] = int(prm[S.P_EVADE_POSES])
+    if ist[S.EVADE_PHASE] == 2:
+        if front_blocked(readings, rel_angles, cone, mod, radius):
+            ist[S.EVADE_PHASE] = 1
+            vl, vr = _turn(speed, ist[S.EVADE_DIR])
+            return vl, vr, ACT_MOVE, path_x, path_y
+        if ist[S.EVADE_TIMER] > 0:
+            ist[S.EVADE_TIMER] -= 1
+            return speed, speed, ACT_MOVE, path_x, path_y
+        ist[S.EVADE_PHASE] = 0
+    # --- which goal: the target, or the next waypoint of a planned path
+    tx = fst[S.TX]
+    ty = fst[S.TY]
+    if free_access(grid, d2, x, y, tx, ty, prm[S.P_REACH], mod, radius):
+        if path_x.shape[0] > 0:
+            path_x = np.empty(0, dtype=np.float64)
+            path_y = np.empty(0, dtype=np.float64)
+        ist[S.PATH_POS] = 0
+        gx = tx
+        gy = ty
+    else:
+        if ist[S.PATH_POS] >= path_x.shape[0] and ist[S.DIRECT] == 0:
+            path_x, path_y, ok = _plan(ist, fst, prm, grid, d2, x, y, px, py)
+            ist[S.PATH_POS] = 0
+            ist[S.FORCE_ASTAR] = 0
+            fst[S.BEST_DIST] = np.inf
+            ist[S.STALL] = 0
+            if not ok:
+                ist[S.PLANS] += 1
+                ist[S.DIRECT] = 1
+                if ist[S.PLANS] > prm[S.P_MAX_PLANS]:
+                    return 0.0, 0.0, ACT_ABANDON, path_x, path_y
+            elif path_x.shape[0] == 0:
+                ist[S.DIRECT] = 1
+        # pop waypoints already reached
+        while ist[S.PATH_POS] < path_x.shape[0]:
+            wx = path_x[ist[S.PATH_POS]]
+            wy = path_y[ist[S.PATH_POS]]
+            if math.hypot(wx - x, wy - y) > prm[S.P_WAYPOINT_REACH]:
+                break
+            ist[S.PATH_POS] += 1
+            fst[S.BEST_DIST] = np.inf
+            ist[S.STALL] = 0
+            if ist[S.PATH_POS] >= path_x.shape[0]:
+                if ist[S.PATH_ENDS_AT_TARGET] != 0:
+                    return 0.0, 0.0, ACT_REACHED, path_x, path_y
+                ist[S.DIRECT] = 1
+        if ist[S.PATH_POS] < path_x.shape[0]:
+            gx = path_x[ist[S.PATH_POS]]
+            gy = path_y[ist[S.PATH_POS]]
+        else:
+            gx = tx
+            gy = ty
+    # --- progress towards the goal; replan, then abandon, when there is none
+    dist = math.hypot(gx - x, gy - y)
+    if dist < fst[S.BEST_DIST] - 1.0:
+        fst[S.BEST_DIST] = dist
+        ist[S.STALL] = 0
+    else:
+        ist[S.STALL] += 1
+    if ist[S.STALL] > prm[S.P_STALL]:
+        ist[S.PLANS] += 1
+        if ist[S.PLANS] > prm[S.P_MAX_PLANS]:
+            return 0.0, 0.0, ACT_ABANDON, path_x, path_y
+        ist[S.FORCE_ASTAR] = 1
+        ist[S.DIRECT] = 0
+        ist[S.STALL] = 0
+        fst[S.BEST_DIST] = np.inf
+        path_x = np.empty(0, dtype=np.float64)
+        path_y = np.empty(0, dtype=np.float64)
+        ist[S.PATH_POS] = 0
+    # --- steering
+    err = math.atan2(gy - y, gx - x) - theta
+    err = math.atan2(math.sin(err), math.cos(err))
+    if abs(err) > prm[S.P_TURN_IN_PLACE]:
+        vl, vr = _turn(speed, 1 if err > 0 else -1)
+        return vl, vr, ACT_MOVE, path_x, path_y
+    if front_blocked(readings, rel_angles, cone, mod, radius):
+        ist[S.EVADE_PHASE] = 1
+        ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
+        ist[S.EVADES] += 1
+        vl, vr = _turn(speed, ist[S.EVADE_DIR])
+        return vl, vr, ACT_MOVE, path_x, path_y
+    wheel_base = prm[S.P_WHEEL_BASE]
+    diff = 0.5 * err * wheel_base
+    if diff > speed:
+        diff = speed
+    elif diff < -speed:
+        diff = -speed
+    base = speed - 0.5 * abs(diff)
+    return base - 0.5 * diff, base + 0.5 * diff, ACT_MOVE, path_x, path_y

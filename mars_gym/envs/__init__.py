@@ -1,0 +1,3 @@
+from .mars_explore import MarsExploreEnv
+
+__all__ = ["MarsExploreEnv"]

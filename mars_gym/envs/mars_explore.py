@@ -1,0 +1,279 @@
+"""MarsExploreEnv: the Gymnasium adapter over the MARS-SLAM explorer."""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..config import RobotConfig, preset, preset_names
+from ..explorer import Explorer, MarkerView
+from ..observation import MarkerListObservation
+from ..render import render_frame, write_final_map
+from ..world import World, load_map
+
+__all__ = ["MarsExploreEnv"]
+
+MapSpec = str | os.PathLike | np.ndarray | World
+
+
+class MarsExploreEnv(gym.Env):
+    """
+    ## Description
+    MARS-SLAM exploration (Ribeiro et al., Appl. Sci. 2025): a differential-drive robot with a 2D
+    LiDAR maps an unknown occupancy grid. Virtual markers, placed where a beam reaches the range
+    limit without a hit, track the regions not yet seen; the agent chooses which marker the robot
+    drives to next. The map is complete when no marker is left (Algorithm 1). The simulator follows
+    the project's SPEC.md; the core lives in ``mars_gym.explorer`` and knows nothing of Gymnasium.
+
+    ## Action Space
+    ``Discrete(max_markers)``: the slot of the marker to drive to, in the observation's slot order
+    (nearest first). ``action_masks()`` marks the occupied slots (MaskablePPO reads it). A slot that
+    holds no marker is not an error: the nearest marker (slot 0) is taken instead and
+    ``info["invalid_action"]`` is True. An action outside the space raises ``ValueError``.
+    Scripted policies may choose any marker of the full list with ``step_marker(marker_id)``, the
+    list being ``marker_view()``.
+
+    ## Observation Space
+    A ``Dict`` of 1-D float32 Boxes, all within [-1, 1] (see ``mars_gym.observation``):
+    - ``markers``: ``max_markers x 7`` features, flattened row by row. Slot i holds the i-th nearest
+      marker (Euclidean distance, ties by id); per slot: presence, x and y in the robot's frame
+      (divided by the map diagonal), distance / diagonal, distance / mS (clipped), age / age scale
+      (clipped), free access (SPEC §6). Empty slots are all zero.
+    - ``mask``: ``max_markers`` values, 1 where a slot holds a marker.
+    - ``robot``: x and y (scaled to [-1, 1] over the map), cos and sin of the heading, the known
+      share of the map, markers alive / max_markers (clipped) and the episode's pose budget used,
+      the last three scaled to [-1, 1].
+
+    ## Rewards
+    ``-(poses simulated in the step) / reward_scale``, so that the return tracks the paper's NP
+    metric. When the episode ends (terminated or truncated), the observable free space left
+    unknown is charged too (SPEC §13): ``uncovered_cells / (2 mS x speed) / reward_scale``, the poses
+    a LiDAR sweep of width 2 mS would need to cover it. ``coverage_penalty=False`` turns it off.
+
+    ## Starting State
+    The start cell is drawn uniformly from the largest free component's cells with clearance of at
+    least radius + mOd, the heading uniformly in [-pi, pi), both from ``np_random``; or given with
+    ``reset(options={"start": (x, y, theta)})``. Then the 360 deg initial rotation runs (Algorithm 1,
+    lines 6-11). With several maps, one is drawn from ``np_random`` at every reset.
+
+    ## Episode End
+    Terminated when the marker list is empty after the initial rotation (the map is complete by
+    the paper's criterion; with ``completion_check`` only once no reachable frontier is left).
+    Truncated when ``max_episode_poses`` poses have been simulated. Each step simulates until the
+    target is reached, removed (A4) or abandoned, or ``step_pose_budget`` poses have passed.
+
+    ## Arguments
+    - ``map``: a built-in name (``map1``, ``map2``, ``map3``), a path to a PNG or ROS YAML, a grey
+      array, a ``World``, a sequence of these (one drawn per reset) or a callable
+      ``f(np_random) -> World``. Default ``"map1"``.
+    - ``preset``: robot preset of Table 3 (``map1``, ``map2``, ``map3``) or a ``RobotConfig``;
+      default: the map's own name when it is a preset name, else ``map1``.
+    - ``robot``: dict of preset overrides (e.g. ``{"max_range": 70}``).
+    - ``planner``: ``"a5"`` (the paper's pose-list search, A* where it fails) or ``"astar"``.
+    - ``completion_check``: place markers on reachable frontier cells before declaring the map
+      complete (the shadow-effect check). Default False, the paper's behaviour.
+    - ``max_markers``: K, the number of marker slots. Default 32.
+    - ``step_pose_budget``: poses per step at most; default 20 mS / speed.
+    - ``max_episode_poses``: truncation; default 40 (H + W) / speed.
+    - ``reward_scale``: poses per unit of reward. Default 1000.
+    - ``coverage_penalty``: charge uncovered space at the end. Default True.
+    - ``render_mode``: ``None`` or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        map: MapSpec | Sequence[MapSpec] | Callable[[np.random.Generator], World] = "map1",
+        preset: str | RobotConfig | None = None,
+        robot: dict | None = None,
+        planner: str = "a5",
+        completion_check: bool = False,
+        max_markers: int = 32,
+        step_pose_budget: int | None = None,
+        max_episode_poses: int | None = None,
+        reward_scale: float = 1000.0,
+        coverage_penalty: bool = True,
+        render_mode: str | None = None,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if not isinstance(max_markers, int) or max_markers < 1:
+            raise ValueError(f"max_markers must be an integer >= 1, got {max_markers!r}")
+        if not (isinstance(reward_scale, (int, float)) and reward_scale > 0):
+            raise ValueError(f"reward_scale must be > 0, got {reward_scale!r}")
+        for name, value in (("step_pose_budget", step_pose_budget), ("max_episode_poses", max_episode_poses)):
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
+        self.render_mode = render_mode
+        self.planner = planner
+        self.completion_check = completion_check
+        self.max_markers = max_markers
+        self.reward_scale = float(reward_scale)
+        self.coverage_penalty = coverage_penalty
+        self._map_source = map
+        self._worlds = self._load_maps(map)
+        if preset is None:
+            first = map if isinstance(map, str) else None
+            preset = first if first in preset_names() else "map1"
+        self.config = _make_config(preset, robot or {})
+        self._step_budget_arg = step_pose_budget
+        self._episode_budget_arg = max_episode_poses
+        self.observer = MarkerListObservation(max_markers)
+        self.observation_space = self.observer.space()
+        self.action_space = spaces.Discrete(max_markers)
+        self.explorer: Explorer | None = None
+        self._explorers: dict[int, Explorer] = {}
+        self._terminal = False
+
+    # --- set-up ---------------------------------------------------------------------------------
+    @staticmethod
+    def _load_maps(map_spec) -> list[World] | Callable:
+        if callable(map_spec) and not isinstance(map_spec, (World, np.ndarray)):
+            return map_spec
+        if isinstance(map_spec, (str, os.PathLike, np.ndarray, World)):
+            return [load_map(map_spec)]
+        specs = list(map_spec)
+        if not specs:
+            raise ValueError("map: an empty sequence of maps")
+        return [load_map(m) for m in specs]
+
+    def _pick_world(self) -> tuple[int, World]:
+        if callable(self._worlds):
+            world = self._worlds(self.np_random)
+            if not isinstance(world, World):
+                world = load_map(world)
+            return -1, world
+        i = int(self.np_random.integers(len(self._worlds))) if len(self._worlds) > 1 else 0
+        return i, self._worlds[i]
+
+    def _budgets(self, world: World) -> tuple[int, int]:
+        speed = self.config.speed_px
+        step_budget = self._step_budget_arg or int(math.ceil(20 * self.config.max_range / speed))
+        episode = self._episode_budget_arg or int(math.ceil(40 * (world.height + world.width) / speed))
+        return step_budget, episode
+
+    # --- Gymnasium API --------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        index, world = self._pick_world()
+        if index >= 0 and index in self._explorers:
+            explorer = self._explorers[index]
+        else:
+            explorer = Explorer(world, self.config, planner=self.planner,
+                                completion_check=self.completion_check)
+            if index >= 0:
+                self._explorers[index] = explorer
+        explorer.reset(rng=self.np_random, start=options.get("start"))
+        self.explorer = explorer
+        self.step_pose_budget, self.max_episode_poses = self._budgets(world)
+        self._terminal = False
+        self._invalid = False
+        self._obs = self.observer.observe(explorer, self.max_episode_poses)
+        return self._obs, self._info(step_poses=explorer.poses)
+
+    def step(self, action):
+        if self.explorer is None:
+            raise RuntimeError("call reset() before step()")
+        if isinstance(action, np.ndarray) and action.shape in ((), (1,)):
+            action = action.reshape(()).item()
+        if isinstance(action, bool) or not isinstance(action, (int, np.integer)) or not self.action_space.contains(int(action)):
+            raise ValueError(f"action must be an integer in [0, {self.max_markers}), got {action!r}")
+        slots = self.observer.slot_ids
+        action = int(action)
+        invalid = action >= len(slots)
+        marker_id = None
+        if len(slots) > 0:
+            marker_id = int(slots[0] if invalid else slots[action])
+        return self._step_to(marker_id, invalid)
+
+    def step_marker(self, marker_id: int):
+        """Like ``step``, with the target given by id from the full list (``marker_view()``)."""
+        if self.explorer is None:
+            raise RuntimeError("call reset() before step_marker()")
+        return self._step_to(int(marker_id), False)
+
+    def _step_to(self, marker_id: int | None, invalid: bool):
+        if self._terminal:
+            raise RuntimeError("the episode has ended; call reset()")
+        ex = self.explorer
+        k0 = ex.poses
+        if not ex.done and marker_id is not None:
+            ex.set_target(marker_id)
+            budget = min(self.step_pose_budget, self.max_episode_poses - ex.poses)
+            ex.advance(max(1, budget))
+        used = ex.poses - k0
+        terminated = ex.done
+        truncated = not terminated and ex.poses >= self.max_episode_poses
+        reward = -used / self.reward_scale
+        if (terminated or truncated) and self.coverage_penalty:
+            reward -= self.uncovered_charge() / self.reward_scale
+        self._terminal = terminated or truncated
+        self._invalid = invalid
+        self._obs = self.observer.observe(ex, self.max_episode_poses)
+        info = self._info(step_poses=used)
+        info["invalid_action"] = invalid
+        info["target_end"] = ex.target_end
+        return self._obs, float(reward), bool(terminated), bool(truncated), info
+
+    def uncovered_charge(self) -> float:
+        """Poses charged for the observable free space still unknown (SPEC §13)."""
+        ex = self.explorer
+        observable = ex.observable
+        uncovered = int(np.count_nonzero(observable & (ex.grid != 255)))
+        return uncovered / (2.0 * self.config.max_range * self.config.speed_px)
+
+    def _info(self, step_poses: int) -> dict[str, Any]:
+        m = self.explorer.metrics()
+        return {
+            "poses": m["poses"],
+            "step_poses": int(step_poses),
+            "completeness": m["completeness"],
+            "completeness_reachable": m["completeness_reachable"],
+            "accuracy": m["accuracy"],
+            "path_px": m["path_px"],
+            "markers_created": m["markers_created"],
+            "markers_abandoned": m["markers_abandoned"],
+            "markers_alive": m["markers_alive"],
+            "decisions": m["decisions"],
+            "map": self.explorer.world.name,
+        }
+
+    def action_masks(self) -> np.ndarray:
+        """Occupied slots; with none (a finished episode) slot 0, so that one action stays valid."""
+        mask = self._obs["mask"] > 0.5 if self.explorer is not None else np.zeros(self.max_markers, bool)
+        if not mask.any():
+            mask = mask.copy()
+            mask[0] = True
+        return mask
+
+    def marker_view(self) -> MarkerView:
+        """The whole marker list, read-only (for scripted policies)."""
+        return self.explorer.markers()
+
+    def metrics(self) -> dict:
+        return self.explorer.metrics()
+
+    def render(self):
+        if self.render_mode == "rgb_array" and self.explorer is not None:
+            return render_frame(self.explorer)
+        return None
+
+    def save_map(self, path: str | os.PathLike, scale: float = 1.0):
+        """Write the current (final) map with path and markers as PNG."""
+        return write_final_map(self.explorer, path, scale=scale)
+
+    def close(self):
+        pass
+
+
+def _make_config(preset_name: str | RobotConfig, overrides: dict) -> RobotConfig:
+    if isinstance(preset_name, RobotConfig):
+        return preset_name.replace(**overrides) if overrides else preset_name
+    return preset(preset_name, **overrides)

@@ -1,0 +1,454 @@
+"""Algorithm 1 (Marker-Assisted Region Scanning) as an explorer loop driven by a selection callback.
+
+One pose, in the paper's order (SPEC §5): choose wheel speeds (A1), move, scan and update G, drop
+the target if reached, remove markers (A4), add markers (A2), k = k + 1. The 360 deg initial
+rotation runs first and adds markers too. The whole loop runs in one compiled kernel that returns
+to Python only at a decision point (no target), at the end (no marker left), at a pose budget, or
+to grow a buffer. Decisions — which marker next — are made in Python, by a callback or by the env.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from . import state as S
+from ._jit import njit
+from .config import RobotConfig, preset
+from .controller import ACT_ABANDON, ACT_REACHED, choose_wheel_speeds, evade_direction
+from .knowledge import (FREE, UNKNOWN, accuracy, completeness, disk_offsets, known_fraction,
+                        new_knowledge)
+from .lidar import beam_angles, scan
+from .markers import MarkerList, add_from_scan, paint_blocked, paint_count, remove_at, remove_known
+from .planning import reachable_cells
+from .robot import collides, step
+from .selection import free_access_all
+from .world import MapError, World, load_map, observable_mask
+
+__all__ = ["Explorer", "MarkerView", "PLANNERS"]
+
+PLANNERS = ("a5", "astar")
+
+
+@njit
+def _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y, end):
+    """The target leaves M (visited or abandoned) and its spot is blocked for new markers."""
+    n = ist[S.N_MARKERS]
+    for i in range(n):
+        if mid[i] == ist[S.TARGET_ID]:
+            paint_blocked(blocked, mx[i], my[i], blk_x, blk_y)
+            ist[S.N_MARKERS] = remove_at(i, mx, my, mborn, mid, n, near_count, gam_x, gam_y)
+            break
+    ist[S.TARGET_ID] = -1
+    ist[S.TARGET_END] = end
+    if end == S.END_REACHED:
+        ist[S.REACHED] += 1
+    else:
+        ist[S.ABANDONED] += 1
+
+
+@njit
+def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px, py, pth, readings,
+              end_x, end_y, beam_free, rel_angles, ist, fst, prm, path_x, path_y, obs_x, obs_y, obs_d2,
+              gam_x, gam_y, blk_x, blk_y, max_poses):
+    """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y)."""
+    n_beams = rel_angles.shape[0]
+    radius = prm[S.P_RADIUS]
+    for _ in range(max_poses):
+        k = ist[S.K]
+        if k + 2 > px.shape[0] or ist[S.N_MARKERS] + n_beams > mx.shape[0]:
+            return S.EV_GROW, path_x, path_y
+        x = px[k]
+        y = py[k]
+        theta = pth[k]
+        v_left, v_right, action, path_x, path_y = choose_wheel_speeds(
+            ist, fst, prm, grid, d2, x, y, theta, readings, rel_angles, px, py, path_x, path_y)
+        if action == ACT_ABANDON or action == ACT_REACHED:
+            end = S.END_ABANDONED if action == ACT_ABANDON else S.END_REACHED
+            _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y, end)
+            return S.EV_DECISION, path_x, path_y
+        nx, ny, ntheta, blocked_step = step(truth, edt, x, y, theta, v_left, v_right,
+                                            prm[S.P_WHEEL_BASE], radius)
+        if blocked_step:
+            ist[S.BLOCKED_STEPS] += 1
+            if ist[S.EVADE_PHASE] == 0:
+                ist[S.EVADE_PHASE] = 1
+                ist[S.EVADES] += 1
+                ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
+        k += 1
+        px[k] = nx
+        py[k] = ny
+        pth[k] = ntheta
+        fst[S.PATH_PX] += math.hypot(nx - x, ny - y)
+        scan(truth, grid, d2, nx, ny, ntheta, rel_angles, prm[S.P_RANGE], readings, end_x, end_y,
+             beam_free, obs_x, obs_y, obs_d2)
+        if ist[S.TARGET_ID] >= 0 and math.hypot(fst[S.TX] - nx, fst[S.TY] - ny) <= prm[S.P_REACH]:
+            _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
+                         S.END_REACHED)
+        n, removed = remove_known(grid, mx, my, mborn, mid, ist[S.N_MARKERS], near_count, gam_x, gam_y,
+                                  ist[S.TARGET_ID])
+        if removed:
+            ist[S.TARGET_ID] = -1
+            ist[S.TARGET_END] = S.END_REMOVED
+            ist[S.REMOVED_TARGETS] += 1
+        n2, next_id = add_from_scan(grid, end_x, end_y, beam_free, k, mx, my, mborn, mid, n,
+                                    ist[S.NEXT_ID], near_count, blocked, gam_x, gam_y)
+        ist[S.CREATED] += n2 - n
+        ist[S.N_MARKERS] = n2
+        ist[S.NEXT_ID] = next_id
+        ist[S.K] = k
+        if ist[S.ROTATING] != 0:
+            fst[S.ROT_ACCUM] += abs(v_right - v_left) / prm[S.P_WHEEL_BASE]
+            if fst[S.ROT_ACCUM] >= 2.0 * math.pi - 1e-9:
+                ist[S.ROTATING] = 0
+            continue
+        if n2 == 0:
+            return S.EV_DONE, path_x, path_y
+        if ist[S.TARGET_ID] < 0:
+            return S.EV_DECISION, path_x, path_y
+    return S.EV_BUDGET, path_x, path_y
+
+
+@dataclass(frozen=True)
+class MarkerView:
+    """A read-only snapshot of the whole marker list, in id order, as seen from the robot."""
+
+    ids: np.ndarray
+    x: np.ndarray  # cell centre (px)
+    y: np.ndarray
+    born: np.ndarray  # pose index that placed it
+    age: np.ndarray  # poses since then
+    distance: np.ndarray  # Euclidean, robot to marker (px)
+    free_access: np.ndarray  # SPEC §6
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+class Explorer:
+    """MARS-SLAM on one map with one robot (Algorithm 1).
+
+    Use ``reset`` (draws or takes the start pose and runs the initial rotation), then, while not
+    ``done``: read ``markers()``, ``set_target(id)``, ``advance(n)``. Or ``run(choose)`` with a
+    callback that returns a marker id. ``completion_check`` turns on the shadow-effect check: when
+    the list empties, markers are placed on reachable frontier cells of G before the map is declared
+    complete (off by default, the paper's behaviour).
+    """
+
+    def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
+                 completion_check: bool = False):
+        self.world = load_map(world)
+        self.config = preset(config) if isinstance(config, str) else config
+        if not isinstance(self.config, RobotConfig):
+            raise TypeError(f"config must be a preset name or a RobotConfig, got {type(config).__name__}")
+        if planner not in PLANNERS:
+            raise ValueError(f"unknown planner {planner!r}; known: {list(PLANNERS)}")
+        self.planner = planner
+        self.completion_check = bool(completion_check)
+        cfg = self.config
+        self.rel_angles = beam_angles(cfg.n_beams, cfg.scan_deg)
+        paint_r = max(cfg.obstacle_dist, cfg.radius + 1.0) + 1.0
+        self._obs_off = disk_offsets(paint_r)
+        gx, gy, gd2 = disk_offsets(cfg.gamma_px)
+        strict = gd2 < cfg.gamma_px ** 2  # A2: a marker closer than gamma blocks a proposal
+        self._gam_off = (gx[strict], gy[strict])
+        self._blk_off = disk_offsets(cfg.gamma_px / 2.0)[:2]
+        self._params = np.zeros(S.N_PARAM, dtype=np.float64)
+        p = self._params
+        p[S.P_RANGE] = cfg.max_range
+        p[S.P_OBSTACLE] = cfg.obstacle_dist
+        p[S.P_RADIUS] = cfg.radius
+        p[S.P_SPEED] = cfg.speed_px
+        p[S.P_WHEEL_BASE] = cfg.wheel_base_px
+        p[S.P_REACH] = cfg.reach_px
+        p[S.P_TURN_IN_PLACE] = math.radians(cfg.turn_in_place_deg)
+        p[S.P_CONE] = math.radians(cfg.obstacle_cone_deg)
+        p[S.P_STALL] = cfg.stall_limit
+        p[S.P_MAX_PLANS] = cfg.max_plans
+        p[S.P_SEARCH_STEP] = cfg.search_step
+        p[S.P_PLANNER] = PLANNERS.index(planner)
+        p[S.P_WAYPOINT_REACH] = max(1.0, 2.0 * cfg.speed_px)
+        p[S.P_EVADE_POSES] = math.ceil(cfg.obstacle_dist / cfg.speed_px)
+        self._started = False
+
+    # --- set-up ---------------------------------------------------------------------------------
+    def start_candidates(self) -> np.ndarray:
+        """Cells (y, x) of the largest free component with clearance >= radius + mOd (Sec. 4.2)."""
+        labels = self.world.components()
+        counts = np.bincount(labels.ravel())
+        counts[0] = 0
+        largest = labels == int(np.argmax(counts))
+        clearance = self.config.radius + self.config.obstacle_dist
+        cells = np.argwhere(largest & (self.world.edt >= clearance))
+        if cells.size == 0:
+            raise MapError(
+                f"map {self.world.name!r}: no free cell has clearance {clearance:g} px (radius + mOd)"
+                f" for preset {self.config.name!r}; use a smaller preset or a larger map"
+            )
+        return cells
+
+    def reset(self, rng: np.random.Generator | None = None, start: tuple | None = None) -> None:
+        """Start a new episode: start pose drawn from ``rng`` (or given as (x, y, theta)), all of G
+        unknown, then the initial 360 deg rotation."""
+        cfg = self.config
+        if start is None:
+            if rng is None:
+                raise ValueError("reset needs an rng to draw the start pose, or an explicit start")
+            cells = self.start_candidates()
+            cy, cx = cells[int(rng.integers(cells.shape[0]))]
+            x, y = float(cx) + 0.5, float(cy) + 0.5
+            theta = float(rng.uniform(-math.pi, math.pi))
+        else:
+            if len(start) != 3 or not all(np.isfinite(v) for v in start):
+                raise ValueError(f"start must be (x, y, theta) with finite values, got {start!r}")
+            x, y, theta = (float(v) for v in start)
+            h, w = self.world.shape
+            if not (0 <= x < w and 0 <= y < h):
+                raise MapError(f"start ({x:g}, {y:g}) lies outside map {self.world.name!r} ({w}x{h})")
+            if collides(self.world.truth_u8, self.world.edt, x, y, cfg.radius):
+                raise MapError(
+                    f"start ({x:g}, {y:g}) is inside or within radius {cfg.radius:g} px of an obstacle"
+                    f" in map {self.world.name!r}"
+                )
+        self._observable = observable_mask(self.world, cfg.radius, cfg.max_range, x, y)
+        self._reachable = self.world.reachable_from(x, y)
+        self.grid, self.d2 = new_knowledge(self.world.shape)
+        self.near_count = np.zeros(self.world.shape, dtype=np.int16)
+        self.blocked = np.zeros(self.world.shape, dtype=np.uint8)
+        self.marker_list = MarkerList(max(256, 2 * cfg.n_beams))
+        cap = 4096
+        self.px = np.zeros(cap)
+        self.py = np.zeros(cap)
+        self.pth = np.zeros(cap)
+        self.px[0], self.py[0], self.pth[0] = x, y, math.atan2(math.sin(theta), math.cos(theta))
+        n_beams = self.rel_angles.shape[0]
+        self.readings = np.full(n_beams, cfg.max_range, dtype=np.float64)
+        self.end_x = np.zeros(n_beams, dtype=np.int64)
+        self.end_y = np.zeros(n_beams, dtype=np.int64)
+        self.beam_free = np.zeros(n_beams, dtype=np.bool_)
+        self.ist = np.zeros(S.N_INT, dtype=np.int64)
+        self.fst = np.zeros(S.N_FLOAT, dtype=np.float64)
+        self.ist[S.TARGET_ID] = -1
+        self.ist[S.ROTATING] = 1
+        self.path_x = np.empty(0)
+        self.path_y = np.empty(0)
+        self.completion_markers = 0
+        self._done = False
+        self._started = True
+        self.last_event = self.advance(10 * int(math.ceil(2 * math.pi / cfg.turn_rate)) + 10)
+        if self.ist[S.ROTATING]:
+            raise RuntimeError("the initial rotation did not complete")  # cannot happen: no budget left
+
+    # --- the loop -------------------------------------------------------------------------------
+    def _grow(self) -> None:
+        k = int(self.ist[S.K])
+        if k + 2 > self.px.shape[0]:
+            size = 2 * self.px.shape[0]
+            for name in ("px", "py", "pth"):
+                old = getattr(self, name)
+                new = np.zeros(size)
+                new[: old.shape[0]] = old
+                setattr(self, name, new)
+        self.marker_list.ensure(int(self.ist[S.N_MARKERS]) + self.rel_angles.shape[0] + 1)
+
+    def advance(self, max_poses: int) -> int:
+        """Simulate until a decision is needed, the map is done, or ``max_poses`` poses passed.
+
+        Returns the event (``state.EV_DECISION``, ``EV_DONE`` or ``EV_BUDGET``)."""
+        if not self._started:
+            raise RuntimeError("call reset() first")
+        if self._done:
+            return S.EV_DONE
+        remaining = int(max_poses)
+        while True:
+            k0 = int(self.ist[S.K])
+            m = self.marker_list
+            event, self.path_x, self.path_y = run_poses(
+                self.world.truth_u8, self.world.edt, self.grid, self.d2, self.near_count, self.blocked,
+                m.x, m.y, m.born, m.id, self.px, self.py, self.pth, self.readings, self.end_x,
+                self.end_y, self.beam_free, self.rel_angles, self.ist, self.fst, self._params,
+                self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, remaining)
+            remaining -= int(self.ist[S.K]) - k0
+            if event == S.EV_GROW:
+                self._grow()
+                continue
+            if event == S.EV_DONE and self.completion_check and self._add_frontier_markers() > 0:
+                event = S.EV_DECISION
+            if event == S.EV_DECISION and self.ist[S.TARGET_ID] < 0 and self.n_markers == 0:
+                event = S.EV_DONE  # the last target was dropped and nothing is left
+                if self.completion_check and self._add_frontier_markers() > 0:
+                    event = S.EV_DECISION
+            if event == S.EV_DONE:
+                self._done = True
+            self.last_event = event
+            return event
+
+    def _add_frontier_markers(self) -> int:
+        """Shadow-effect check: markers on reachable frontier cells of G, gamma apart."""
+        cfg = self.config
+        x, y = self.position
+        r = cfg.radius
+        reach_set = reachable_cells(self.grid, self.d2, x, y, (r + 1.0) ** 2, r * r)
+        size = 2 * int(math.ceil(cfg.reach_px)) + 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+        near_reach = cv2.dilate(reach_set.astype(np.uint8), kernel) > 0
+        unknown = (self.grid == UNKNOWN).astype(np.uint8)
+        next_to_unknown = cv2.dilate(unknown, np.ones((3, 3), np.uint8)) > 0
+        frontier = (self.grid == FREE) & next_to_unknown & near_reach & (self.blocked == 0)
+        cells = np.argwhere(frontier)
+        m = self.marker_list
+        added = 0
+        for cy, cx in cells:
+            if self.near_count[cy, cx] != 0:
+                continue
+            n = self.n_markers
+            m.ensure(n + 1)
+            m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self.ist[S.NEXT_ID]
+            paint_count(self.near_count, int(cx), int(cy), *self._gam_off, 1)
+            self.ist[S.N_MARKERS] += 1
+            self.ist[S.NEXT_ID] += 1
+            added += 1
+        self.completion_markers += added
+        self.ist[S.CREATED] += added
+        return added
+
+    def set_target(self, marker_id: int) -> None:
+        """Make the marker with this id the target (Algorithm 1, line 14)."""
+        if self._done:
+            raise RuntimeError("the map is complete: there is no marker to choose")
+        n = self.n_markers
+        ids = self.marker_list.id[:n]
+        where = np.flatnonzero(ids == int(marker_id))
+        if where.size == 0:
+            raise ValueError(f"no marker with id {marker_id} in the list ({n} markers alive)")
+        i = int(where[0])
+        m = self.marker_list
+        ist, fst = self.ist, self.fst
+        ist[S.TARGET_ID] = int(marker_id)
+        ist[S.TARGET_BORN] = int(m.born[i])
+        fst[S.TX] = m.x[i] + 0.5
+        fst[S.TY] = m.y[i] + 0.5
+        fst[S.BEST_DIST] = np.inf
+        for field in (S.PATH_POS, S.PATH_ENDS_AT_TARGET, S.DIRECT, S.PLANS, S.STALL, S.FORCE_ASTAR,
+                      S.TARGET_END):
+            ist[field] = 0
+        ist[S.DECISIONS] += 1
+        self.path_x = np.empty(0)
+        self.path_y = np.empty(0)
+
+    def run(self, choose: Callable[[Explorer], int], max_poses: int = 1_000_000) -> dict:
+        """Algorithm 1 to the end: ``choose(explorer)`` returns the next target's id."""
+        while not self._done and self.poses < max_poses:
+            if self.target_id < 0:
+                self.set_target(choose(self))
+            self.advance(max_poses - self.poses)
+        return self.metrics()
+
+    # --- read-only views ------------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    @property
+    def poses(self) -> int:
+        return int(self.ist[S.K])
+
+    @property
+    def n_markers(self) -> int:
+        return int(self.ist[S.N_MARKERS])
+
+    @property
+    def target_id(self) -> int:
+        return int(self.ist[S.TARGET_ID])
+
+    @property
+    def target_end(self) -> int:
+        """How the last target ended: state.END_REACHED, END_REMOVED or END_ABANDONED (0: not yet)."""
+        return int(self.ist[S.TARGET_END])
+
+    @property
+    def target_xy(self) -> tuple[float, float] | None:
+        return (float(self.fst[S.TX]), float(self.fst[S.TY])) if self.target_id >= 0 else None
+
+    @property
+    def position(self) -> tuple[float, float]:
+        k = self.poses
+        return float(self.px[k]), float(self.py[k])
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        k = self.poses
+        return float(self.px[k]), float(self.py[k]), float(self.pth[k])
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """Poses P[0..k] as an (k+1, 3) array of x, y, theta (a copy)."""
+        k = self.poses
+        return np.stack([self.px[: k + 1], self.py[: k + 1], self.pth[: k + 1]], axis=1)
+
+    @property
+    def observable(self) -> np.ndarray:
+        return self._observable
+
+    @property
+    def reachable(self) -> np.ndarray:
+        return self._reachable
+
+    @property
+    def plan(self) -> np.ndarray:
+        """The waypoints still to drive, (n, 2)."""
+        pos = int(self.ist[S.PATH_POS])
+        return np.stack([self.path_x[pos:], self.path_y[pos:]], axis=1)
+
+    def markers(self) -> MarkerView:
+        n = self.n_markers
+        m = self.marker_list
+        x, y = self.position
+        mx = m.x[:n].astype(np.float64) + 0.5
+        my = m.y[:n].astype(np.float64) + 0.5
+        cfg = self.config
+        fa = free_access_all(self.grid, self.d2, x, y, m.x, m.y, n, cfg.reach_px, cfg.obstacle_dist,
+                             cfg.radius)
+        return MarkerView(
+            ids=_readonly(m.id[:n]), x=_readonly(mx), y=_readonly(my), born=_readonly(m.born[:n]),
+            age=_readonly(self.poses - m.born[:n]), distance=_readonly(np.hypot(mx - x, my - y)),
+            free_access=_readonly(fa),
+        )
+
+    def metrics_known_fraction(self) -> float:
+        """Share of G that is known (what the robot can tell of its progress)."""
+        return known_fraction(self.grid)
+
+    def metrics(self) -> dict:
+        """SPEC §9: NP, completeness (observable and reachable), accuracy and the counters."""
+        ist = self.ist
+        return {
+            "poses": self.poses,
+            "completeness": completeness(self.grid, self._observable),
+            "completeness_reachable": completeness(self.grid, self._reachable),
+            "accuracy": accuracy(self.grid, self.world.free),
+            "known_fraction": known_fraction(self.grid),
+            "path_px": float(self.fst[S.PATH_PX]),
+            "markers_created": int(ist[S.CREATED]),
+            "markers_abandoned": int(ist[S.ABANDONED]),
+            "markers_reached": int(ist[S.REACHED]),
+            "targets_removed": int(ist[S.REMOVED_TARGETS]),
+            "markers_alive": self.n_markers,
+            "completion_markers": int(self.completion_markers),
+            "decisions": int(ist[S.DECISIONS]),
+            "blocked_steps": int(ist[S.BLOCKED_STEPS]),
+            "evasions": int(ist[S.EVADES]),
+            "a5_plans": int(ist[S.A5_PLANS]),
+            "astar_plans": int(ist[S.ASTAR_PLANS]),
+            "done": bool(self._done),
+        }

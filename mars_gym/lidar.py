@@ -1,0 +1,140 @@
+"""The LiDAR: exact cell traversal fused with the update of G (Sec. 4.2, 4.6; SPEC §4).
+
+Each beam walks the grid from the robot's position with the Amanatides-Woo traversal, which visits
+every cell the ray crosses, so a one-pixel diagonal wall never lets a beam through. The cells
+before the hit become free, the hit cell occupied; an out-of-range beam frees every cell it
+crosses up to ``max_range`` and ends in the cell at the range limit, which A2 may turn into a marker.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import njit
+from .knowledge import FREE, OCCUPIED, paint_obstacle_d2
+
+__all__ = ["beam_angles", "scan", "cast_ray", "dda_start"]
+
+_INF = 1e30
+
+
+def beam_angles(n_beams: int, scan_deg: float) -> np.ndarray:
+    """nM relative angles spread evenly over sR degrees centred on the heading."""
+    if n_beams < 1:
+        raise ValueError(f"n_beams must be >= 1, got {n_beams}")
+    if n_beams == 1:
+        return np.zeros(1)
+    half = math.radians(scan_deg) / 2.0
+    if scan_deg >= 360.0:  # a full circle: do not cast the same beam twice
+        return np.linspace(-math.pi, math.pi, n_beams, endpoint=False)
+    return np.linspace(-half, half, n_beams)
+
+
+@njit
+def dda_start(x, y, angle):
+    """Amanatides-Woo set-up of a ray from (x, y): start cell, steps, first crossings, deltas."""
+    dx = math.cos(angle)
+    dy = math.sin(angle)
+    cx = int(math.floor(x))
+    cy = int(math.floor(y))
+    step_x = 1 if dx > 0 else -1
+    step_y = 1 if dy > 0 else -1
+    if dx > 1e-12:
+        t_delta_x = 1.0 / dx
+        t_max_x = (cx + 1 - x) / dx
+    elif dx < -1e-12:
+        t_delta_x = -1.0 / dx
+        t_max_x = (x - cx) / -dx
+    else:
+        t_delta_x = _INF
+        t_max_x = _INF
+    if dy > 1e-12:
+        t_delta_y = 1.0 / dy
+        t_max_y = (cy + 1 - y) / dy
+    elif dy < -1e-12:
+        t_delta_y = -1.0 / dy
+        t_max_y = (y - cy) / -dy
+    else:
+        t_delta_y = _INF
+        t_max_y = _INF
+    return cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y
+
+
+@njit
+def cast_ray(truth, x, y, angle, max_range):
+    """Walk one ray from (x, y); returns (distance, end cell x, end cell y, hit).
+
+    ``distance`` is where the ray enters the first obstacle cell (hit) or ``max_range``; the end
+    cell is the obstacle cell, or the last free cell within range.
+    """
+    h, w = truth.shape
+    cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, angle)
+    t = 0.0
+    last_x = cx
+    last_y = cy
+    while True:
+        if cx < 0 or cy < 0 or cx >= w or cy >= h or truth[cy, cx] == 0:
+            return t, cx, cy, True
+        last_x = cx
+        last_y = cy
+        if t_max_x < t_max_y:
+            t = t_max_x
+            t_max_x += t_delta_x
+            cx += step_x
+        else:
+            t = t_max_y
+            t_max_y += t_delta_y
+            cy += step_y
+        if t > max_range:
+            return max_range, last_x, last_y, False
+
+
+@njit
+def scan(truth, grid, d2, x, y, theta, rel_angles, max_range, readings, end_x, end_y, beam_free,
+         off_x, off_y, off_d2):
+    """One scan from pose (x, y, theta), fused with the update of G and of the clearance raster.
+
+    Fills ``readings`` (px), ``end_x``/``end_y`` (end cells) and ``beam_free`` (out of range);
+    returns the number of obstacle cells seen for the first time.
+    """
+    h, w = truth.shape
+    new_obstacles = 0
+    for b in range(rel_angles.shape[0]):
+        angle = theta + rel_angles[b]
+        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, angle)
+        t = 0.0
+        while True:
+            if cx < 0 or cy < 0 or cx >= w or cy >= h:
+                readings[b] = t
+                beam_free[b] = False
+                end_x[b] = cx
+                end_y[b] = cy
+                break
+            if truth[cy, cx] == 0:
+                readings[b] = t
+                beam_free[b] = False
+                end_x[b] = cx
+                end_y[b] = cy
+                if grid[cy, cx] != OCCUPIED:
+                    grid[cy, cx] = OCCUPIED
+                    paint_obstacle_d2(d2, cx, cy, off_x, off_y, off_d2)
+                    new_obstacles += 1
+                break
+            grid[cy, cx] = FREE
+            end_x[b] = cx
+            end_y[b] = cy
+            if t_max_x < t_max_y:
+                t = t_max_x
+                t_max_x += t_delta_x
+                cx += step_x
+            else:
+                t = t_max_y
+                t_max_y += t_delta_y
+                cy += step_y
+            if t > max_range:
+                readings[b] = max_range
+                beam_free[b] = True
+                break
+    return new_obstacles

@@ -1,0 +1,145 @@
+"""The marker list as arrays: addition (Algorithm A2) and removal (Algorithm A4), SPEC §5.
+
+A marker is an integer cell (x, y), the index of the pose whose scan placed it, and an id. The
+list is kept in id order (removal compacts it stably), so every rule that walks it is reproducible.
+
+Two rasters make A2's tests one lookup each:
+- ``near_count[y, x]``: how many markers lie closer than gamma to cell (x, y). A2 as printed
+  compares every proposal with every marker; this gives the same answer.
+- ``blocked[y, x]``: 1 within gamma/2 of a visited or abandoned target (SPEC §7), where no new
+  marker is placed, so that a spot that is never fully seen cannot draw markers back for ever.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import njit
+from .knowledge import UNKNOWN
+
+__all__ = ["MarkerList", "unknown_around", "add_from_scan", "remove_known", "remove_at", "paint_count"]
+
+
+@njit
+def unknown_around(grid, x, y):
+    """True when cell (x, y) or one of its 8 neighbours is unknown (A2 lines 15-25, A4 lines 4-14)."""
+    h, w = grid.shape
+    for yy in range(y - 1, y + 2):
+        if yy < 0 or yy >= h:
+            continue
+        for xx in range(x - 1, x + 2):
+            if 0 <= xx < w and grid[yy, xx] == UNKNOWN:
+                return True
+    return False
+
+
+@njit
+def paint_count(near_count, x, y, off_x, off_y, delta):
+    h, w = near_count.shape
+    for i in range(off_x.shape[0]):
+        xx = x + off_x[i]
+        yy = y + off_y[i]
+        if 0 <= xx < w and 0 <= yy < h:
+            near_count[yy, xx] += delta
+
+
+@njit
+def paint_blocked(blocked, x, y, off_x, off_y):
+    h, w = blocked.shape
+    for i in range(off_x.shape[0]):
+        xx = x + off_x[i]
+        yy = y + off_y[i]
+        if 0 <= xx < w and 0 <= yy < h:
+            blocked[yy, xx] = 1
+
+
+@njit
+def add_from_scan(grid, end_x, end_y, beam_free, pose_index, mx, my, mborn, mid, n, next_id,
+                  near_count, blocked, gamma_x, gamma_y):
+    """A2: each out-of-range beam proposes its end cell; returns the new (n, next_id).
+
+    A proposal becomes a marker when no marker lies closer than gamma, it is not near a visited or
+    abandoned spot, and its cell or one of its 8 neighbours is unknown. A2's ``while kappa`` loop
+    is read as one pass over M (SPEC §5). The caller leaves room for one marker per beam.
+    """
+    h, w = grid.shape
+    for b in range(end_x.shape[0]):
+        if not beam_free[b]:
+            continue
+        x = end_x[b]
+        y = end_y[b]
+        if x < 0 or y < 0 or x >= w or y >= h:
+            continue
+        if near_count[y, x] != 0 or blocked[y, x] != 0:
+            continue
+        if not unknown_around(grid, x, y):
+            continue
+        mx[n] = x
+        my[n] = y
+        mborn[n] = pose_index
+        mid[n] = next_id
+        paint_count(near_count, x, y, gamma_x, gamma_y, 1)
+        n += 1
+        next_id += 1
+    return n, next_id
+
+
+@njit
+def remove_at(i, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y):
+    """Remove marker i, keeping the order of the rest; returns the new n."""
+    paint_count(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
+    for j in range(i, n - 1):
+        mx[j] = mx[j + 1]
+        my[j] = my[j + 1]
+        mborn[j] = mborn[j + 1]
+        mid[j] = mid[j + 1]
+    return n - 1
+
+
+@njit
+def remove_known(grid, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id):
+    """A4: drop every marker whose cell and 8 neighbours are all known.
+
+    Returns (new n, whether the marker with id ``target_id`` was among them).
+    """
+    kept = 0
+    target_removed = False
+    for i in range(n):
+        if unknown_around(grid, mx[i], my[i]):
+            mx[kept] = mx[i]
+            my[kept] = my[i]
+            mborn[kept] = mborn[i]
+            mid[kept] = mid[i]
+            kept += 1
+        else:
+            paint_count(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
+            if mid[i] == target_id:
+                target_removed = True
+    return kept, target_removed
+
+
+class MarkerList:
+    """Storage for the markers: parallel arrays with a count, grown on demand."""
+
+    def __init__(self, capacity: int = 256):
+        self.x = np.zeros(capacity, dtype=np.int32)
+        self.y = np.zeros(capacity, dtype=np.int32)
+        self.born = np.zeros(capacity, dtype=np.int64)
+        self.id = np.zeros(capacity, dtype=np.int64)
+
+    @property
+    def capacity(self) -> int:
+        return self.x.shape[0]
+
+    def ensure(self, needed: int) -> None:
+        """Grow (doubling) so that ``needed`` markers fit."""
+        if needed <= self.capacity:
+            return
+        size = self.capacity
+        while size < needed:
+            size *= 2
+        for name in ("x", "y", "born", "id"):
+            old = getattr(self, name)
+            new = np.zeros(size, dtype=old.dtype)
+            new[: old.shape[0]] = old
+            setattr(self, name, new)

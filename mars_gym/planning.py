@@ -1,0 +1,200 @@
+"""Path finding: the paper's pose-list search (Algorithm A5) and an A* planner (SPEC §8).
+
+Both plan on G, never on the ground truth. Both return waypoints as float arrays (x, y) in the
+order the robot drives them; empty arrays mean no path.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+
+from ._jit import njit
+from .knowledge import FREE
+from .selection import segment_clear
+
+__all__ = ["pathfind_a5", "astar", "reachable_cells"]
+
+
+@njit
+def pathfind_a5(px, py, k, z, search_step, grid, d2, radius2):
+    """Algorithm A5 over the pose list P[0..k].
+
+    Candidates are the pose indices z + n s below the current index; scanned upwards from z, the
+    first whose segment to the current pose is clear (no known obstacle within the robot's radius)
+    is appended and becomes current. Ends at P[z], the pose that saw the target. Returns
+    (wx, wy, ok); ``ok`` is False when some step finds no clear candidate (the paper's loop would
+    never end there; the caller falls back to A*).
+    """
+    wx = np.empty(0, dtype=np.float64)
+    wy = np.empty(0, dtype=np.float64)
+    if z >= k:
+        return wx, wy, True
+    out_x = []
+    out_y = []
+    cur = k
+    while cur > z:
+        found = -1
+        omega = z
+        while omega < cur:
+            if segment_clear(grid, d2, px[cur], py[cur], px[omega], py[omega], False, 0.0, radius2, radius2):
+                found = omega
+                break
+            omega += search_step
+        if found < 0:
+            return wx, wy, False
+        out_x.append(px[found])
+        out_y.append(py[found])
+        cur = found
+    wx = np.empty(len(out_x), dtype=np.float64)
+    wy = np.empty(len(out_y), dtype=np.float64)
+    for i in range(len(out_x)):
+        wx[i] = out_x[i]
+        wy[i] = out_y[i]
+    return wx, wy, True
+
+
+@njit
+def _passable(grid, d2, x, y, sx, sy, block_r2, start_r2):
+    if grid[y, x] != FREE:
+        return False
+    if d2[y, x] > block_r2:
+        return True
+    # near the start the robot may stand closer to a wall than the planning margin
+    return abs(x - sx) <= 2 and abs(y - sy) <= 2 and d2[y, x] > start_r2
+
+
+@njit
+def astar(grid, d2, x0, y0, tx, ty, goal_radius, block_r2, start_r2, soft_r2, soft_cost):
+    """A* over known-free cells, 8-connected without corner cutting, string-pulled.
+
+    A cell is passable when known free with squared clearance above ``block_r2`` (``start_r2``
+    within two cells of the start); cells with clearance up to ``soft_r2`` cost ``1 + soft_cost``
+    per step. The goal is any passable cell within ``goal_radius`` of (tx, ty): a marker borders
+    unknown space, so the plan ends at the plannable cells nearest it. Returns (wx, wy, ok).
+    """
+    h, w = grid.shape
+    sx = int(math.floor(x0))
+    sy = int(math.floor(y0))
+    empty = np.empty(0, dtype=np.float64)
+    if sx < 0 or sy < 0 or sx >= w or sy >= h:
+        return empty, empty, False
+    g = np.full(h * w, np.inf, dtype=np.float32)
+    parent = np.full(h * w, -1, dtype=np.int32)
+    closed = np.zeros(h * w, dtype=np.bool_)
+    goal_r2 = goal_radius * goal_radius
+    start = sy * w + sx
+    g[start] = 0.0
+    heap = [(0.0, start)]
+    goal = -1
+    while len(heap) > 0:
+        _, cur = heapq.heappop(heap)
+        if closed[cur]:
+            continue
+        closed[cur] = True
+        cx = cur % w
+        cy = cur // w
+        ddx = cx + 0.5 - tx
+        ddy = cy + 0.5 - ty
+        if ddx * ddx + ddy * ddy <= goal_r2 and (cur == start or d2[cy, cx] > block_r2):
+            goal = cur
+            break
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                if dx == 0 and dy == 0:
+                    continue
+                nx = cx + dx
+                ny = cy + dy
+                if nx < 0 or ny < 0 or nx >= w or ny >= h:
+                    continue
+                nxt = ny * w + nx
+                if closed[nxt] or not _passable(grid, d2, nx, ny, sx, sy, block_r2, start_r2):
+                    continue
+                if dx != 0 and dy != 0:
+                    if not (_passable(grid, d2, cx + dx, cy, sx, sy, block_r2, start_r2)
+                            and _passable(grid, d2, cx, cy + dy, sx, sy, block_r2, start_r2)):
+                        continue
+                    step = 1.4142135
+                else:
+                    step = 1.0
+                if d2[ny, nx] <= soft_r2:
+                    step *= 1.0 + soft_cost
+                ng = g[cur] + step
+                if ng < g[nxt]:
+                    g[nxt] = ng
+                    parent[nxt] = cur
+                    hx = nx + 0.5 - tx
+                    hy = ny + 0.5 - ty
+                    hcost = math.sqrt(hx * hx + hy * hy) - goal_radius
+                    if hcost < 0.0:
+                        hcost = 0.0
+                    heapq.heappush(heap, (ng + hcost, nxt))
+    if goal < 0:
+        return empty, empty, False
+    # cells from start to goal
+    n = 0
+    c = goal
+    while c != -1:
+        n += 1
+        c = parent[c]
+    cells = np.empty(n, dtype=np.int64)
+    c = goal
+    for i in range(n - 1, -1, -1):
+        cells[i] = c
+        c = parent[c]
+    # string pulling: keep a cell only where the straight segment from the last kept one breaks
+    out_x = []
+    out_y = []
+    ax = x0
+    ay = y0
+    i = 1
+    while i < n:
+        j = i
+        while j + 1 < n:
+            bx = cells[j + 1] % w + 0.5
+            by = cells[j + 1] // w + 0.5
+            near = 2.0 if i == 1 else 0.0  # the start may sit closer to a wall
+            if not segment_clear(grid, d2, ax, ay, bx, by, True, near, start_r2, block_r2):
+                break
+            j += 1
+        ax = cells[j] % w + 0.5
+        ay = cells[j] // w + 0.5
+        out_x.append(ax)
+        out_y.append(ay)
+        i = j + 1
+    wx = np.empty(len(out_x), dtype=np.float64)
+    wy = np.empty(len(out_y), dtype=np.float64)
+    for i in range(len(out_x)):
+        wx[i] = out_x[i]
+        wy[i] = out_y[i]
+    return wx, wy, True
+
+
+@njit
+def reachable_cells(grid, d2, x0, y0, block_r2, start_r2):
+    """Cells A* could reach from (x0, y0): a flood fill with its passability rule (8-connected)."""
+    h, w = grid.shape
+    sx = int(math.floor(x0))
+    sy = int(math.floor(y0))
+    seen = np.zeros((h, w), dtype=np.bool_)
+    if sx < 0 or sy < 0 or sx >= w or sy >= h:
+        return seen
+    stack_x = [sx]
+    stack_y = [sy]
+    seen[sy, sx] = True
+    while len(stack_x) > 0:
+        cx = stack_x.pop()
+        cy = stack_y.pop()
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                nx = cx + dx
+                ny = cy + dy
+                if nx < 0 or ny < 0 or nx >= w or ny >= h or seen[ny, nx]:
+                    continue
+                if _passable(grid, d2, nx, ny, sx, sy, block_r2, start_r2):
+                    seen[ny, nx] = True
+                    stack_x.append(nx)
+                    stack_y.append(ny)
+    return seen

@@ -1,0 +1,77 @@
+"""Frames and final-map images: G in the paper's colours (unknown grey, free white, occupied
+black), markers red, the driven path, the planned path, the robot and its target (Fig. 6)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+__all__ = ["render_frame", "write_png", "write_final_map"]
+
+MARKER = (220, 30, 30)
+PATH = (40, 90, 230)
+PLAN = (250, 160, 0)
+ROBOT = (0, 170, 0)
+TARGET = (255, 0, 255)
+
+
+def render_frame(explorer, scale: float = 1.0, path: bool = True) -> np.ndarray:
+    """An RGB uint8 image (H, W, 3) of the explorer's current state."""
+    grid = explorer.grid
+    rgb = np.repeat(grid[:, :, None], 3, axis=2).copy()
+    if scale != 1.0:
+        size = (max(1, round(grid.shape[1] * scale)), max(1, round(grid.shape[0] * scale)))
+        rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_NEAREST)
+    thick = max(1, round(scale * max(1.0, min(grid.shape) / 400)))
+    if path and explorer.poses > 0:
+        traj = explorer.trajectory[:, :2] * scale
+        pts = np.round(traj).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(rgb, [pts], False, PATH, thick, lineType=cv2.LINE_AA)
+    plan = explorer.plan
+    if plan.shape[0] > 0:
+        x, y = explorer.position
+        pts = np.round(np.vstack([[x, y], plan]) * scale).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(rgb, [pts], False, PLAN, thick, lineType=cv2.LINE_AA)
+    view = explorer.marker_list
+    n = explorer.n_markers
+    mr = max(1, round(2 * thick))
+    for mx, my in zip(view.x[:n], view.y[:n]):
+        cv2.circle(rgb, (round((mx + 0.5) * scale), round((my + 0.5) * scale)), mr, MARKER, -1)
+    target = explorer.target_xy
+    if target is not None:
+        cv2.circle(rgb, (round(target[0] * scale), round(target[1] * scale)), 2 * mr + 1, TARGET, thick)
+    x, y, theta = explorer.pose
+    radius = max(2, round(explorer.config.radius * scale))
+    centre = (round(x * scale), round(y * scale))
+    cv2.circle(rgb, centre, radius, ROBOT, -1)
+    tip = (round(centre[0] + 2 * radius * np.cos(theta)), round(centre[1] + 2 * radius * np.sin(theta)))
+    cv2.line(rgb, centre, tip, ROBOT, thick)
+    return rgb
+
+
+def write_png(path: str | os.PathLike, rgb: np.ndarray) -> Path:
+    """Write an RGB image atomically (a temporary file renamed into place)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise OSError(f"could not encode PNG for {path}")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.tobytes())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_final_map(explorer, path: str | os.PathLike, scale: float = 1.0) -> Path:
+    """The Fig. 6 style final map of an explorer, as PNG."""
+    return write_png(path, render_frame(explorer, scale=scale))

@@ -1,0 +1,127 @@
+"""Free access and the marker selection rules of Algorithm A3 (SPEC §6).
+
+Free access to marker m: the straight segment from the robot towards m runs only through
+known-free cells of G and keeps ``mOd`` clear of known obstacles, so that the obstacle avoidance
+of Sec. 4.4 does not fire on the way. Two parts are excepted: near the robot (within mOd of it)
+only its own radius is checked, since it may stand closer than mOd to a wall; and the last reach
+radius before m is not checked at all, since m borders unknown space and the target counts as
+reached from there (SPEC §7).
+
+The rules pick among the free-access markers Mf; with Mf empty every rule falls back to A3's lines
+3-7, a tournament of rho markers from all of M, where the closest wins.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import njit
+from .knowledge import FREE
+from .lidar import dda_start
+
+__all__ = ["segment_clear", "free_access", "free_access_all", "RULES", "select", "select_index"]
+
+
+@njit
+def segment_clear(grid, d2, x0, y0, x1, y1, need_free, near_len, near_r2, far_r2):
+    """Walk the cells of segment (x0, y0)-(x1, y1) by exact traversal.
+
+    Each cell must be known free (when ``need_free``) and have squared clearance ``d2`` above
+    ``near_r2`` while within ``near_len`` of the start, above ``far_r2`` beyond.
+    """
+    h, w = grid.shape
+    length = math.hypot(x1 - x0, y1 - y0)
+    angle = math.atan2(y1 - y0, x1 - x0)
+    cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x0, y0, angle)
+    t = 0.0
+    while True:
+        if cx < 0 or cy < 0 or cx >= w or cy >= h:
+            return False
+        if need_free and grid[cy, cx] != FREE:
+            return False
+        limit = near_r2 if t < near_len else far_r2
+        if d2[cy, cx] <= limit:
+            return False
+        if t_max_x < t_max_y:
+            t = t_max_x
+            t_max_x += t_delta_x
+            cx += step_x
+        else:
+            t = t_max_y
+            t_max_y += t_delta_y
+            cy += step_y
+        if t > length:
+            return True
+
+
+@njit
+def free_access(grid, d2, x, y, tx, ty, reach, obstacle_dist, radius):
+    """SPEC §6 free access from (x, y) to a target at (tx, ty)."""
+    dist = math.hypot(tx - x, ty - y)
+    if dist <= reach:
+        return True
+    s = (dist - reach) / dist
+    ex = x + (tx - x) * s
+    ey = y + (ty - y) * s
+    return segment_clear(grid, d2, x, y, ex, ey, True, obstacle_dist, radius * radius,
+                         obstacle_dist * obstacle_dist)
+
+
+@njit
+def free_access_all(grid, d2, x, y, mx, my, n, reach, obstacle_dist, radius):
+    """Free access to each of the first n markers (their cell centres)."""
+    out = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        out[i] = free_access(grid, d2, x, y, mx[i] + 0.5, my[i] + 0.5, reach, obstacle_dist, radius)
+    return out
+
+
+def _closest(candidates: np.ndarray, dist: np.ndarray) -> int:
+    """Index (into the marker list) of the closest candidate; ties go to the lower index (older id)."""
+    return int(candidates[np.argmin(dist[candidates])])
+
+
+def _tournament(candidates: np.ndarray, dist: np.ndarray, rng: np.random.Generator, rho: int) -> int:
+    size = min(int(rho), candidates.shape[0])
+    drawn = rng.choice(candidates, size=size, replace=False)
+    return _closest(np.sort(drawn), dist)
+
+
+RULES = ("age", "proximity", "tournament", "balanced", "random")
+
+
+def select_index(rule: str, born: np.ndarray, ids: np.ndarray, dist: np.ndarray, free: np.ndarray,
+                 rng: np.random.Generator, rho: int = 3, mu: float = 2.0) -> int:
+    """Index into the marker list chosen by ``rule`` (SPEC §6); the list must not be empty.
+
+    ``born``, ``ids``, ``dist`` (robot to marker) and ``free`` (free access) are per marker.
+    ``random`` draws uniformly from Mf: the floor every rule must beat.
+    """
+    n = ids.shape[0]
+    if n == 0:
+        raise ValueError("select_index: the marker list is empty")
+    if rule not in RULES:
+        raise ValueError(f"unknown selection rule {rule!r}; known: {list(RULES)}")
+    mf = np.flatnonzero(free)
+    if mf.size == 0:  # A3 lines 3-7
+        return _tournament(np.arange(n), dist, rng, rho)
+    if rule == "proximity":
+        return _closest(mf, dist)
+    if rule == "tournament":
+        return _tournament(mf, dist, rng, rho)
+    if rule == "random":
+        return int(mf[rng.integers(mf.size)])
+    order = np.lexsort((ids[mf], born[mf]))  # oldest: smallest born index, then smallest id
+    oldest = int(mf[order[0]])
+    if rule == "age":
+        return oldest
+    closest = _closest(mf, dist)  # balanced, A3 lines 9-20
+    return closest if dist[oldest] > mu * dist[closest] else oldest
+
+
+def select(rule: str, view, rng: np.random.Generator, rho: int = 3, mu: float = 2.0) -> int:
+    """The id of the marker ``rule`` picks, from an explorer's read-only ``MarkerView``."""
+    i = select_index(rule, view.born, view.ids, view.distance, view.free_access, rng, rho, mu)
+    return int(view.ids[i])

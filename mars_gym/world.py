@@ -1,0 +1,293 @@
+"""The ground truth: an occupancy image loaded from PNG or ROS map_server YAML (SPEC §1).
+
+A map is a boolean array ``free`` of shape (H, W); row 0 is the image's top row, x is the column and
+y the row. Outside the image counts as obstacle.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ._jit import njit
+from .lidar import dda_start
+
+__all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "MapError"]
+
+MAPS_DIR = Path(__file__).resolve().parent.parent / "maps"
+FREE_THRESHOLD = 128  # SPEC §1: a grey value >= 128 is free
+
+
+class MapError(ValueError):
+    """A map file that cannot be used; the message names the file and the problem."""
+
+
+def builtin_map_names() -> list[str]:
+    if not MAPS_DIR.is_dir():
+        return []
+    return sorted(p.stem for p in MAPS_DIR.glob("map*.png"))
+
+
+def resolve_map_path(map_name_or_path: str | os.PathLike) -> Path:
+    """A built-in name (``map1``) or a path to a PNG or YAML file."""
+    text = os.fspath(map_name_or_path)
+    candidate = MAPS_DIR / f"{text}.png"
+    if os.sep not in text and "." not in text and candidate.is_file():
+        return candidate
+    path = Path(text).expanduser()
+    if not path.exists():
+        raise MapError(
+            f"map {text!r}: no such file, and not a built-in map name (built-in: {builtin_map_names()})"
+        )
+    if not path.is_file():
+        raise MapError(f"map {text!r}: not a file")
+    return path
+
+
+def _to_gray8(image: np.ndarray, path: str) -> np.ndarray:
+    """Grey levels 0..255 from a grey, colour, alpha or 16-bit image."""
+    if image.dtype == np.uint16:
+        image = (image.astype(np.float64) / 257.0).round().astype(np.uint8)
+    elif image.dtype != np.uint8:
+        raise MapError(f"map {path!r}: unsupported pixel type {image.dtype}")
+    if image.ndim == 2:
+        return image
+    if image.ndim == 3 and image.shape[2] == 4:
+        bgr = image[:, :, :3].astype(np.float64)
+        alpha = image[:, :, 3:4].astype(np.float64) / 255.0
+        # transparent pixels count as obstacle (composited over black)
+        image = (bgr * alpha).round().astype(np.uint8)
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.ndim == 3 and image.shape[2] == 1:
+        return image[:, :, 0]
+    raise MapError(f"map {path!r}: unsupported image shape {image.shape}")
+
+
+def _read_image(path: Path) -> np.ndarray:
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise MapError(f"map {str(path)!r}: not a readable image (PNG, PGM, ...)")
+    return _to_gray8(image, str(path))
+
+
+def _load_ros_yaml(path: Path) -> tuple[np.ndarray, dict]:
+    """ROS map_server YAML: image, resolution, origin, negate, occupied_thresh, free_thresh, mode.
+
+    Cells with probability below ``free_thresh`` are free; everything else, occupied and unknown,
+    is obstacle (an unknown cell is one the robot can never be sure to drive in).
+    """
+    import yaml
+
+    try:
+        meta = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise MapError(f"map {str(path)!r}: not valid YAML ({exc})") from exc
+    if not isinstance(meta, dict) or "image" not in meta:
+        raise MapError(f"map {str(path)!r}: a ROS map YAML needs an 'image' entry")
+    image_path = Path(str(meta["image"]))
+    if not image_path.is_absolute():
+        image_path = path.parent / image_path
+    if not image_path.is_file():
+        raise MapError(f"map {str(path)!r}: its image {str(image_path)!r} does not exist")
+    gray = _read_image(image_path)
+    negate = int(meta.get("negate", 0))
+    free_thresh = float(meta.get("free_thresh", 0.196))
+    occupied_thresh = float(meta.get("occupied_thresh", 0.65))
+    if not 0.0 <= free_thresh <= occupied_thresh <= 1.0:
+        raise MapError(
+            f"map {str(path)!r}: thresholds must satisfy 0 <= free_thresh <= occupied_thresh <= 1,"
+            f" got {free_thresh}, {occupied_thresh}"
+        )
+    mode = str(meta.get("mode", "trinary"))
+    if mode not in ("trinary", "scale", "raw"):
+        raise MapError(f"map {str(path)!r}: unknown mode {mode!r}")
+    value = gray.astype(np.float64)
+    if mode == "raw":
+        free = value == 0  # raw mode: the value is the occupancy (0 free .. 100 occupied)
+    else:
+        p = value / 255.0 if negate else (255.0 - value) / 255.0
+        free = p < free_thresh
+    info = {
+        "resolution": float(meta.get("resolution", 0.0)) or None,
+        "origin": list(meta.get("origin", [0.0, 0.0, 0.0])),
+        "negate": negate,
+        "free_thresh": free_thresh,
+        "occupied_thresh": occupied_thresh,
+        "image": str(image_path),
+    }
+    return free, info
+
+
+@dataclass
+class World:
+    """Ground-truth occupancy: ``free[y, x]`` is True where the robot may be."""
+
+    free: np.ndarray
+    name: str = "array"
+    source: str | None = None
+    resolution: float | None = None  # metres per pixel, when the file says
+    meta: dict = field(default_factory=dict)
+    _edt: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        free = np.asarray(self.free)
+        if free.ndim != 2 or min(free.shape) < 3:
+            raise MapError(f"map {self.name!r}: needs a 2-D grid of at least 3x3, got shape {free.shape}")
+        self.free = np.ascontiguousarray(free.astype(bool))
+        if not self.free.any():
+            raise MapError(f"map {self.name!r}: has no free space (no pixel >= {FREE_THRESHOLD})")
+
+    @classmethod
+    def from_file(cls, map_name_or_path: str | os.PathLike) -> World:
+        path = resolve_map_path(map_name_or_path)
+        meta: dict = {}
+        resolution = None
+        if path.suffix.lower() in (".yaml", ".yml"):
+            free, meta = _load_ros_yaml(path)
+            resolution = meta["resolution"]
+        else:
+            free = _read_image(path) >= FREE_THRESHOLD
+        if not free.any():
+            raise MapError(f"map {str(path)!r}: has no free space")
+        return cls(free=free, name=path.stem, source=str(path), resolution=resolution, meta=meta)
+
+    @classmethod
+    def from_image(cls, gray: np.ndarray, name: str = "array") -> World:
+        """From a grey image (uint8): >= 128 free."""
+        return cls(free=np.asarray(gray) >= FREE_THRESHOLD, name=name)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.free.shape
+
+    @property
+    def height(self) -> int:
+        return self.free.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.free.shape[1]
+
+    @property
+    def truth_u8(self) -> np.ndarray:
+        """1 free, 0 obstacle, as the kernels read it."""
+        return self.free.view(np.uint8)
+
+    @property
+    def edt(self) -> np.ndarray:
+        """Distance (px) from each cell centre to the nearest obstacle cell centre; outside counts."""
+        if self._edt is None:
+            padded = np.pad(self.free.astype(np.uint8), 1, constant_values=0)
+            dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            self._edt = np.ascontiguousarray(dist[1:-1, 1:-1].astype(np.float32))
+        return self._edt
+
+    def digest(self) -> str:
+        """A short hash of the grid, for caches."""
+        h = hashlib.sha1(np.packbits(self.free).tobytes())
+        h.update(str(self.free.shape).encode())
+        return h.hexdigest()[:16]
+
+    def components(self) -> np.ndarray:
+        """4-connected labels of free space (0 = obstacle)."""
+        _, labels = cv2.connectedComponents(self.free.astype(np.uint8), connectivity=4)
+        return labels
+
+    def reachable_from(self, x: float, y: float) -> np.ndarray:
+        """SPEC §1: the 4-connected free component holding the cell of (x, y)."""
+        labels = self.components()
+        label = labels[int(y), int(x)]
+        if label == 0:
+            raise MapError(f"map {self.name!r}: ({x:.1f}, {y:.1f}) is not a free cell")
+        return labels == label
+
+    def drivable(self, radius: float) -> np.ndarray:
+        """Cells where the robot's centre may stand: no obstacle centre within ``radius``."""
+        return self.edt > radius
+
+
+def load_map(map_name_or_path: str | os.PathLike | np.ndarray | World) -> World:
+    """A World from a built-in name, a path, a grey array (>= 128 free) or a World."""
+    if isinstance(map_name_or_path, World):
+        return map_name_or_path
+    if isinstance(map_name_or_path, np.ndarray):
+        if map_name_or_path.dtype == bool:
+            return World(free=map_name_or_path)
+        return World.from_image(map_name_or_path)
+    return World.from_file(map_name_or_path)
+
+
+# --- observable free space (SPEC §1) -----------------------------------------------------------
+
+
+
+@njit
+def _sees_drivable(free, drivable, x, y, angle, max_range):
+    """Walk a ray from (x, y): True when it meets a drivable cell before an obstacle or the range."""
+    h, w = free.shape
+    cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, angle)
+    t = 0.0
+    while t <= max_range:
+        if cx < 0 or cy < 0 or cx >= w or cy >= h or free[cy, cx] == 0:
+            return False
+        if drivable[cy, cx] != 0:
+            return True
+        if t_max_x < t_max_y:
+            t = t_max_x
+            t_max_x += t_delta_x
+            cx += step_x
+        else:
+            t = t_max_y
+            t_max_y += t_delta_y
+            cy += step_y
+    return False
+
+
+@njit
+def _observable_kernel(free, reachable, drivable, max_range, n_dirs):
+    h, w = free.shape
+    out = np.zeros((h, w), dtype=np.bool_)
+    for y in range(h):
+        for x in range(w):
+            if reachable[y, x] == 0:
+                continue
+            if drivable[y, x] != 0:
+                out[y, x] = True
+                continue
+            for d in range(n_dirs):
+                angle = 2.0 * np.pi * d / n_dirs
+                if _sees_drivable(free, drivable, x + 0.5, y + 0.5, angle, max_range):
+                    out[y, x] = True
+                    break
+    return out
+
+
+def observable_mask(world: World, radius: float, max_range: float, x: float, y: float) -> np.ndarray:
+    """Reachable free cells that a 360 deg LiDAR of range ``max_range`` sees from a cell the robot
+    (radius ``radius``) can drive to from (x, y). Cached per world, radius, range and component.
+
+    Visibility is tested from the seen cell's side, by rays in ~1 px steps at the range limit.
+    """
+    reachable = world.reachable_from(x, y)
+    drivable = world.drivable(radius) & reachable
+    n, labels = cv2.connectedComponents(drivable.astype(np.uint8), connectivity=8)
+    label = labels[int(y), int(x)]
+    if label == 0:
+        raise MapError(f"map {world.name!r}: the robot (radius {radius}) cannot stand at ({x:.1f}, {y:.1f})")
+    key = ("observable", float(radius), float(max_range), int(world.components()[int(y), int(x)]), int(label))
+    cache = world._cache
+    if key not in cache:
+        drive = labels == label
+        n_dirs = int(min(2048, max(64, np.ceil(2 * np.pi * max_range))))
+        cache[key] = _observable_kernel(world.truth_u8, reachable.view(np.uint8), drive.view(np.uint8),
+                                        float(max_range), n_dirs)
+    return cache[key]
