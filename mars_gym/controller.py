@@ -8,7 +8,8 @@ Each pose the controller picks the wheel speeds (px per pose):
   waypoints one by one, and when they are used up goes straight for the target;
 - it turns in place while the heading error is large, else steers proportionally at up to vM.
 
-Obstacle avoidance (a reading <= mOd within +-25 deg, on a collision course) is a safety net: the
+Obstacle avoidance (a reading <= mOd within +-25 deg on a collision course, or a next step that
+would touch a known obstacle of G) is a safety net: the
 evasion turns towards the freer side until the way ahead is clear, then drives on for mOd before it
 aims again, so that it cannot alternate "turn away" and "turn back" in place (SPEC §7's deadlock).
 A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with A*; after
@@ -24,6 +25,7 @@ import numpy as np
 from . import state as S
 from ._jit import njit
 from .planning import astar, pathfind_a5
+from .knowledge import OCCUPIED
 from .selection import free_access
 
 __all__ = ["choose_wheel_speeds", "front_blocked", "ACT_MOVE", "ACT_ABANDON", "ACT_REACHED"]
@@ -43,6 +45,32 @@ def front_blocked(readings, rel_angles, cone, obstacle_dist, radius):
             if readings[b] * abs(math.sin(a)) < radius + 1.0:
                 return True
     return False
+
+
+@njit
+def hits_known_obstacle(grid, x, y, radius):
+    """True when a known obstacle cell's centre lies within ``radius`` of (x, y): the robot's own
+    collision test (robot.collides), run on G instead of the ground truth."""
+    h, w = grid.shape
+    r = int(math.ceil(radius)) + 1
+    cx = int(math.floor(x))
+    cy = int(math.floor(y))
+    r2 = radius * radius
+    for yy in range(cy - r, cy + r + 1):
+        for xx in range(cx - r, cx + r + 1):
+            ddx = xx + 0.5 - x
+            ddy = yy + 0.5 - y
+            if ddx * ddx + ddy * ddy <= r2:
+                if xx < 0 or yy < 0 or xx >= w or yy >= h or grid[yy, xx] == OCCUPIED:
+                    return True
+    return False
+
+
+@njit
+def _forward_blocked(grid, x, y, theta, v_left, v_right, radius):
+    """Would the translation of these wheel speeds run into a known obstacle?"""
+    v = 0.5 * (v_left + v_right)
+    return hits_known_obstacle(grid, x + v * math.cos(theta), y + v * math.sin(theta), radius)
 
 
 @njit
@@ -100,7 +128,8 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
         ist[S.EVADE_PHASE] = 2
         ist[S.EVADE_TIMER] = int(prm[S.P_EVADE_POSES])
     if ist[S.EVADE_PHASE] == 2:
-        if front_blocked(readings, rel_angles, cone, mod, radius):
+        if (front_blocked(readings, rel_angles, cone, mod, radius)
+                or _forward_blocked(grid, x, y, theta, speed, speed, radius)):
             ist[S.EVADE_PHASE] = 1
             vl, vr = _turn(speed, ist[S.EVADE_DIR])
             return vl, vr, ACT_MOVE, path_x, path_y
@@ -175,12 +204,6 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
     if abs(err) > prm[S.P_TURN_IN_PLACE]:
         vl, vr = _turn(speed, 1 if err > 0 else -1)
         return vl, vr, ACT_MOVE, path_x, path_y
-    if front_blocked(readings, rel_angles, cone, mod, radius):
-        ist[S.EVADE_PHASE] = 1
-        ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
-        ist[S.EVADES] += 1
-        vl, vr = _turn(speed, ist[S.EVADE_DIR])
-        return vl, vr, ACT_MOVE, path_x, path_y
     wheel_base = prm[S.P_WHEEL_BASE]
     diff = 0.5 * err * wheel_base
     if diff > speed:
@@ -188,4 +211,13 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
     elif diff < -speed:
         diff = -speed
     base = speed - 0.5 * abs(diff)
-    return base - 0.5 * diff, base + 0.5 * diff, ACT_MOVE, path_x, path_y
+    v_left = base - 0.5 * diff
+    v_right = base + 0.5 * diff
+    if (front_blocked(readings, rel_angles, cone, mod, radius)
+            or _forward_blocked(grid, x, y, theta, v_left, v_right, radius)):
+        ist[S.EVADE_PHASE] = 1
+        ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
+        ist[S.EVADES] += 1
+        vl, vr = _turn(speed, ist[S.EVADE_DIR])
+        return vl, vr, ACT_MOVE, path_x, path_y
+    return v_left, v_right, ACT_MOVE, path_x, path_y

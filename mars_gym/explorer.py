@@ -75,10 +75,11 @@ def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px,
                                             prm[S.P_WHEEL_BASE], radius)
         if blocked_step:
             ist[S.BLOCKED_STEPS] += 1
-            if ist[S.EVADE_PHASE] == 0:
+            if ist[S.EVADE_PHASE] != 1:
+                if ist[S.EVADE_PHASE] == 0:
+                    ist[S.EVADES] += 1
+                    ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
                 ist[S.EVADE_PHASE] = 1
-                ist[S.EVADES] += 1
-                ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
         k += 1
         px[k] = nx
         py[k] = ny

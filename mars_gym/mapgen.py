@@ -1,0 +1,298 @@
+"""Procedural maps: rooms and corridors (BSP), office with narrow doors, cluttered warehouse, cave.
+
+Every map is a uint8 image (255 free, 0 obstacle) with a border wall, deterministic per seed. Its
+free space is one 4-connected region (smaller pockets are filled), and every passage is at least
+``passage`` px wide, wide enough for the robot of the preset the style is made for.
+
+    python -m mars_gym.mapgen --family office --count 8 --size 300x400 --out maps/generated
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+__all__ = ["FAMILIES", "Style", "STYLES", "generate", "validate", "main"]
+
+FAMILIES = ("bsp", "office", "warehouse", "cave")
+
+
+@dataclass(frozen=True)
+class Style:
+    """Feature sizes (px) of a family at the scale of one preset."""
+
+    wall: int  # wall thickness
+    door: int  # door width
+    corridor: int  # corridor width
+    min_room: int  # a room is not split below this side
+    passage: int  # the narrowest gap left anywhere (>= robot diameter with margin)
+
+
+# Styles per preset scale (Table 3): robot radius 6, 4, 2 px.
+STYLES = {
+    "map1": Style(wall=8, door=90, corridor=110, min_room=320, passage=40),
+    "map2": Style(wall=6, door=40, corridor=50, min_room=170, passage=20),
+    "map3": Style(wall=3, door=13, corridor=16, min_room=100, passage=10),
+}
+
+
+def _door_span(lo: int, hi: int, width: int, rng: np.random.Generator, margin: int) -> tuple[int, int] | None:
+    """A door [a, a + width) inside [lo, hi) at least ``margin`` from both ends."""
+    free = hi - lo - 2 * margin - width
+    if free < 0:
+        if hi - lo - width < 2:
+            return None
+        a = lo + (hi - lo - width) // 2
+        return a, a + width
+    a = lo + margin + int(rng.integers(free + 1))
+    return a, a + width
+
+
+class _Builder:
+    """Recursive partition of a free rectangle into rooms by walls (with doors) or corridors."""
+
+    def __init__(self, grid: np.ndarray, style: Style, rng: np.random.Generator, corridor_levels: int,
+                 max_depth: int):
+        self.grid = grid
+        self.s = style
+        self.rng = rng
+        self.corridor_levels = corridor_levels
+        self.max_depth = max_depth
+        self.doors: list[tuple[int, int, int, int]] = []  # y0, y1, x0, x1 (free openings)
+        self.rooms: list[tuple[int, int, int, int]] = []
+
+    def _hits_door(self, axis: int, pos: int, thick: int, lo: int, hi: int) -> bool:
+        """Would a wall across [lo, hi) at pos..pos+thick (vertical wall if axis == 1) touch a door?"""
+        pad = self.s.passage
+        for y0, y1, x0, x1 in self.doors:
+            if axis == 1:  # vertical wall at x = pos
+                if x0 - pad < pos + thick and pos < x1 + pad and y0 < hi and lo < y1:
+                    return True
+            else:
+                if y0 - pad < pos + thick and pos < y1 + pad and x0 < hi and lo < x1:
+                    return True
+        return False
+
+    def split(self, y0: int, y1: int, x0: int, x1: int, depth: int = 0) -> None:
+        s = self.s
+        h, w = y1 - y0, x1 - x0
+        use_corridor = depth < self.corridor_levels
+        thick = s.corridor + 2 * s.wall if use_corridor else s.wall
+        can_v = w >= 2 * s.min_room + thick
+        can_h = h >= 2 * s.min_room + thick
+        if depth >= self.max_depth or not (can_v or can_h):
+            self.rooms.append((y0, y1, x0, x1))
+            return
+        if can_v and can_h:
+            axis = 1 if w / h > 1.25 else 0 if h / w > 1.25 else int(self.rng.integers(2))
+        else:
+            axis = 1 if can_v else 0
+        lo, hi = (x0, x1) if axis == 1 else (y0, y1)
+        across = (y0, y1) if axis == 1 else (x0, x1)
+        for _ in range(20):
+            pos = int(self.rng.integers(lo + s.min_room, hi - s.min_room - thick + 1))
+            if not self._hits_door(axis, pos, thick, *across):
+                break
+        else:
+            self.rooms.append((y0, y1, x0, x1))
+            return
+        if use_corridor:
+            self._wall(axis, pos, s.wall, across)
+            self._wall(axis, pos + s.wall + s.corridor, s.wall, across)
+        else:
+            self._wall(axis, pos, thick, across)
+        if axis == 1:
+            self.split(y0, y1, x0, pos, depth + 1)
+            self.split(y0, y1, pos + thick, x1, depth + 1)
+        else:
+            self.split(y0, pos, x0, x1, depth + 1)
+            self.split(pos + thick, y1, x0, x1, depth + 1)
+
+    def _wall(self, axis: int, pos: int, thick: int, across: tuple[int, int]) -> None:
+        lo, hi = across
+        span = _door_span(lo, hi, self.s.door, self.rng, self.s.passage)
+        if axis == 1:
+            self.grid[lo:hi, pos : pos + thick] = 0
+            if span:
+                self.grid[span[0] : span[1], pos : pos + thick] = 255
+                self.doors.append((span[0], span[1], pos, pos + thick))
+        else:
+            self.grid[pos : pos + thick, lo:hi] = 0
+            if span:
+                self.grid[pos : pos + thick, span[0] : span[1]] = 255
+                self.doors.append((pos, pos + thick, span[0], span[1]))
+
+
+def _clutter(grid: np.ndarray, rooms, style: Style, rng: np.random.Generator, per_room: tuple[int, int],
+             size: tuple[int, int]) -> None:
+    """Rectangular obstacles inside rooms, each with ``passage`` free all around (so none splits
+    the free space)."""
+    p = style.passage
+    for y0, y1, x0, x1 in rooms:
+        count = int(rng.integers(per_room[0], per_room[1] + 1))
+        for _ in range(count):
+            for _try in range(10):
+                oh = int(rng.integers(size[0], size[1] + 1))
+                ow = int(rng.integers(size[0], size[1] + 1))
+                if y1 - y0 < oh + 2 * p + 2 or x1 - x0 < ow + 2 * p + 2:
+                    break
+                oy = int(rng.integers(y0 + p, y1 - p - oh))
+                ox = int(rng.integers(x0 + p, x1 - p - ow))
+                window = grid[oy - p : oy + oh + p, ox - p : ox + ow + p]
+                if window.min() == 255:
+                    grid[oy : oy + oh, ox : ox + ow] = 0
+                    break
+
+
+def _shelves(grid: np.ndarray, rooms, style: Style, rng: np.random.Generator) -> None:
+    """Warehouse racks: parallel rows of long obstacles with aisles of at least 2 passages."""
+    p = style.passage
+    for y0, y1, x0, x1 in rooms:
+        depth = max(2, p // 2)
+        aisle = 2 * p
+        horizontal = (x1 - x0) >= (y1 - y0)
+        if horizontal:
+            y = y0 + aisle
+            while y + depth + aisle <= y1:
+                length_lo, length_hi = x0 + aisle, x1 - aisle
+                if length_hi - length_lo > 3 * p:
+                    gap = int(rng.integers(length_lo + p, length_hi - 2 * p))
+                    grid[y : y + depth, length_lo:gap] = 0
+                    grid[y : y + depth, gap + 2 * p : length_hi] = 0
+                y += depth + aisle
+        else:
+            x = x0 + aisle
+            while x + depth + aisle <= x1:
+                lo, hi = y0 + aisle, y1 - aisle
+                if hi - lo > 3 * p:
+                    gap = int(rng.integers(lo + p, hi - 2 * p))
+                    grid[lo:gap, x : x + depth] = 0
+                    grid[gap + 2 * p : hi, x : x + depth] = 0
+                x += depth + aisle
+
+
+def _cave(height: int, width: int, style: Style, rng: np.random.Generator) -> np.ndarray:
+    """Cellular automaton on a coarse grid of ``passage``-sized cells, upscaled."""
+    cell = style.passage
+    ch, cw = max(3, height // cell), max(3, width // cell)
+    coarse = (rng.random((ch, cw)) < 0.55).astype(np.uint8)
+    for _ in range(5):
+        neighbours = cv2.filter2D(coarse, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+        coarse = (neighbours >= 5).astype(np.uint8)
+    coarse[0, :] = coarse[-1, :] = coarse[:, 0] = coarse[:, -1] = 0
+    n, labels = cv2.connectedComponents(coarse, connectivity=4)
+    if n > 1:
+        counts = np.bincount(labels.ravel())
+        counts[0] = 0
+        coarse = (labels == int(np.argmax(counts))).astype(np.uint8)
+    grid = cv2.resize(coarse * 255, (cw * cell, ch * cell), interpolation=cv2.INTER_NEAREST)
+    out = np.zeros((height, width), np.uint8)
+    out[: grid.shape[0], : grid.shape[1]] = grid[:height, :width]
+    return out
+
+
+def _keep_largest(grid: np.ndarray) -> np.ndarray:
+    n, labels = cv2.connectedComponents((grid >= 128).astype(np.uint8), connectivity=4)
+    if n <= 2:
+        return grid
+    counts = np.bincount(labels.ravel())
+    counts[0] = 0
+    return np.where(labels == int(np.argmax(counts)), 255, 0).astype(np.uint8)
+
+
+def generate(family: str, height: int = 300, width: int = 400, seed: int = 0,
+             style: str | Style = "map3") -> np.ndarray:
+    """A map of ``family`` (one of FAMILIES), deterministic in (family, size, seed, style)."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown map family {family!r}; known: {list(FAMILIES)}")
+    if isinstance(style, str):
+        if style not in STYLES:
+            raise ValueError(f"unknown map style {style!r}; known: {sorted(STYLES)}")
+        style = STYLES[style]
+    if height < 4 * style.passage or width < 4 * style.passage:
+        raise ValueError(f"map {height}x{width} is too small for passages of {style.passage} px")
+    rng = np.random.default_rng([FAMILIES.index(family), int(seed), height, width])
+    if family == "cave":
+        grid = _cave(height, width, style, rng)
+    else:
+        grid = np.zeros((height, width), np.uint8)
+        b = style.wall
+        grid[b:-b, b:-b] = 255
+        if family == "bsp":
+            builder = _Builder(grid, style, rng, corridor_levels=2, max_depth=6)
+        elif family == "office":
+            builder = _Builder(grid, style, rng, corridor_levels=1, max_depth=8)
+        else:  # warehouse: a few big halls
+            builder = _Builder(grid, replace(style, min_room=3 * style.min_room), rng, corridor_levels=0,
+                               max_depth=2)
+        builder.split(b, height - b, b, width - b)
+        if family == "warehouse":
+            _shelves(grid, builder.rooms, style, rng)
+            _clutter(grid, builder.rooms, style, rng, per_room=(2, 6), size=(style.passage // 2, style.passage))
+        elif family == "office":
+            _clutter(grid, builder.rooms, style, rng, per_room=(0, 2), size=(style.passage // 2, style.passage))
+        grid[:b, :] = grid[-b:, :] = 0
+        grid[:, :b] = grid[:, -b:] = 0
+    return _keep_largest(grid)
+
+
+def validate(grid: np.ndarray, radius: float) -> dict:
+    """Free share, the largest 4-connected free component's share, and the share of free space in
+    the largest region a robot of ``radius`` can drive (cells within radius of it count)."""
+    free = grid >= 128
+    n, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=4)
+    counts = np.bincount(labels.ravel())
+    counts[0] = 0
+    largest = int(counts.max()) if counts.size > 1 else 0
+    padded = np.pad(free.astype(np.uint8), 1)
+    edt = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    drivable = (edt > radius).astype(np.uint8)
+    _, dl = cv2.connectedComponents(drivable, connectivity=8)
+    dc = np.bincount(dl.ravel())
+    dc[0] = 0
+    big = (dl == int(np.argmax(dc))).astype(np.uint8) if dc.size > 1 else drivable
+    size = 2 * int(math.ceil(radius)) + 3
+    swept = cv2.dilate(big, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
+    total = int(free.sum())
+    return {
+        "free_share": total / free.size,
+        "largest_share": largest / max(1, total),
+        "drivable_share": int((swept & free).sum()) / max(1, total),
+        "components": n - 1,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="Write procedurally generated maps as PNG.")
+    parser.add_argument("--family", choices=FAMILIES + ("all",), default="all")
+    parser.add_argument("--count", type=int, default=4, help="maps per family")
+    parser.add_argument("--size", default="300x400", help="HEIGHTxWIDTH in px")
+    parser.add_argument("--style", choices=sorted(STYLES), default="map3", help="feature sizes of a preset")
+    parser.add_argument("--seed", type=int, default=0, help="first seed")
+    parser.add_argument("--out", default="maps/generated")
+    args = parser.parse_args(argv)
+    try:
+        height, width = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        parser.error(f"--size must be HEIGHTxWIDTH, got {args.size!r}")
+    if args.count < 1:
+        parser.error("--count must be >= 1")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    families = FAMILIES if args.family == "all" else (args.family,)
+    from .render import write_png
+
+    for family in families:
+        for seed in range(args.seed, args.seed + args.count):
+            grid = generate(family, height, width, seed, args.style)
+            path = write_png(out / f"{family}_{args.style}_{seed:04d}.png", grid)
+            print(path)
+
+
+if __name__ == "__main__":
+    main()
