@@ -15,4 +15,5 @@ def njit(*args, **kwargs):
     """``numba.njit`` with the project's defaults (cached, no Python fallback)."""
     kwargs.setdefault("cache", CACHE)
     kwargs.setdefault("nogil", True)
+    kwargs.setdefault("error_model", "numpy")
     return numba.njit(*args, **kwargs)

@@ -10,7 +10,6 @@ to grow a buffer. Decisions — which marker next — are made in Python, by a c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Callable
 
 import cv2
@@ -91,7 +90,7 @@ def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px,
             _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
                          S.END_REACHED)
         n, removed = remove_known(grid, mx, my, mborn, mid, ist[S.N_MARKERS], near_count, gam_x, gam_y,
-                                  ist[S.TARGET_ID])
+                                  ist[S.TARGET_ID], nx, ny, prm[S.P_RANGE] + 3.0)
         if removed:
             ist[S.TARGET_ID] = -1
             ist[S.TARGET_END] = S.END_REMOVED
@@ -114,20 +113,51 @@ def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px,
     return S.EV_BUDGET, path_x, path_y
 
 
-@dataclass(frozen=True)
 class MarkerView:
-    """A read-only snapshot of the whole marker list, in id order, as seen from the robot."""
+    """A read-only snapshot of the whole marker list, in id order, as seen from the robot.
 
-    ids: np.ndarray
-    x: np.ndarray  # cell centre (px)
-    y: np.ndarray
-    born: np.ndarray  # pose index that placed it
-    age: np.ndarray  # poses since then
-    distance: np.ndarray  # Euclidean, robot to marker (px)
-    free_access: np.ndarray  # SPEC §6
+    ``free_access`` (SPEC §6) costs a segment walk per marker, so it is computed on first use;
+    ``free_access_of(indices)`` computes it for some markers only (the rules use it to stop at
+    the first free marker in their order).
+    """
+
+    def __init__(self, explorer: Explorer):
+        n = explorer.n_markers
+        m = explorer.marker_list
+        x, y = explorer.position
+        self._explorer = explorer
+        self._poses = explorer.poses
+        self._cx = m.x[:n].copy()
+        self._cy = m.y[:n].copy()
+        self.ids = _readonly(m.id[:n])
+        self.x = _readonly(self._cx + 0.5)
+        self.y = _readonly(self._cy + 0.5)
+        self.born = _readonly(m.born[:n])  # pose index that placed it
+        self.age = _readonly(explorer.poses - m.born[:n])  # poses since then
+        self.distance = _readonly(np.hypot(self.x - x, self.y - y))  # Euclidean, robot to marker (px)
+        self._free = np.zeros(n, dtype=np.int8) - 1  # -1 unknown, 0 / 1
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
+
+    def free_access_of(self, indices) -> np.ndarray:
+        """Free access of the markers at these indices (bool array)."""
+        ex = self._explorer
+        if ex.poses != self._poses:
+            raise RuntimeError("this MarkerView is stale: the explorer has moved since it was taken")
+        idx = np.asarray(indices, dtype=np.int64)
+        todo = idx[self._free[idx] < 0]
+        if todo.size:
+            cfg = ex.config
+            x, y = ex.position
+            fa = free_access_all(ex.grid, ex.d2, x, y, self._cx[todo], self._cy[todo], todo.size,
+                                 cfg.reach_px, cfg.obstacle_dist, cfg.radius)
+            self._free[todo] = fa
+        return self._free[idx] > 0
+
+    @property
+    def free_access(self) -> np.ndarray:
+        return _readonly(self.free_access_of(np.arange(len(self))))
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -412,19 +442,8 @@ class Explorer:
         return np.stack([self.path_x[pos:], self.path_y[pos:]], axis=1)
 
     def markers(self) -> MarkerView:
-        n = self.n_markers
-        m = self.marker_list
-        x, y = self.position
-        mx = m.x[:n].astype(np.float64) + 0.5
-        my = m.y[:n].astype(np.float64) + 0.5
-        cfg = self.config
-        fa = free_access_all(self.grid, self.d2, x, y, m.x, m.y, n, cfg.reach_px, cfg.obstacle_dist,
-                             cfg.radius)
-        return MarkerView(
-            ids=_readonly(m.id[:n]), x=_readonly(mx), y=_readonly(my), born=_readonly(m.born[:n]),
-            age=_readonly(self.poses - m.born[:n]), distance=_readonly(np.hypot(mx - x, my - y)),
-            free_access=_readonly(fa),
-        )
+        """The whole marker list as a read-only view (valid until the next pose)."""
+        return MarkerView(self)
 
     def metrics_known_fraction(self) -> float:
         """Share of G that is known (what the robot can tell of its progress)."""

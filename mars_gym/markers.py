@@ -97,15 +97,20 @@ def remove_at(i, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y):
 
 
 @njit
-def remove_known(grid, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id):
+def remove_known(grid, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id, x, y, reach):
     """A4: drop every marker whose cell and 8 neighbours are all known.
 
+    Only markers within ``reach`` of (x, y) are tested: the last scan changed no cell farther
+    away, so the others cannot have changed (pass a huge ``reach`` to test all).
     Returns (new n, whether the marker with id ``target_id`` was among them).
     """
     kept = 0
     target_removed = False
+    reach2 = reach * reach
     for i in range(n):
-        if unknown_around(grid, mx[i], my[i]):
+        ddx = mx[i] + 0.5 - x
+        ddy = my[i] + 0.5 - y
+        if ddx * ddx + ddy * ddy > reach2 or unknown_around(grid, mx[i], my[i]):
             mx[kept] = mx[i]
             my[kept] = my[i]
             mborn[kept] = mborn[i]

@@ -121,7 +121,37 @@ def select_index(rule: str, born: np.ndarray, ids: np.ndarray, dist: np.ndarray,
     return closest if dist[oldest] > mu * dist[closest] else oldest
 
 
+def _first_free(view, order: np.ndarray, chunk: int = 8) -> int:
+    """The first marker in ``order`` with free access, or -1; computes free access lazily."""
+    for start in range(0, order.shape[0], chunk):
+        part = order[start : start + chunk]
+        fa = view.free_access_of(part)
+        if fa.any():
+            return int(part[np.argmax(fa)])
+    return -1
+
+
 def select(rule: str, view, rng: np.random.Generator, rho: int = 3, mu: float = 2.0) -> int:
-    """The id of the marker ``rule`` picks, from an explorer's read-only ``MarkerView``."""
+    """The id of the marker ``rule`` picks from an explorer's ``MarkerView``.
+
+    Same choice as ``select_index`` on the full free-access array (the tests check it), but
+    proximity, age and balanced stop at the first free marker in their order instead of testing
+    free access for every marker.
+    """
+    if rule not in RULES:
+        raise ValueError(f"unknown selection rule {rule!r}; known: {list(RULES)}")
+    n = len(view)
+    if n == 0:
+        raise ValueError("select: the marker list is empty")
+    if rule in ("proximity", "age", "balanced"):
+        by_distance = np.lexsort((np.arange(n), view.distance))
+        closest = _first_free(view, by_distance) if rule != "age" else -1
+        oldest = _first_free(view, np.lexsort((view.ids, view.born))) if rule != "proximity" else -1
+        found = closest if rule == "proximity" else oldest
+        if found >= 0:
+            if rule == "balanced":
+                found = closest if view.distance[oldest] > mu * view.distance[closest] else oldest
+            return int(view.ids[found])
+        # no marker has free access: A3 lines 3-7, as in select_index
     i = select_index(rule, view.born, view.ids, view.distance, view.free_access, rng, rho, mu)
     return int(view.ids[i])

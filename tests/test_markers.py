@@ -65,7 +65,20 @@ def test_a4_removes_markers_whose_neighbourhood_is_known():
         near[y - 1, x + 1] -= 1
         near[y + 1, x - 1] -= 1
         near[y + 1, x + 1] -= 1
-    n, removed_target = remove_known(grid, mx, my, mb, mi, 3, near, gx, gy, 12)
+    n, removed_target = remove_known(grid, mx, my, mb, mi, 3, near, gx, gy, 12, 5.0, 5.0, 1e9)
     assert n == 1 and (mx[0], my[0], mi[0]) == (8, 1, 11)
     assert removed_target
     assert near[2, 2] == 0 and near[5, 5] == 0 and near[1, 8] == 1
+
+
+def test_a4_only_tests_markers_the_last_scan_could_reach():
+    grid = np.full((10, 30), 255, np.uint8)
+    mx = np.array([2, 25], np.int32)
+    my = np.array([2, 2], np.int32)
+    near = np.zeros(grid.shape, np.int16)
+    gx, gy = _gamma(1.0)
+    for x, y in zip(mx, my):
+        near[y, x] += 1
+    n, _ = remove_known(grid, mx, my, np.zeros(2, np.int64), np.array([0, 1], np.int64), 2, near, gx, gy, -1,
+                        2.5, 2.5, 10.0)
+    assert n == 1 and mx[0] == 25  # the far one is left for a later scan that reaches it

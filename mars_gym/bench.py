@@ -1,0 +1,174 @@
+"""Speed of the simulator: ``python -m mars_gym.bench [--json]``.
+
+Per preset, on the built-in 900 x 1600 map of the same name, one process measures:
+- ``poses_per_s``: the whole pose loop (controller, move, scan, G, A4, A2, free access, planning)
+  of an MSP run, the Python selection calls included;
+- ``lidar_poses_per_s``: the LiDAR kernel alone (scan fused with the update of G), replayed over
+  the same poses;
+- ``reference_poses_per_s``: a straightforward pure-Python per-beam simulator (scan, update of G,
+  A4, A2 with its all-pairs test) replayed over the first poses of the same trajectory.
+Numba compilation is done (and excluded) before any timing; compiled timings are the best of 3.
+Times are the process's CPU time (``time.process_time``): on a shared virtual machine wall time
+swings by 30 % from run to run, CPU time much less.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from ._jit import njit
+from .config import preset
+from .explorer import Explorer
+from .knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
+from .lidar import scan
+from .selection import select
+
+__all__ = ["measure", "ReferenceSimulator", "main"]
+
+
+@njit
+def _replay_scans(truth, grid, d2, xs, ys, thetas, rel_angles, max_range, readings, end_x, end_y, beam_free,
+                  off_x, off_y, off_d2):
+    for i in range(xs.shape[0]):
+        scan(truth, grid, d2, xs[i], ys[i], thetas[i], rel_angles, max_range, readings, end_x, end_y, beam_free,
+             off_x, off_y, off_d2)
+
+
+class ReferenceSimulator:
+    """The per-pose work written plainly in Python: what the kernels replace."""
+
+    def __init__(self, free: np.ndarray, config):
+        self.free = free.tolist()
+        self.h, self.w = free.shape
+        self.grid = [[int(UNKNOWN)] * self.w for _ in range(self.h)]
+        self.cfg = config
+        self.angles = np.linspace(-math.radians(config.scan_deg) / 2, math.radians(config.scan_deg) / 2,
+                                  config.n_beams).tolist()
+        self.markers: list[tuple[int, int]] = []
+
+    def _cast(self, x, y, angle):
+        dx, dy = math.cos(angle), math.sin(angle)
+        cx, cy = int(math.floor(x)), int(math.floor(y))
+        sx, sy = (1 if dx > 0 else -1), (1 if dy > 0 else -1)
+        tdx = abs(1 / dx) if abs(dx) > 1e-12 else math.inf
+        tdy = abs(1 / dy) if abs(dy) > 1e-12 else math.inf
+        tmx = ((cx + 1 - x) / dx if dx > 0 else (x - cx) / -dx) if abs(dx) > 1e-12 else math.inf
+        tmy = ((cy + 1 - y) / dy if dy > 0 else (y - cy) / -dy) if abs(dy) > 1e-12 else math.inf
+        t = 0.0
+        last = (cx, cy)
+        while True:
+            if not (0 <= cx < self.w and 0 <= cy < self.h):
+                return None
+            if not self.free[cy][cx]:
+                self.grid[cy][cx] = int(OCCUPIED)
+                return None
+            self.grid[cy][cx] = int(FREE)
+            last = (cx, cy)
+            if tmx < tmy:
+                t, tmx, cx = tmx, tmx + tdx, cx + sx
+            else:
+                t, tmy, cy = tmy, tmy + tdy, cy + sy
+            if t > self.cfg.max_range:
+                return last
+
+    def _unknown_around(self, x, y):
+        for yy in range(y - 1, y + 2):
+            for xx in range(x - 1, x + 2):
+                if 0 <= xx < self.w and 0 <= yy < self.h and self.grid[yy][xx] == int(UNKNOWN):
+                    return True
+        return False
+
+    def pose(self, x, y, theta):
+        ends = [self._cast(x, y, theta + a) for a in self.angles]
+        self.markers = [m for m in self.markers if self._unknown_around(*m)]  # A4
+        gamma2 = self.cfg.gamma_px ** 2
+        for end in ends:  # A2
+            if end is None:
+                continue
+            if all((end[0] - mx) ** 2 + (end[1] - my) ** 2 >= gamma2 for mx, my in self.markers):
+                if self._unknown_around(*end):
+                    self.markers.append(end)
+
+
+def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float = 3.0, seed: int = 0,
+            repeats: int = 3) -> dict:
+    """Poses per second of the three simulators on the built-in map ``preset_name``; best of
+    ``repeats`` timings for the compiled ones."""
+    cfg = preset(preset_name)
+    ex = Explorer(preset_name, cfg)
+    # warm-up: compile every kernel on a short run
+    ex.reset(np.random.default_rng(seed))
+    rng = np.random.default_rng(seed)
+    ex.run(lambda e: select("proximity", e.markers(), rng), max_poses=ex.poses + 200)
+
+    loop_s = math.inf
+    for _ in range(repeats):  # best of n: the least disturbed run
+        ex.reset(np.random.default_rng(seed))
+        rng = np.random.default_rng(seed)
+        t0 = time.process_time()
+        ex.run(lambda e: select("proximity", e.markers(), rng), max_poses=max_poses)
+        loop_s = min(loop_s, time.process_time() - t0)
+    poses = ex.poses
+    traj = ex.trajectory[1:]  # the scanned poses
+
+    grid, d2 = new_knowledge(ex.world.shape)
+    args = (ex.world.truth_u8, grid, d2)
+    n = ex.rel_angles.shape[0]
+    bufs = (np.zeros(n), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.bool_))
+    xs, ys, ths = (np.ascontiguousarray(traj[:, i]) for i in range(3))
+    _replay_scans(*args, xs[:2], ys[:2], ths[:2], ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off)
+    lidar_s = math.inf
+    for _ in range(repeats):
+        grid[:] = UNKNOWN
+        t0 = time.process_time()
+        _replay_scans(*args, xs, ys, ths, ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off)
+        lidar_s = min(lidar_s, time.process_time() - t0)
+
+    # the reference replays poses spread evenly over the run (its first poses are the initial
+    # rotation, cheaper than the average), until its time is up
+    ref = ReferenceSimulator(ex.world.free, cfg)
+    order = np.linspace(0, len(traj) - 1, 200).astype(int)
+    t0 = time.process_time()
+    ref_poses = 0
+    while ref_poses < order.size and time.process_time() - t0 < reference_seconds:
+        ref.pose(*traj[order[ref_poses]])
+        ref_poses += 1
+    ref_s = time.process_time() - t0
+    return {
+        "poses": int(poses),
+        "poses_per_s": poses / loop_s,
+        "lidar_poses_per_s": len(traj) / lidar_s,
+        "reference_poses_per_s": ref_poses / ref_s,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="Simulator speed per preset on the built-in maps.")
+    parser.add_argument("--presets", nargs="+", default=["map1", "map2", "map3"])
+    parser.add_argument("--poses", type=int, default=20000, help="poses of the timed MSP run")
+    parser.add_argument("--reference-seconds", type=float, default=3.0)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    results = {}
+    for name in args.presets:
+        r = measure(name, args.poses, args.reference_seconds)
+        results[name] = {k: r[k] for k in ("poses_per_s", "lidar_poses_per_s", "reference_poses_per_s")}
+        if not args.json:
+            print(f"{name}: whole loop {r['poses_per_s']:,.0f} poses/s | LiDAR kernel alone "
+                  f"{r['lidar_poses_per_s']:,.0f} poses/s (loop costs {r['lidar_poses_per_s'] / r['poses_per_s']:.2f}x)"
+                  f" | pure-Python reference {r['reference_poses_per_s']:,.1f} poses/s "
+                  f"(speed-up {r['poses_per_s'] / r['reference_poses_per_s']:,.0f}x) | {r['poses']} poses",
+                  flush=True)
+    if args.json:
+        json.dump(results, sys.stdout)
+        print()
+
+
+if __name__ == "__main__":
+    main()
