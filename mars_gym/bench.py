@@ -96,6 +96,11 @@ class ReferenceSimulator:
                     self.markers.append(end)
 
 
+def _msp(seed: int):
+    rng = np.random.default_rng(seed)
+    return lambda e: select("proximity", e.markers(), rng)
+
+
 def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float = 3.0, seed: int = 0,
             repeats: int = 3) -> dict:
     """Poses per second of the three simulators on the built-in map ``preset_name``; best of
@@ -104,15 +109,14 @@ def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float =
     ex = Explorer(preset_name, cfg)
     # warm-up: compile every kernel on a short run
     ex.reset(np.random.default_rng(seed))
-    rng = np.random.default_rng(seed)
-    ex.run(lambda e: select("proximity", e.markers(), rng), max_poses=ex.poses + 200)
+    ex.run(_msp(seed), max_poses=ex.poses + 200)
 
     loop_s = math.inf
     for _ in range(repeats):  # best of n: the least disturbed run
         ex.reset(np.random.default_rng(seed))
-        rng = np.random.default_rng(seed)
+        choose = _msp(seed)
         t0 = time.process_time()
-        ex.run(lambda e: select("proximity", e.markers(), rng), max_poses=max_poses)
+        ex.run(choose, max_poses=max_poses)
         loop_s = min(loop_s, time.process_time() - t0)
     poses = ex.poses
     traj = ex.trajectory[1:]  # the scanned poses

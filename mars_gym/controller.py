@@ -24,8 +24,8 @@ import numpy as np
 
 from . import state as S
 from ._jit import njit
-from .planning import astar, pathfind_a5
 from .knowledge import OCCUPIED
+from .planning import astar, pathfind_a5
 from .selection import free_access
 
 __all__ = ["choose_wheel_speeds", "front_blocked", "ACT_MOVE", "ACT_ABANDON", "ACT_REACHED"]

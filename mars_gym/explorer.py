@@ -10,7 +10,7 @@ to grow a buffer. Decisions — which marker next — are made in Python, by a c
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -19,8 +19,7 @@ from . import state as S
 from ._jit import njit
 from .config import RobotConfig, preset
 from .controller import ACT_ABANDON, ACT_REACHED, choose_wheel_speeds, evade_direction
-from .knowledge import (FREE, UNKNOWN, accuracy, completeness, disk_offsets, known_fraction,
-                        new_knowledge)
+from .knowledge import FREE, UNKNOWN, accuracy, completeness, disk_offsets, known_fraction, new_knowledge
 from .lidar import beam_angles, scan
 from .markers import MarkerList, add_from_scan, paint_blocked, paint_count, remove_at, remove_known
 from .planning import reachable_cells
@@ -103,9 +102,9 @@ def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px,
         ist[S.K] = k
         if ist[S.ROTATING] != 0:
             fst[S.ROT_ACCUM] += abs(v_right - v_left) / prm[S.P_WHEEL_BASE]
-            if fst[S.ROT_ACCUM] >= 2.0 * math.pi - 1e-9:
-                ist[S.ROTATING] = 0
-            continue
+            if fst[S.ROT_ACCUM] < 2.0 * math.pi - 1e-9:
+                continue
+            ist[S.ROTATING] = 0
         if n2 == 0:
             return S.EV_DONE, path_x, path_y
         if ist[S.TARGET_ID] < 0:

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from mars_gym.knowledge import FREE, UNKNOWN, disk_offsets, new_knowledge
-from mars_gym.knowledge import paint_obstacle_d2
+from mars_gym.knowledge import FREE, UNKNOWN, disk_offsets, new_knowledge, paint_obstacle_d2
 from mars_gym.selection import free_access, select_index
 
 BORN = np.array([5, 1, 3, 1])

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -183,7 +184,8 @@ class MarsExploreEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if isinstance(action, np.ndarray) and action.shape in ((), (1,)):
             action = action.reshape(()).item()
-        if isinstance(action, bool) or not isinstance(action, (int, np.integer)) or not self.action_space.contains(int(action)):
+        valid = isinstance(action, (int, np.integer)) and not isinstance(action, bool)
+        if not valid or not self.action_space.contains(int(action)):
             raise ValueError(f"action must be an integer in [0, {self.max_markers}), got {action!r}")
         slots = self.observer.slot_ids
         action = int(action)

@@ -1,0 +1,232 @@
+"""MarsExploreEnv: the Gymnasium and SB3 contracts, determinism, vector envs, bad actions."""
+
+import json
+import pickle
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mars_gym
+from mars_gym import Explorer
+from mars_gym.envs import MarsExploreEnv
+from mars_gym.selection import select
+
+from .conftest import rooms_map
+
+# Warnings we accept from the checkers, each for a stated reason; anything else fails.
+ALLOWED_WARNINGS = (
+    # SB3's checker suggests normalising Box spaces that are not [-1, 1]; the mask is [0, 1] on purpose.
+    "We recommend you to use a symmetric and normalized Box action space",
+)
+
+
+def make_env(**kwargs):
+    kwargs.setdefault("map", rooms_map())
+    kwargs.setdefault("preset", "map3")
+    return MarsExploreEnv(**kwargs)
+
+
+def _check_no_unexpected_warnings(record):
+    bad = [str(w.message) for w in record if not any(a in str(w.message) for a in ALLOWED_WARNINGS)]
+    assert not bad, bad
+
+
+def test_gymnasium_check_env_passes(tmp_path):
+    from gymnasium.utils.env_checker import check_env
+
+    from mars_gym.render import write_png
+
+    path = write_png(tmp_path / "rooms.png", rooms_map())
+    env = gym.make("MarsExplore-v0", map=str(path), preset="map3", render_mode="rgb_array")
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=False)
+    _check_no_unexpected_warnings(record)
+    assert gym.spec("MarsExplore-v0").to_json()
+
+
+def test_sb3_check_env_passes():
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        check_env(make_env(), warn=True)
+    _check_no_unexpected_warnings(record)
+
+
+def test_registered_and_makeable_by_id():
+    assert mars_gym.ENV_ID in gym.registry
+    mars_gym._register()  # idempotent: no re-registration warning
+    env = gym.make("MarsExplore-v0", map=rooms_map(), preset="map3")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+
+
+def test_module_prefixed_id_works_in_a_fresh_process():
+    code = (
+        "import gymnasium, json; env = gymnasium.make('mars_gym:MarsExplore-v0', map='map3', preset='map3');"
+        "obs, info = env.reset(seed=1); print(json.dumps({'k': sorted(obs), 'poses': info['poses']}))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["k"] == ["markers", "mask", "robot"] and result["poses"] > 0
+
+
+def rollout(env, seed, policy=lambda obs: 0, max_steps=100_000):
+    obs, info = env.reset(seed=seed)
+    env.reset_poses = info["poses"]
+    trace = [obs["markers"].copy()]
+    total = 0.0
+    for _ in range(max_steps):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        total += reward
+        trace.append(obs["markers"].copy())
+        if terminated or truncated:
+            break
+    return np.array(trace), total, info
+
+
+def test_whole_episodes_are_deterministic_per_seed():
+    a = rollout(make_env(), 3)
+    b = rollout(make_env(), 3)
+    c = rollout(make_env(), 4)
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1] and a[2] == b[2]
+    assert not (a[0].shape == c[0].shape and np.array_equal(a[0], c[0]))
+
+
+def test_episode_terminates_on_an_empty_marker_list_and_return_tracks_poses():
+    env = make_env(coverage_penalty=False)
+    _, total, info = rollout(env, 0)
+    assert info["markers_alive"] == 0 and info["completeness"] >= 99.0
+    # the initial rotation runs in reset(); every later pose costs 1 / reward_scale
+    assert total == pytest.approx(-(info["poses"] - env.reset_poses) / env.reward_scale)
+    env2 = make_env()
+    _, total2, info2 = rollout(env2, 0)
+    assert total2 <= -(info2["poses"] - env2.reset_poses) / env2.reward_scale
+
+
+def test_msp_through_the_env_equals_msp_through_the_core():
+    env = make_env()
+    env.reset(seed=11)
+    rng = np.random.default_rng(99)
+    while True:
+        _, _, terminated, truncated, info = env.step_marker(select("proximity", env.marker_view(), rng))
+        if terminated or truncated:
+            break
+    ex = Explorer(rooms_map(), "map3")
+    ex.reset(np.random.default_rng(11))
+    rng = np.random.default_rng(99)
+    metrics = ex.run(lambda e: select("proximity", e.markers(), rng))
+    assert metrics["poses"] == info["poses"]
+    assert np.array_equal(ex.trajectory, env.unwrapped.explorer.trajectory)
+
+
+def test_empty_slot_falls_back_to_the_nearest_marker_and_flags_it():
+    env = make_env(max_markers=64)
+    obs, _ = env.reset(seed=0)
+    mask = env.action_masks()
+    empty = int(np.flatnonzero(~mask)[0])
+    nearest = int(env.observer.slot_ids[0])
+    _, _, _, _, info = env.step(empty)
+    assert info["invalid_action"] is True
+    env2 = make_env(max_markers=64)
+    env2.reset(seed=0)
+    _, _, _, _, info2 = env2.step(0)
+    assert info2["invalid_action"] is False and info2["poses"] == info["poses"]
+    assert nearest >= 0
+
+
+@pytest.mark.parametrize("action", [-1, 32, 2.5, "a", None, True])
+def test_actions_outside_the_space_raise(action):
+    env = make_env()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must be an integer"):
+        env.step(action)
+
+
+def test_step_after_the_end_raises():
+    env = make_env()
+    rollout(env, 0)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(0)
+
+
+def test_observation_layout_and_masks():
+    env = make_env(max_markers=8)
+    obs, info = env.reset(seed=2)
+    assert obs["markers"].shape == (8 * 7,) and obs["markers"].dtype == np.float32
+    rows = obs["markers"].reshape(8, 7)
+    n = int(obs["mask"].sum())
+    assert n == min(8, info["markers_alive"])
+    assert np.array_equal(rows[:, 0], obs["mask"])  # presence flag
+    assert np.all(np.diff(rows[:n, 3]) >= 0)  # nearest first
+    assert np.array_equal(env.action_masks(), obs["mask"] > 0)
+    for key in ("poses", "completeness", "accuracy", "path_px", "markers_created", "markers_abandoned",
+                "markers_alive"):
+        assert key in info
+
+
+def test_pickling_keeps_the_episode():
+    env = make_env()
+    env.reset(seed=7)
+    env.step(0)
+    clone = pickle.loads(pickle.dumps(env))
+    a = env.step(1)
+    b = clone.step(1)
+    assert np.array_equal(a[0]["markers"], b[0]["markers"]) and a[1:4] == b[1:4]
+
+
+def test_sync_vector_env():
+    envs = gym.vector.SyncVectorEnv([lambda: make_env() for _ in range(2)])
+    obs, info = envs.reset(seed=[1, 2])
+    assert obs["markers"].shape == (2, 32 * 7)
+    obs, reward, terminated, truncated, info = envs.step(np.array([0, 0]))
+    assert reward.shape == (2,) and np.all(reward < 0)
+    envs.close()
+
+
+def _env_factory():
+    return MarsExploreEnv(map="map3", preset="map3")
+
+
+def test_sb3_subproc_vec_env_with_spawn():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = SubprocVecEnv([_env_factory, _env_factory], start_method="spawn")
+    try:
+        venv.seed(5)
+        obs = venv.reset()
+        assert obs["markers"].shape == (2, 32 * 7)
+        obs, reward, done, infos = venv.step(np.array([0, 1]))
+        assert reward.shape == (2,) and all("poses" in i for i in infos)
+        masks = venv.env_method("action_masks")
+        assert len(masks) == 2 and masks[0].dtype == bool
+    finally:
+        venv.close()
+
+
+def test_rgb_array_render_and_final_map(tmp_path):
+    env = make_env(render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.shape == (120, 160, 3)
+    path = env.save_map(tmp_path / "final.png")
+    assert path.is_file() and path.stat().st_size > 0
+
+
+def test_bad_env_arguments_are_named():
+    with pytest.raises(ValueError, match="unknown preset"):
+        make_env(preset="huge")
+    with pytest.raises(ValueError, match="render_mode"):
+        make_env(render_mode="human3d")
+    with pytest.raises(ValueError, match="max_markers"):
+        make_env(max_markers=0)
+    with pytest.raises(mars_gym.MapError, match="no such file"):
+        MarsExploreEnv(map="/no/such/map.png")
+    with pytest.raises(ValueError, match="unknown preset parameter"):
+        make_env(robot={"lidar_color": 3})

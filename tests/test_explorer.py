@@ -1,0 +1,157 @@
+"""The explorer loop (Algorithm 1): full episodes, collisions, determinism, bad input."""
+
+import numpy as np
+import pytest
+
+from mars_gym import Explorer, MapError, World, preset
+from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN
+from mars_gym.mapgen import generate
+from mars_gym.robot import collides
+from mars_gym.selection import select, select_index
+
+from .conftest import rooms_map
+
+
+def msp(seed=0):
+    rng = np.random.default_rng(seed)
+    return lambda e: select("proximity", e.markers(), rng)
+
+
+def test_full_msp_episode_ends_with_no_marker_and_full_coverage(small_map):
+    ex = Explorer(small_map, "map3")
+    ex.reset(np.random.default_rng(0))
+    m = ex.run(msp(), max_poses=2_000_000)
+    assert m["done"] and m["markers_alive"] == 0 and ex.n_markers == 0
+    assert m["completeness"] >= 99.0
+    assert m["accuracy"] == 100.0  # exact traversal: G never disagrees with the ground truth
+    assert m["markers_abandoned"] <= 2
+    assert m["poses"] == ex.poses and m["path_px"] > 0
+
+
+def test_initial_rotation_is_a_full_turn_in_place():
+    ex = Explorer(rooms_map(), "map3")
+    ex.reset(np.random.default_rng(3))
+    cfg = ex.config
+    traj = ex.trajectory
+    assert ex.poses == int(np.ceil(2 * np.pi / cfg.turn_rate - 1e-9))
+    assert np.allclose(traj[:, :2], traj[0, :2])  # no translation
+    assert ex.n_markers > 0 and ex.metrics()["markers_created"] == ex.n_markers
+
+
+def test_robot_never_overlaps_an_obstacle_on_generated_maps():
+    for family in ("office", "cave", "warehouse", "bsp"):
+        for seed in range(3):
+            world = World.from_image(generate(family, 100, 140, seed, "map3"))
+            ex = Explorer(world, "map3", planner="astar" if seed == 2 else "a5")
+            ex.reset(np.random.default_rng(seed))
+            ex.run(msp(seed), max_poses=60_000)
+            traj = ex.trajectory
+            edt = world.edt
+            for x, y, _ in traj[:: 7]:
+                assert not collides(world.truth_u8, edt, x, y, ex.config.radius)
+            # the exact test: no obstacle cell centre within the radius of any pose
+            obstacles = np.argwhere(~world.free) + 0.5
+            sample = traj[:: 50, :2]
+            d2 = ((sample[:, None, 1] - obstacles[None, :, 0]) ** 2
+                  + (sample[:, None, 0] - obstacles[None, :, 1]) ** 2)
+            assert d2.min() > ex.config.radius ** 2
+
+
+def test_same_seed_same_episode_and_different_seed_differs(small_map):
+    runs = []
+    for seed in (5, 5, 6):
+        ex = Explorer(small_map, "map3")
+        ex.reset(np.random.default_rng(seed))
+        m = ex.run(msp(seed), max_poses=2_000_000)
+        runs.append((m, ex.trajectory, ex.grid.copy()))
+    assert runs[0][0] == runs[1][0]
+    assert np.array_equal(runs[0][1], runs[1][1]) and np.array_equal(runs[0][2], runs[1][2])
+    assert not np.array_equal(runs[0][1][:5], runs[2][1][:5])
+
+
+def test_marker_view_is_read_only_and_matches_the_full_list(small_map):
+    ex = Explorer(small_map, "map3")
+    ex.reset(np.random.default_rng(0))
+    view = ex.markers()
+    assert len(view) == ex.n_markers > 0
+    with pytest.raises(ValueError):
+        view.ids[0] = 99
+    # the lazy rule and the array rule pick the same marker
+    for rule in ("proximity", "age", "balanced"):
+        i = select_index(rule, view.born, view.ids, view.distance, view.free_access, np.random.default_rng(0))
+        assert select(rule, view, np.random.default_rng(0)) == view.ids[i]
+    ex.set_target(int(view.ids[0]))
+    ex.advance(5)
+    with pytest.raises(RuntimeError, match="stale"):
+        view.free_access_of([0])
+
+
+def test_set_target_rejects_unknown_ids(small_map):
+    ex = Explorer(small_map, "map3")
+    ex.reset(np.random.default_rng(0))
+    with pytest.raises(ValueError, match="no marker with id 12345"):
+        ex.set_target(12345)
+
+
+def test_completion_check_finds_what_the_marker_list_missed():
+    # A long room smaller than mS in width, with a side pocket: markers alone may stop early;
+    # with the check the explorer must reach (nearly) every observable cell.
+    g = np.zeros((60, 200), np.uint8)
+    g[5:55, 5:195] = 255
+    for x in range(30, 190, 30):
+        g[5:40, x : x + 3] = 0  # a comb of walls: bays seen only from their mouths
+    base = Explorer(g, "map3")
+    base.reset(start=(15.5, 48.5, 0.0))
+    plain = base.run(msp(), max_poses=1_000_000)
+    checked_ex = Explorer(g, "map3", completion_check=True)
+    checked_ex.reset(start=(15.5, 48.5, 0.0))
+    checked = checked_ex.run(msp(), max_poses=1_000_000)
+    assert checked["done"] and checked["completeness"] >= 99.0
+    assert checked["completeness"] >= plain["completeness"]
+    assert checked["completion_markers"] >= 0
+
+
+def test_knowledge_values_are_the_papers():
+    assert (int(UNKNOWN), int(FREE), int(OCCUPIED)) == (150, 255, 0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(max_range=-1.0), "max_range must be a positive number"),
+        (dict(n_beams=0), "n_beams must be an integer >= 1"),
+        (dict(radius=20.0), "radius .* must be below obstacle_dist"),
+        (dict(warp=3), "unknown preset parameter"),
+    ],
+)
+def test_bad_robot_parameters_are_named(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        preset("map3", **kwargs)
+
+
+def test_unknown_preset_lists_the_known_ones():
+    with pytest.raises(ValueError, match=r"unknown preset 'map9'.*map1"):
+        preset("map9")
+
+
+def test_bad_maps_raise_errors_that_name_the_problem(tmp_path):
+    with pytest.raises(MapError, match="no such file"):
+        World.from_file(tmp_path / "missing.png")
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"this is not an image")
+    with pytest.raises(MapError, match="not a readable image"):
+        World.from_file(junk)
+    with pytest.raises(MapError, match="no free space"):
+        World.from_image(np.zeros((20, 20), np.uint8))
+    with pytest.raises(MapError, match="no free cell has clearance"):
+        Explorer(np.pad(np.full((6, 6), 255, np.uint8), 2), "map3").reset(np.random.default_rng(0))
+
+
+def test_start_inside_an_obstacle_is_rejected(small_map):
+    ex = Explorer(small_map, "map3")
+    with pytest.raises(MapError, match="inside or within radius"):
+        ex.reset(start=(25.0, 25.0, 0.0))  # inside the box
+    with pytest.raises(MapError, match="outside map"):
+        ex.reset(start=(-5.0, 10.0, 0.0))
+    with pytest.raises(ValueError, match="needs an rng"):
+        ex.reset()
