@@ -90,7 +90,7 @@ def evade_direction(readings, rel_angles):
 def _plan(ist, fst, prm, grid, d2, x, y, px, py):
     """A5 (with A* where it fails) or A*; returns (wx, wy, ok) and sets PATH_ENDS_AT_TARGET."""
     r = prm[S.P_RADIUS]
-    if prm[S.P_PLANNER] == 0 and ist[S.FORCE_ASTAR] == 0:
+    if prm[S.P_PLANNER] == 0 and ist[S.FORCE_ASTAR] == 0 and ist[S.TARGET_ID] >= 0:  # A5 needs a marker
         wx, wy, ok = pathfind_a5(px, py, ist[S.K], ist[S.TARGET_BORN], int(prm[S.P_SEARCH_STEP]),
                                  grid, d2, r * r)
         if ok and wx.shape[0] > 0:  # an empty A5 path (target seen from here) gives way to A*

@@ -19,7 +19,17 @@ from . import state as S
 from ._jit import njit
 from .config import RobotConfig, preset
 from .controller import ACT_ABANDON, ACT_REACHED, choose_wheel_speeds, evade_direction
-from .knowledge import FREE, UNKNOWN, accuracy, completeness, disk_offsets, known_fraction, new_knowledge
+from .knowledge import (
+    D2_FAR,
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    accuracy,
+    completeness,
+    disk_offsets,
+    known_fraction,
+    new_knowledge,
+)
 from .lidar import beam_angles, scan
 from .markers import MarkerList, add_from_scan, paint_blocked, paint_count, remove_at, remove_known
 from .planning import reachable_cells
@@ -27,9 +37,10 @@ from .robot import collides, step
 from .selection import free_access_all
 from .world import MapError, World, load_map, observable_mask
 
-__all__ = ["Explorer", "MarkerView", "PLANNERS"]
+__all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON"]
 
 PLANNERS = ("a5", "astar")
+PLAN_ON = ("knowledge", "truth")
 
 
 @njit
@@ -50,10 +61,14 @@ def _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk
 
 
 @njit
-def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px, py, pth, readings,
+def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx, my, mborn, mid, px, py, pth, readings,
               end_x, end_y, beam_free, rel_angles, ist, fst, prm, path_x, path_y, obs_x, obs_y, obs_d2,
               gam_x, gam_y, blk_x, blk_y, max_poses):
-    """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y)."""
+    """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y).
+
+    The scan updates G (``grid``, ``d2``); the controller plans on ``plan_grid``/``plan_d2``, which
+    are G itself except for the route baselines that know the map (SPEC §12).
+    """
     n_beams = rel_angles.shape[0]
     radius = prm[S.P_RADIUS]
     for _ in range(max_poses):
@@ -64,7 +79,7 @@ def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px,
         y = py[k]
         theta = pth[k]
         v_left, v_right, action, path_x, path_y = choose_wheel_speeds(
-            ist, fst, prm, grid, d2, x, y, theta, readings, rel_angles, px, py, path_x, path_y)
+            ist, fst, prm, plan_grid, plan_d2, x, y, theta, readings, rel_angles, px, py, path_x, path_y)
         if action == ACT_ABANDON or action == ACT_REACHED:
             end = S.END_ABANDONED if action == ACT_ABANDON else S.END_REACHED
             _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y, end)
@@ -85,7 +100,7 @@ def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px,
         fst[S.PATH_PX] += math.hypot(nx - x, ny - y)
         scan(truth, grid, d2, nx, ny, ntheta, rel_angles, prm[S.P_RANGE], readings, end_x, end_y,
              beam_free, obs_x, obs_y, obs_d2)
-        if ist[S.TARGET_ID] >= 0 and math.hypot(fst[S.TX] - nx, fst[S.TY] - ny) <= prm[S.P_REACH]:
+        if ist[S.TARGET_ID] != -1 and math.hypot(fst[S.TX] - nx, fst[S.TY] - ny) <= prm[S.P_REACH]:
             _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
                          S.END_REACHED)
         n, removed = remove_known(grid, mx, my, mborn, mid, ist[S.N_MARKERS], near_count, gam_x, gam_y,
@@ -105,9 +120,9 @@ def run_poses(truth, edt, grid, d2, near_count, blocked, mx, my, mborn, mid, px,
             if fst[S.ROT_ACCUM] < 2.0 * math.pi - 1e-9:
                 continue
             ist[S.ROTATING] = 0
-        if n2 == 0:
+        if n2 == 0 and prm[S.P_STOP_EMPTY] != 0:
             return S.EV_DONE, path_x, path_y
-        if ist[S.TARGET_ID] < 0:
+        if ist[S.TARGET_ID] == -1:
             return S.EV_DECISION, path_x, path_y
     return S.EV_BUDGET, path_x, path_y
 
@@ -176,14 +191,18 @@ class Explorer:
     """
 
     def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
-                 completion_check: bool = False):
+                 completion_check: bool = False, plan_on: str = "knowledge", stop_when_empty: bool = True):
         self.world = load_map(world)
         self.config = preset(config) if isinstance(config, str) else config
         if not isinstance(self.config, RobotConfig):
             raise TypeError(f"config must be a preset name or a RobotConfig, got {type(config).__name__}")
         if planner not in PLANNERS:
             raise ValueError(f"unknown planner {planner!r}; known: {list(PLANNERS)}")
+        if plan_on not in PLAN_ON:
+            raise ValueError(f"unknown plan_on {plan_on!r}; known: {list(PLAN_ON)}")
         self.planner = planner
+        self.plan_on = plan_on
+        self.stop_when_empty = bool(stop_when_empty)
         self.completion_check = bool(completion_check)
         cfg = self.config
         self.rel_angles = beam_angles(cfg.n_beams, cfg.scan_deg)
@@ -209,6 +228,8 @@ class Explorer:
         p[S.P_PLANNER] = PLANNERS.index(planner)
         p[S.P_WAYPOINT_REACH] = max(1.0, 2.0 * cfg.speed_px)
         p[S.P_EVADE_POSES] = math.ceil(cfg.obstacle_dist / cfg.speed_px)
+        p[S.P_STOP_EMPTY] = 1.0 if self.stop_when_empty else 0.0
+        self._truth_plan_maps: tuple[np.ndarray, np.ndarray] | None = None
         self._started = False
 
     # --- set-up ---------------------------------------------------------------------------------
@@ -304,7 +325,8 @@ class Explorer:
             k0 = int(self.ist[S.K])
             m = self.marker_list
             event, self.path_x, self.path_y = run_poses(
-                self.world.truth_u8, self.world.edt, self.grid, self.d2, self.near_count, self.blocked,
+                self.world.truth_u8, self.world.edt, self.grid, self.d2, *self._plan_maps(), self.near_count,
+                self.blocked,
                 m.x, m.y, m.born, m.id, self.px, self.py, self.pth, self.readings, self.end_x,
                 self.end_y, self.beam_free, self.rel_angles, self.ist, self.fst, self._params,
                 self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, remaining)
@@ -314,7 +336,8 @@ class Explorer:
                 continue
             if event == S.EV_DONE and self.completion_check and self._add_frontier_markers() > 0:
                 event = S.EV_DECISION
-            if event == S.EV_DECISION and self.ist[S.TARGET_ID] < 0 and self.n_markers == 0:
+            if (event == S.EV_DECISION and self.stop_when_empty and self.ist[S.TARGET_ID] == -1
+                    and self.n_markers == 0):
                 event = S.EV_DONE  # the last target was dropped and nothing is left
                 if self.completion_check and self._add_frontier_markers() > 0:
                     event = S.EV_DECISION
@@ -322,6 +345,17 @@ class Explorer:
                 self._done = True
             self.last_event = event
             return event
+
+    def _plan_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the controller plans on: G, or the ground truth for routes that know the map."""
+        if self.plan_on == "knowledge":
+            return self.grid, self.d2
+        if self._truth_plan_maps is None:
+            free = self.world.free
+            grid = np.where(free, FREE, OCCUPIED).astype(np.uint8)
+            d2 = np.minimum(np.rint(self.world.edt.astype(np.float64) ** 2), float(D2_FAR)).astype(np.int32)
+            self._truth_plan_maps = (grid, d2)
+        return self._truth_plan_maps
 
     def _add_frontier_markers(self) -> int:
         """Shadow-effect check: markers on reachable frontier cells of G, gamma apart."""
@@ -363,11 +397,26 @@ class Explorer:
             raise ValueError(f"no marker with id {marker_id} in the list ({n} markers alive)")
         i = int(where[0])
         m = self.marker_list
+        self._aim(int(marker_id), int(m.born[i]), m.x[i] + 0.5, m.y[i] + 0.5)
+
+    def set_goal(self, x: float, y: float) -> None:
+        """Drive to a point that is no marker (frontier and route agents), with the same controller.
+
+        A point goal is planned with A*; it ends when reached (within the reach radius) or
+        abandoned, never by A4."""
+        if self._done:
+            raise RuntimeError("the episode is over")
+        h, w = self.world.shape
+        if not (np.isfinite(x) and np.isfinite(y) and 0 <= x < w and 0 <= y < h):
+            raise ValueError(f"goal ({x}, {y}) lies outside the map ({w}x{h})")
+        self._aim(S.GOAL_ID, self.poses, float(x), float(y))
+
+    def _aim(self, target_id: int, born: int, x: float, y: float) -> None:
         ist, fst = self.ist, self.fst
-        ist[S.TARGET_ID] = int(marker_id)
-        ist[S.TARGET_BORN] = int(m.born[i])
-        fst[S.TX] = m.x[i] + 0.5
-        fst[S.TY] = m.y[i] + 0.5
+        ist[S.TARGET_ID] = target_id
+        ist[S.TARGET_BORN] = born
+        fst[S.TX] = x
+        fst[S.TY] = y
         fst[S.BEST_DIST] = np.inf
         for field in (S.PATH_POS, S.PATH_ENDS_AT_TARGET, S.DIRECT, S.PLANS, S.STALL, S.FORCE_ASTAR,
                       S.TARGET_END):
@@ -376,10 +425,14 @@ class Explorer:
         self.path_x = np.empty(0)
         self.path_y = np.empty(0)
 
+    def finish(self) -> None:
+        """End the episode at the agent's word (goal-driven agents that find nothing left to do)."""
+        self._done = True
+
     def run(self, choose: Callable[[Explorer], int], max_poses: int = 1_000_000) -> dict:
         """Algorithm 1 to the end: ``choose(explorer)`` returns the next target's id."""
         while not self._done and self.poses < max_poses:
-            if self.target_id < 0:
+            if self.target_id == -1:
                 self.set_target(choose(self))
             self.advance(max_poses - self.poses)
         return self.metrics()
@@ -408,7 +461,7 @@ class Explorer:
 
     @property
     def target_xy(self) -> tuple[float, float] | None:
-        return (float(self.fst[S.TX]), float(self.fst[S.TY])) if self.target_id >= 0 else None
+        return (float(self.fst[S.TX]), float(self.fst[S.TY])) if self.target_id != -1 else None
 
     @property
     def position(self) -> tuple[float, float]:

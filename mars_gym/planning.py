@@ -15,7 +15,7 @@ from ._jit import njit
 from .knowledge import FREE
 from .selection import segment_clear
 
-__all__ = ["pathfind_a5", "astar", "reachable_cells"]
+__all__ = ["pathfind_a5", "astar", "reachable_cells", "geodesic_distance"]
 
 
 @njit
@@ -198,3 +198,56 @@ def reachable_cells(grid, d2, x0, y0, block_r2, start_r2):
                     stack_x.append(nx)
                     stack_y.append(ny)
     return seen
+
+
+@njit
+def geodesic_distance(passable, x0, y0):
+    """Path distance (px) from cell (x0, y0) over ``passable`` cells, 8-connected.
+
+    Dial's bucket queue on the 2-3 chamfer metric (orthogonal step 2, diagonal 3, halved at the
+    end): linear time, within 8 % of the Euclidean length of a straight path. Unreached: inf.
+    """
+    h, w = passable.shape
+    big = np.int64(1) << 40
+    dist = np.full(h * w, big, dtype=np.int64)
+    out = np.full((h, w), np.inf)
+    if x0 < 0 or y0 < 0 or x0 >= w or y0 >= h or not passable[y0, x0]:
+        return out
+    n_buckets = 4
+    buckets = [[np.int64(0)] for _ in range(n_buckets)]
+    for b in buckets:
+        b.pop()
+    start = y0 * w + x0
+    dist[start] = 0
+    buckets[0].append(start)
+    pending = 1
+    d = 0
+    while pending > 0:
+        bucket = buckets[d % n_buckets]
+        while len(bucket) > 0:
+            cur = bucket.pop()
+            pending -= 1
+            if dist[cur] != d:
+                continue
+            cx = cur % w
+            cy = cur // w
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    if dx == 0 and dy == 0:
+                        continue
+                    nx = cx + dx
+                    ny = cy + dy
+                    if nx < 0 or ny < 0 or nx >= w or ny >= h or not passable[ny, nx]:
+                        continue
+                    step = 3 if dx != 0 and dy != 0 else 2
+                    nxt = ny * w + nx
+                    nd = d + step
+                    if nd < dist[nxt]:
+                        dist[nxt] = nd
+                        buckets[nd % n_buckets].append(nxt)
+                        pending += 1
+        d += 1
+    for i in range(h * w):
+        if dist[i] < big:
+            out[i // w, i % w] = dist[i] / 2.0
+    return out

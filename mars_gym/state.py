@@ -9,7 +9,7 @@ Python object. Python code reads them through ``Explorer``'s properties.
 K = 0  # index of the current pose (poses taken so far)
 N_MARKERS = 1
 NEXT_ID = 2
-TARGET_ID = 3  # -1: no target
+TARGET_ID = 3  # -1: no target; GOAL_ID: a point goal that is no marker
 TARGET_BORN = 4  # pose index that saw the target (z of A5)
 PATH_POS = 5  # next waypoint
 PATH_ENDS_AT_TARGET = 6  # the path's end counts as reaching the target (A*)
@@ -56,7 +56,10 @@ P_SEARCH_STEP = 10
 P_PLANNER = 11  # 0 A5 (A* fallback), 1 A*
 P_WAYPOINT_REACH = 12
 P_EVADE_POSES = 13
-N_PARAM = 14
+P_STOP_EMPTY = 14  # an empty marker list ends the episode (MARS); 0 for goal-driven agents
+N_PARAM = 15
+
+GOAL_ID = -2
 
 # target ends
 END_NONE = 0

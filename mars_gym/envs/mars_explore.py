@@ -83,6 +83,10 @@ class MarsExploreEnv(gym.Env):
     - ``max_episode_poses``: truncation; default 40 (H + W) / speed.
     - ``reward_scale``: poses per unit of reward. Default 1000.
     - ``coverage_penalty``: charge uncovered space at the end. Default True.
+    - ``plan_on``: ``"knowledge"`` (plan on G, default) or ``"truth"`` (the route baselines that
+      know the map, SPEC §12).
+    - ``end_on_empty``: an empty marker list ends the episode (default True, the paper's rule);
+      False for agents that decide themselves when they are done (``step_goal``, ``finish``).
     - ``render_mode``: ``None`` or ``"rgb_array"``.
     """
 
@@ -100,6 +104,8 @@ class MarsExploreEnv(gym.Env):
         max_episode_poses: int | None = None,
         reward_scale: float = 1000.0,
         coverage_penalty: bool = True,
+        plan_on: str = "knowledge",
+        end_on_empty: bool = True,
         render_mode: str | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -112,6 +118,8 @@ class MarsExploreEnv(gym.Env):
             if value is not None and (not isinstance(value, int) or value < 1):
                 raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
         self.render_mode = render_mode
+        self.plan_on = plan_on
+        self.end_on_empty = bool(end_on_empty)
         self.planner = planner
         self.completion_check = completion_check
         self.max_markers = max_markers
@@ -168,7 +176,8 @@ class MarsExploreEnv(gym.Env):
             explorer = self._explorers[index]
         else:
             explorer = Explorer(world, self.config, planner=self.planner,
-                                completion_check=self.completion_check)
+                                completion_check=self.completion_check, plan_on=self.plan_on,
+                                stop_when_empty=self.end_on_empty)
             if index >= 0:
                 self._explorers[index] = explorer
         explorer.reset(rng=self.np_random, start=options.get("start"))
@@ -201,13 +210,37 @@ class MarsExploreEnv(gym.Env):
             raise RuntimeError("call reset() before step_marker()")
         return self._step_to(int(marker_id), False)
 
-    def _step_to(self, marker_id: int | None, invalid: bool):
+    def step_goal(self, x: float, y: float):
+        """Like ``step``, towards a point that is no marker (frontier and route agents)."""
+        if self.explorer is None:
+            raise RuntimeError("call reset() before step_goal()")
+        return self._step_to(None, False, goal=(float(x), float(y)))
+
+    def finish(self):
+        """End the episode at the agent's word: a goal-driven agent found nothing left to do.
+
+        Returns the last (obs, reward, terminated=True, truncated=False, info)."""
+        if self.explorer is None:
+            raise RuntimeError("call reset() before finish()")
+        self.explorer.finish()
+        return self._step_to(None, False)
+
+    def knowledge_view(self) -> np.ndarray:
+        """G, the knowledge map (150 unknown, 255 free, 0 occupied), read-only."""
+        view = self.explorer.grid.view()
+        view.setflags(write=False)
+        return view
+
+    def _step_to(self, marker_id: int | None, invalid: bool, goal: tuple[float, float] | None = None):
         if self._terminal:
             raise RuntimeError("the episode has ended; call reset()")
         ex = self.explorer
         k0 = ex.poses
-        if not ex.done and marker_id is not None:
-            ex.set_target(marker_id)
+        if not ex.done and (marker_id is not None or goal is not None):
+            if goal is not None:
+                ex.set_goal(*goal)
+            else:
+                ex.set_target(marker_id)
             budget = min(self.step_pose_budget, self.max_episode_poses - ex.poses)
             ex.advance(max(1, budget))
         used = ex.poses - k0

@@ -1,0 +1,71 @@
+"""The agent protocol and the episode runner shared by eval.py and the tests.
+
+An agent acts only from what the env gives it: the observation, info, the read-only marker view
+(``env.unwrapped.marker_view()``) and the read-only knowledge map (``knowledge_view()``); route
+agents, which know the map by definition (SPEC §12), also read the ground truth at reset.
+
+``act`` returns one of:
+- an ``int``: the id of the next target marker (MARS agents; ``env.step_marker``);
+- a tuple ``(x, y)``: a point goal (frontier and route agents; ``env.step_goal``);
+- ``None``: nothing left to do (``env.finish``).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Agent", "run_episode", "EPISODE_KEYS"]
+
+EPISODE_KEYS = ("poses", "completeness", "completeness_reachable", "accuracy", "path_px", "markers_created",
+                "markers_abandoned", "decisions", "pt_s", "nt_s", "tt_s", "terminated", "truncated")
+
+
+class Agent:
+    """Base class: a seeded policy over MarsExploreEnv."""
+
+    name = "agent"
+    #: keyword arguments the env must be made with for this agent (eval.py applies them)
+    env_options: dict[str, Any] = {}
+
+    def __init__(self, seed: int | None = None):
+        self.rng = np.random.default_rng(seed)
+        self.planning_time_s = 0.0
+
+    def reset(self, env, obs, info, seed: int | None = None) -> None:
+        """Called after ``env.reset``; route agents plan here (their PT)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def act(self, env, obs, info):
+        raise NotImplementedError
+
+
+def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000) -> dict:
+    """One episode of ``agent`` on ``env`` from ``seed``; the metrics of SPEC §9 with PT, NT, TT."""
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed)
+    t0 = time.perf_counter()
+    agent.reset(env, obs, info, seed=seed)
+    pt = time.perf_counter() - t0
+    terminated = truncated = False
+    t0 = time.perf_counter()
+    for _ in range(max_steps):
+        choice = agent.act(env, obs, info)
+        if choice is None:
+            obs, _, terminated, truncated, info = base.finish()
+        elif isinstance(choice, tuple):
+            obs, _, terminated, truncated, info = base.step_goal(*choice)
+        elif isinstance(choice, (int, np.integer)) and getattr(agent, "uses_slots", False):
+            obs, _, terminated, truncated, info = env.step(int(choice))
+        else:
+            obs, _, terminated, truncated, info = base.step_marker(int(choice))
+        if terminated or truncated:
+            break
+    nt = time.perf_counter() - t0
+    m = base.metrics()
+    out = {k: m[k] for k in EPISODE_KEYS if k in m}
+    out.update(pt_s=pt, nt_s=nt, tt_s=pt + nt, terminated=bool(terminated), truncated=bool(truncated))
+    return out

@@ -1,0 +1,243 @@
+"""The baselines that know the map (Sec. 5.1, SPEC §12): zigzag and ACO routes.
+
+Route markers lie on a grid over the reachable free space, ``spacing_factor x mS`` apart, each
+snapped to the drivable cell nearest its grid point. Zigzag visits the rows left to right, then
+right to left. ACO orders them with a vectorised Ant Colony System (Dorigo and Gambardella 1997)
+over geodesic distances, then 2-opt; its initial best tour is nearest neighbour + 2-opt, so it is
+never longer. The robot drives the route with the shared controller, planning each leg with A* on
+the ground truth. Planning time is the PT of Table 5.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import cv2
+import numpy as np
+
+from mars_gym._jit import njit
+from mars_gym.planning import geodesic_distance
+
+from .base import Agent
+
+__all__ = ["RouteAgent", "route_points", "zigzag_order", "aco_order", "nearest_neighbour_order", "two_opt",
+           "path_length", "geodesic_matrix"]
+
+
+def route_points(free: np.ndarray, edt: np.ndarray, start_xy: tuple[float, float], radius: float,
+                 spacing: float) -> np.ndarray:
+    """Grid points over the drivable space reachable from the start, as (x, y) cell centres."""
+    drivable = (edt > radius + 1.0).astype(np.uint8)
+    _, labels = cv2.connectedComponents(drivable, connectivity=8)
+    sx, sy = int(start_xy[0]), int(start_xy[1])
+    label = labels[sy, sx]
+    if label == 0:  # the start is closer to a wall than radius + 1: take the nearest component
+        ys, xs = np.nonzero(labels)
+        k = int(np.argmin((xs - sx) ** 2 + (ys - sy) ** 2))
+        label = labels[ys[k], xs[k]]
+    mask = labels == label
+    h, w = free.shape
+    half = spacing / 2.0
+    points = []
+    for gy in np.arange(half, h, spacing):
+        for gx in np.arange(half, w, spacing):
+            y0, y1 = int(max(0, gy - half)), int(min(h, gy + half + 1))
+            x0, x1 = int(max(0, gx - half)), int(min(w, gx + half + 1))
+            ys, xs = np.nonzero(mask[y0:y1, x0:x1])
+            if ys.size == 0:
+                continue
+            k = int(np.argmin((xs + x0 + 0.5 - gx) ** 2 + (ys + y0 + 0.5 - gy) ** 2))
+            points.append((xs[k] + x0 + 0.5, ys[k] + y0 + 0.5))
+    return np.array(points, dtype=np.float64).reshape(-1, 2)
+
+
+def zigzag_order(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Rows top to bottom, alternately left to right and right to left."""
+    rows = np.floor(points[:, 1] / spacing).astype(int)
+    order = []
+    for i, row in enumerate(np.unique(rows)):
+        idx = np.flatnonzero(rows == row)
+        idx = idx[np.argsort(points[idx, 0], kind="stable")]
+        order.extend(idx if i % 2 == 0 else idx[::-1])
+    return np.array(order, dtype=np.int64)
+
+
+def geodesic_matrix(points: np.ndarray, free: np.ndarray, edt: np.ndarray, radius: float,
+                    start_xy: tuple[float, float]) -> np.ndarray:
+    """Path distances between the start (row 0) and the points (rows 1..n), on a grid coarsened by
+    up to 4 for speed; pairs the coarse grid does not join get 3x their Euclidean distance."""
+    spacing = np.min(np.diff(np.unique(points[:, 0]))) if len(points) > 1 else 4.0
+    factor = int(max(1, min(4, spacing // 4)))
+    drivable = (edt > radius + 1.0).astype(np.float32)
+    h, w = free.shape
+    ch, cw = math.ceil(h / factor), math.ceil(w / factor)
+    padded = np.zeros((ch * factor, cw * factor), np.float32)
+    padded[:h, :w] = drivable
+    coarse = padded.reshape(ch, factor, cw, factor).mean(axis=(1, 3)) >= 0.5
+    nodes = np.vstack([np.asarray(start_xy, float)[None], points])
+    cells = np.minimum((nodes / factor).astype(int), [cw - 1, ch - 1])
+    coarse[cells[:, 1], cells[:, 0]] = True
+    n = nodes.shape[0]
+    dist = np.empty((n, n))
+    for i in range(n):
+        field = geodesic_distance(coarse, int(cells[i, 0]), int(cells[i, 1]))
+        dist[i] = field[cells[:, 1], cells[:, 0]] * factor
+    euclid = np.hypot(nodes[:, None, 0] - nodes[None, :, 0], nodes[:, None, 1] - nodes[None, :, 1])
+    bad = ~np.isfinite(dist)
+    dist[bad] = 3.0 * euclid[bad]
+    dist = np.maximum(0.5 * (dist + dist.T), euclid)
+    np.fill_diagonal(dist, 0.0)
+    return dist
+
+
+def path_length(order: np.ndarray, dist: np.ndarray) -> float:
+    """Length of the open path start (node 0) -> order[0] -> ... (order indexes nodes 1..n)."""
+    nodes = np.concatenate([[0], order + 1])
+    return float(dist[nodes[:-1], nodes[1:]].sum())
+
+
+def nearest_neighbour_order(dist: np.ndarray) -> np.ndarray:
+    n = dist.shape[0] - 1
+    visited = np.zeros(n + 1, bool)
+    visited[0] = True
+    cur = 0
+    order = []
+    for _ in range(n):
+        d = np.where(visited, np.inf, dist[cur])
+        cur = int(np.argmin(d))
+        visited[cur] = True
+        order.append(cur - 1)
+    return np.array(order, dtype=np.int64)
+
+
+@njit
+def _two_opt(path, dist):
+    """2-opt on an open path whose first node (the start) stays fixed."""
+    n = path.shape[0]
+    improved = True
+    while improved:
+        improved = False
+        for i in range(1, n - 1):
+            a = path[i - 1]
+            b = path[i]
+            for j in range(i + 1, n):
+                c = path[j]
+                d_old = dist[a, b]
+                d_new = dist[a, c]
+                if j + 1 < n:
+                    e = path[j + 1]
+                    d_old += dist[c, e]
+                    d_new += dist[b, e]
+                if d_new < d_old - 1e-9:
+                    path[i : j + 1] = path[i : j + 1][::-1].copy()
+                    improved = True
+                    b = path[i]
+    return path
+
+
+def two_opt(order: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    path = np.concatenate([[0], order + 1]).astype(np.int64)
+    return _two_opt(path, dist)[1:] - 1
+
+
+def aco_order(dist: np.ndarray, rng: np.random.Generator, n_ants: int = 10, iterations: int = 60,
+              beta: float = 2.0, q0: float = 0.9, rho: float = 0.1, xi: float = 0.1,
+              time_limit_s: float = 40.0) -> np.ndarray:
+    """Ant Colony System over an open path from node 0, vectorised over the ants, then 2-opt.
+
+    Pheromone starts at 1 / (n L_nn); each step an ant takes the best edge (tau x eta^beta) with
+    probability q0, else draws one in proportion; local update tau = (1 - xi) tau + xi tau0; after
+    each iteration the best path so far deposits rho / L_best. The best path is seeded with
+    nearest neighbour + 2-opt.
+    """
+    n = dist.shape[0]
+    best = two_opt(nearest_neighbour_order(dist), dist)
+    best_len = path_length(best, dist)
+    if n <= 3:
+        return best
+    tau0 = 1.0 / (n * best_len)
+    tau = np.full((n, n), tau0)
+    with np.errstate(divide="ignore"):
+        eta = np.where(dist > 0, 1.0 / dist, 0.0) ** beta
+    ants = np.arange(n_ants)
+    t_start = time.perf_counter()
+    for _ in range(iterations):
+        if time.perf_counter() - t_start > time_limit_s:
+            break
+        visited = np.zeros((n_ants, n), bool)
+        visited[:, 0] = True
+        cur = np.zeros(n_ants, dtype=np.int64)
+        paths = np.zeros((n_ants, n - 1), dtype=np.int64)
+        lengths = np.zeros(n_ants)
+        for step in range(n - 1):
+            attract = tau[cur] * eta[cur]
+            attract[visited] = 0.0
+            greedy = attract.argmax(axis=1)
+            total = attract.sum(axis=1, keepdims=True)
+            probs = np.divide(attract, total, out=np.zeros_like(attract), where=total > 0)
+            u = rng.random((n_ants, 1))
+            drawn = (probs.cumsum(axis=1) < u).sum(axis=1)
+            drawn = np.minimum(drawn, n - 1)
+            exploit = rng.random(n_ants) < q0
+            nxt = np.where(exploit, greedy, drawn)
+            # a drawn node can be visited only by rounding at the tail: fall back to greedy
+            clash = visited[ants, nxt]
+            nxt[clash] = greedy[clash]
+            lengths += dist[cur, nxt]
+            tau[cur, nxt] = (1 - xi) * tau[cur, nxt] + xi * tau0
+            tau[nxt, cur] = tau[cur, nxt]
+            visited[ants, nxt] = True
+            paths[:, step] = nxt
+            cur = nxt
+        k = int(np.argmin(lengths))
+        if lengths[k] < best_len:
+            best = paths[k] - 1
+            best_len = float(lengths[k])
+        nodes = np.concatenate([[0], best + 1])
+        tau[nodes[:-1], nodes[1:]] = (1 - rho) * tau[nodes[:-1], nodes[1:]] + rho / best_len
+        tau[nodes[1:], nodes[:-1]] = tau[nodes[:-1], nodes[1:]]
+    improved = two_opt(best, dist)
+    return improved if path_length(improved, dist) <= best_len else best
+
+
+class RouteAgent(Agent):
+    """``method="zigzag"`` or ``"aco"``: plans a route over the known map at reset, then drives it."""
+
+    env_options = {"end_on_empty": False, "plan_on": "truth", "planner": "astar"}
+
+    def __init__(self, method: str = "zigzag", spacing_factor: float = 0.75, iterations: int = 60,
+                 n_ants: int = 10, seed: int | None = None):
+        super().__init__(seed)
+        if method not in ("zigzag", "aco"):
+            raise ValueError(f"unknown route method {method!r}; known: ['zigzag', 'aco']")
+        if not float(spacing_factor) > 0:
+            raise ValueError(f"spacing_factor must be > 0, got {spacing_factor!r}")
+        self.method = method
+        self.name = method
+        self.spacing_factor = float(spacing_factor)
+        self.iterations = int(iterations)
+        self.n_ants = int(n_ants)
+        self.route = np.zeros((0, 2))
+        self._next = 0
+
+    def plan(self, world, config, start_xy) -> np.ndarray:
+        spacing = self.spacing_factor * config.max_range
+        points = route_points(world.free, world.edt, start_xy, config.radius, spacing)
+        if self.method == "zigzag":
+            return points[zigzag_order(points, spacing)]
+        dist = geodesic_matrix(points, world.free, world.edt, config.radius, start_xy)
+        return points[aco_order(dist, self.rng, n_ants=self.n_ants, iterations=self.iterations)]
+
+    def reset(self, env, obs, info, seed=None):
+        super().reset(env, obs, info, seed)
+        base = env.unwrapped
+        self.route = self.plan(base.explorer.world, base.config, base.explorer.position)
+        self._next = 0
+
+    def act(self, env, obs, info):
+        if self._next >= len(self.route):
+            return None
+        x, y = self.route[self._next]
+        self._next += 1
+        return (float(x), float(y))
