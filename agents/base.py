@@ -29,6 +29,9 @@ class Agent:
     name = "agent"
     #: keyword arguments the env must be made with for this agent (eval.py applies them)
     env_options: dict[str, Any] = {}
+    #: True for agents that plan before they move (routes): their reset time is the PT column;
+    #: for online agents PT is 0 and everything they do counts as navigation time (SPEC §9)
+    plans_ahead = False
 
     def __init__(self, seed: int | None = None):
         self.rng = np.random.default_rng(seed)
@@ -50,8 +53,11 @@ def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000) -> di
     t0 = time.perf_counter()
     agent.reset(env, obs, info, seed=seed)
     pt = time.perf_counter() - t0
+    if agent.plans_ahead:
+        t0 = time.perf_counter()
+    else:
+        pt = 0.0  # its reset counts as navigation
     terminated = truncated = False
-    t0 = time.perf_counter()
     for _ in range(max_steps):
         choice = agent.act(env, obs, info)
         if choice is None:

@@ -205,6 +205,7 @@ class RouteAgent(Agent):
     """``method="zigzag"`` or ``"aco"``: plans a route over the known map at reset, then drives it."""
 
     env_options = {"end_on_empty": False, "plan_on": "truth", "planner": "astar"}
+    plans_ahead = True
 
     def __init__(self, method: str = "zigzag", spacing_factor: float = 0.75, iterations: int = 60,
                  n_ants: int = 10, seed: int | None = None):

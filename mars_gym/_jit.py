@@ -1,14 +1,32 @@
 """One place that sets how numba compiles the kernels.
 
-``MARS_GYM_NUMBA_CACHE=0`` turns the on-disk cache off (numba's cache does not notice edits to a
-kernel's callees in other files, so developers editing kernels may want it off).
+The kernels are cached on disk. numba keys a cached kernel on its own file only, so a kernel
+would keep a stale copy of a callee edited in another file; the cache therefore lives in a folder
+named after a hash of all of mars_gym's sources (``mars_gym/__pycache__/numba-<hash>``), and any
+edit starts a fresh one. ``NUMBA_CACHE_DIR`` set by the user wins; ``MARS_GYM_NUMBA_CACHE=0``
+turns caching off.
 """
 
+import hashlib
 import os
+from pathlib import Path
 
 import numba
 
 CACHE = os.environ.get("MARS_GYM_NUMBA_CACHE", "1") != "0"
+
+
+def _cache_dir() -> Path:
+    package = Path(__file__).resolve().parent
+    digest = hashlib.sha1()
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.relative_to(package).as_posix().encode())
+        digest.update(path.read_bytes())
+    return package / "__pycache__" / f"numba-{digest.hexdigest()[:12]}"
+
+
+if CACHE and not os.environ.get("NUMBA_CACHE_DIR"):
+    numba.config.CACHE_DIR = str(_cache_dir())
 
 
 def njit(*args, **kwargs):

@@ -106,6 +106,22 @@ def _plan(ist, fst, prm, grid, d2, x, y, px, py):
 
 
 @njit
+def _replan(ist, fst, prm):
+    """No progress for ``stall_limit`` poses: plan again with A*; True when the target must be
+    abandoned instead (``max_plans`` replans used). The caller drops its path."""
+    ist[S.PLANS] += 1
+    if ist[S.PLANS] > prm[S.P_MAX_PLANS]:
+        return True
+    ist[S.FORCE_ASTAR] = 1
+    ist[S.DIRECT] = 0
+    ist[S.STALL] = 0
+    ist[S.EVADE_PHASE] = 0
+    ist[S.PATH_POS] = 0
+    fst[S.BEST_DIST] = np.inf
+    return False
+
+
+@njit
 def _turn(speed, direction):
     return -speed * direction, speed * direction
 
@@ -120,7 +136,14 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
     radius = prm[S.P_RADIUS]
     mod = prm[S.P_OBSTACLE]
     cone = prm[S.P_CONE]
-    # --- evasion in progress
+    # --- evasion in progress; it makes no progress towards the goal, so its poses count as stalled
+    if ist[S.EVADE_PHASE] != 0:
+        ist[S.STALL] += 1
+        if ist[S.STALL] > prm[S.P_STALL]:
+            if _replan(ist, fst, prm):
+                return 0.0, 0.0, ACT_ABANDON, path_x, path_y
+            path_x = np.empty(0, dtype=np.float64)
+            path_y = np.empty(0, dtype=np.float64)
     if ist[S.EVADE_PHASE] == 1:
         if front_blocked(readings, rel_angles, cone, mod, radius):
             vl, vr = _turn(speed, ist[S.EVADE_DIR])
@@ -188,16 +211,10 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
     else:
         ist[S.STALL] += 1
     if ist[S.STALL] > prm[S.P_STALL]:
-        ist[S.PLANS] += 1
-        if ist[S.PLANS] > prm[S.P_MAX_PLANS]:
+        if _replan(ist, fst, prm):
             return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-        ist[S.FORCE_ASTAR] = 1
-        ist[S.DIRECT] = 0
-        ist[S.STALL] = 0
-        fst[S.BEST_DIST] = np.inf
         path_x = np.empty(0, dtype=np.float64)
         path_y = np.empty(0, dtype=np.float64)
-        ist[S.PATH_POS] = 0
     # --- steering
     err = math.atan2(gy - y, gx - x) - theta
     err = math.atan2(math.sin(err), math.cos(err))

@@ -80,7 +80,7 @@ class MarsExploreEnv(gym.Env):
       complete (the shadow-effect check). Default False, the paper's behaviour.
     - ``max_markers``: K, the number of marker slots. Default 32.
     - ``step_pose_budget``: poses per step at most; default 20 mS / speed.
-    - ``max_episode_poses``: truncation; default 40 (H + W) / speed.
+    - ``max_episode_poses``: truncation; default 200 (H + W) / speed (5 M poses on map3).
     - ``reward_scale``: poses per unit of reward. Default 1000.
     - ``coverage_penalty``: charge uncovered space at the end. Default True.
     - ``plan_on``: ``"knowledge"`` (plan on G, default) or ``"truth"`` (the route baselines that
@@ -164,7 +164,7 @@ class MarsExploreEnv(gym.Env):
     def _budgets(self, world: World) -> tuple[int, int]:
         speed = self.config.speed_px
         step_budget = self._step_budget_arg or int(math.ceil(20 * self.config.max_range / speed))
-        episode = self._episode_budget_arg or int(math.ceil(40 * (world.height + world.width) / speed))
+        episode = self._episode_budget_arg or int(math.ceil(200 * (world.height + world.width) / speed))
         return step_budget, episode
 
     # --- Gymnasium API --------------------------------------------------------------------------
