@@ -1,0 +1,182 @@
+"""Reproduce the paper's comparison (Tables 4-6, Figures 6-7) for every agent, in one command.
+
+    python eval/eval.py [--maps NAME|PATH|DIR ...] [--agents NAME ...] [--seeds N] [--preset P]
+                        [--set KEY=VALUE ...] [--jobs J] [--out DIR] [--quick]
+
+Defaults: maps map1, map2 and map3, each with its own preset; every agent (ppo when a model is
+present); 10 seeds, as in the paper. Runs go to a process pool; each finished run is appended to
+``runs.csv`` (rewritten atomically), so an interrupted sweep resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+import agents  # noqa: E402
+from mars_gym.config import preset as make_preset  # noqa: E402
+from mars_gym.config import preset_names  # noqa: E402
+from mars_gym.world import MapError, World, builtin_map_names  # noqa: E402
+from report import COLUMNS, figure7, read_runs, summary_markdown, write_atomic, write_runs  # noqa: E402
+
+DEFAULT_MAPS = ["map1", "map2", "map3"]
+QUICK_SEEDS = 1
+MODEL = HERE.parent / "models" / "ppo_selector.zip"
+
+
+def parse_set(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        for cast in (int, float):
+            try:
+                out[key] = cast(value)
+                break
+            except ValueError:
+                continue
+        else:
+            out[key] = value
+    return out
+
+
+def expand_maps(specs: list[str]) -> list[tuple[str, str]]:
+    """(label, path or built-in name) per map; a folder gives its PNG and YAML files, sorted."""
+    out = []
+    for spec in specs:
+        p = Path(spec)
+        if spec in builtin_map_names():
+            out.append((spec, spec))
+        elif p.is_dir():
+            files = sorted([*p.glob("*.png"), *p.glob("*.yaml"), *p.glob("*.yml")])
+            if not files:
+                raise MapError(f"--maps {spec!r}: the folder holds no .png or .yaml map")
+            out += [(f.stem, str(f)) for f in files]
+        elif p.is_file():
+            out.append((p.stem, str(p)))
+        else:
+            raise MapError(f"--maps {spec!r}: no such file or folder, and not a built-in map ({builtin_map_names()})")
+    return out
+
+
+def run_one(task: dict) -> dict:
+    """One run in a worker process: returns its runs.csv row (and writes its Figure 6 image)."""
+    from mars_gym.envs import MarsExploreEnv
+
+    agent = agents.make(task["agent"], seed=task["seed"])
+    options = dict(agent.env_options)
+    options.update(task.get("env", {}))
+    env = MarsExploreEnv(map=task["path"], preset=task["preset"], robot=task["overrides"], **options)
+    result = agents.run_episode(agent, env, seed=task["seed"])
+    if task.get("image"):
+        env.unwrapped.save_map(task["image"], scale=0.5)
+    row = {k: task[k] for k in ("map", "preset", "agent", "seed", "settings")}
+    row.update(result)
+    return row
+
+
+def settings_key(preset: str, overrides: dict) -> str:
+    text = json.dumps({"preset": preset, "set": overrides}, sort_keys=True)
+    return hashlib.sha1(text.encode()).hexdigest()[:10]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--maps", nargs="+", default=DEFAULT_MAPS, help="built-in names, files or folders")
+    parser.add_argument("--agents", nargs="+", default=None, help=f"default: all ({', '.join(agents.names())})")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default 10; 1 with --quick)")
+    parser.add_argument("--preset", default=None, help="robot preset for every map (default: mapN for mapN, else map2)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--out", default="results")
+    parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seed per map and agent")
+    args = parser.parse_args(argv)
+
+    # --- everything is checked before any run starts
+    try:
+        maps = expand_maps(args.maps)
+        overrides = parse_set(args.set)
+        if args.preset is not None and args.preset not in preset_names():
+            raise ValueError(f"--preset {args.preset!r}: unknown; known: {preset_names()}")
+        names = args.agents or agents.names()
+        for name in names:
+            if name not in agents.names():
+                raise ValueError(f"--agents: unknown agent {name!r}; known agents: {agents.names()}")
+        if "ppo" in names and not MODEL.is_file():
+            if args.agents:
+                raise ValueError(f"--agents ppo: no model at {MODEL}; train one with: python train/train.py")
+            print(f"skipping ppo: no model at {MODEL} (train one with: python train/train.py)")
+            names = [n for n in names if n != "ppo"]
+        seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else 10)
+        if seeds < 1 or args.jobs < 1:
+            raise ValueError("--seeds and --jobs must be >= 1")
+        tasks = []
+        for label, path in maps:
+            name = args.preset or (label if label in preset_names() else "map2")
+            make_preset(name, **overrides)  # bad keys or values fail here
+            World.from_file(path)  # unreadable maps fail here
+            key = settings_key(name, overrides)
+            for agent in names:
+                agents.make(agent, seed=0)
+                for seed in range(seeds):
+                    tasks.append({"map": label, "path": path, "preset": name, "agent": agent, "seed": seed,
+                                  "settings": key, "overrides": overrides})
+    except (MapError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+    out = Path(args.out)
+    runs_path = out / "runs.csv"
+    rows = read_runs(runs_path)
+    done = {(r["map"], r["preset"], r["agent"], str(r["seed"]), r["settings"]) for r in rows}
+    todo = [t for t in tasks if (t["map"], t["preset"], t["agent"], str(t["seed"]), t["settings"]) not in done]
+    for t in todo:
+        if t["seed"] == 0:
+            t["image"] = str(out / "maps" / f"{t['map']}_{t['agent']}.png")
+    print(f"{len(tasks)} runs: {len(tasks) - len(todo)} already in {runs_path}, {len(todo)} to do, {args.jobs} jobs")
+    t0 = time.perf_counter()
+    try:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="run", dynamic_ncols=True)
+    except ImportError:
+        bar = None
+    if todo:
+        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(run_one, t): t for t in todo}
+            for fut in as_completed(futures):
+                t = futures[fut]
+                row = fut.result()
+                rows.append(row)
+                write_runs(runs_path, rows)
+                if bar:
+                    bar.set_postfix_str(f"{t['map']} {t['agent']} s{t['seed']}: {row['poses']} poses")
+                    bar.update()
+                else:
+                    print(f"{t['map']} {t['agent']} seed {t['seed']}: {row['poses']} poses, "
+                          f"{float(row['completeness']):.2f} %")
+    if bar:
+        bar.close()
+    order = agents.names()
+    summary = summary_markdown([r for r in rows if r["agent"] in order], order)
+    write_atomic(out / "summary.md", summary)
+    fig = figure7(rows, order, out / "figure7.png")
+    print(f"done in {time.perf_counter() - t0:.0f} s: {runs_path}, {out / 'summary.md'}"
+          + (f", {fig}" if fig else " (no matplotlib: no figure)") + f", {out / 'maps'}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,160 @@
+"""Report writers of eval.py: runs.csv, summary.md (Tables 4-6), the Figure 7 plot. All atomic."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import tempfile
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = ["map", "preset", "agent", "seed", "settings", "poses", "completeness", "completeness_reachable",
+           "accuracy", "path_px", "markers_created", "markers_abandoned", "decisions", "pt_s", "nt_s", "tt_s",
+           "terminated", "truncated"]
+
+# SPEC §11: the paper's figures (10 runs each), NP mean and std, and MC where below 100 %.
+PAPER_NP = {
+    "map1": {"zigzag": (13070, 102), "aco": (7743, 108), "mst": (11370, 1178), "msp": (10952, 437),
+             "msa": (17537, 10541)},
+    "map2": {"zigzag": (39964, 167), "aco": (18761, 146), "mst": (26983, 3886), "msp": (24343, 1300),
+             "msa": (32106, 1130)},
+    "map3": {"zigzag": (182458, 647), "aco": (148219, 1177), "mst": (54483, 1492), "msp": (52790, 645),
+             "msa": (59285, 1184)},
+}
+PAPER_MC = {"map3": {"mst": (99.8, 0.5), "msp": (99.5, 1.4)}}
+PAPER_PT = {"map1": {"aco": 1756.0}, "map2": {"aco": 11459.0}, "map3": {"aco": 118235.0}}
+
+
+def write_atomic(path: Path, text: str | bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(text.encode() if isinstance(text, str) else text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def read_runs(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if rows and set(COLUMNS) - set(rows[0]):
+        raise ValueError(f"{path}: not a runs.csv of this eval (missing columns {sorted(set(COLUMNS) - set(rows[0]))})")
+    return rows
+
+
+def write_runs(path: Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow(row)
+    write_atomic(path, buf.getvalue())
+
+
+def _groups(rows):
+    out = defaultdict(list)
+    for r in rows:
+        out[(r["map"], r["agent"])].append(r)
+    return out
+
+
+def _stat(values) -> tuple[float, float]:
+    a = np.asarray(values, dtype=float)
+    return float(a.mean()), float(a.std(ddof=0)) if a.size else (math.nan, math.nan)
+
+
+def _fmt(mean, std, digits=0):
+    return f"{mean:,.{digits}f} ± {std:,.{digits}f}"
+
+
+def summary_markdown(rows: list[dict], agents_order: list[str]) -> str:
+    groups = _groups(rows)
+    maps = list(dict.fromkeys(r["map"] for r in rows))
+    agents_present = [a for a in agents_order if any((m, a) in groups for m in maps)]
+    lines = ["# mars_gym evaluation", "",
+             f"{len(rows)} runs. NP: poses to completion (initial rotation included); MC: completeness (%) of the",
+             "observable free space (SPEC §9). Paper: Ribeiro et al. 2025, Tables 4-5, on their own maps, which",
+             "are not published; our maps follow Fig. 5's description, so compare orders and ratios, not values.",
+             ""]
+    lines += ["## Table 4: number of poses (NP) and mapping completeness (MC)", "",
+              "| map | agent | runs | NP | MC % | abandoned | paper NP | paper MC % |", "|---|---|---|---|---|---|---|---|"]
+    for m in maps:
+        for a in agents_present:
+            g = groups.get((m, a))
+            if not g:
+                continue
+            np_ = _stat([float(r["poses"]) for r in g])
+            mc = _stat([float(r["completeness"]) for r in g])
+            ab = sum(int(float(r["markers_abandoned"])) for r in g)
+            p_np = PAPER_NP.get(m, {}).get(a)
+            p_mc = PAPER_MC.get(m, {}).get(a, (100.0, 0.0) if p_np else None)
+            lines.append(f"| {m} | {a} | {len(g)} | {_fmt(*np_)} | {_fmt(*mc, 2)} | {ab} | "
+                         f"{_fmt(*p_np) if p_np else '-'} | {_fmt(*p_mc, 1) if p_mc else '-'} |")
+    lines += ["", "## Table 5: preprocessing (PT), navigation (NT) and total (TT) time, seconds", "",
+              "| map | agent | PT | NT | TT | paper PT |", "|---|---|---|---|---|---|"]
+    for m in maps:
+        for a in agents_present:
+            g = groups.get((m, a))
+            if not g:
+                continue
+            pt, nt, tt = (_stat([float(r[k]) for r in g]) for k in ("pt_s", "nt_s", "tt_s"))
+            paper = PAPER_PT.get(m, {}).get(a)
+            lines.append(f"| {m} | {a} | {_fmt(*pt, 2)} | {_fmt(*nt, 2)} | {_fmt(*tt, 2)} | "
+                         f"{f'{paper:,.0f}' if paper else '-'} |")
+    lines += ["", "## Table 6: variation of NP, (NP_row - NP_col) / NP_row x 100", "",
+              "How many fewer poses (%) the column's method needs than the row's (SPEC §9).", ""]
+    for m in maps:
+        present = [a for a in agents_present if (m, a) in groups]
+        means = {a: _stat([float(r["poses"]) for r in groups[(m, a)]])[0] for a in present}
+        lines += [f"### {m}", "", "| row \\ col | " + " | ".join(present) + " |",
+                  "|---|" + "---|" * len(present)]
+        for row in present:
+            cells = [f"{(means[row] - means[c]) / means[row] * 100:+.1f}" if c != row else "-" for c in present]
+            lines.append(f"| {row} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def figure7(rows: list[dict], agents_order: list[str], path: Path) -> Path | None:
+    """Poses (a) and total time (b) per method per map, with error bars (one std)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    groups = _groups(rows)
+    maps = list(dict.fromkeys(r["map"] for r in rows))
+    present = [a for a in agents_order if any((m, a) in groups for m in maps)]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    width = 0.8 / max(1, len(present))
+    x = np.arange(len(maps))
+    for i, a in enumerate(present):
+        for ax, key in zip(axes, ("poses", "tt_s")):
+            stats = [_stat([float(r[key]) for r in groups[(m, a)]]) if (m, a) in groups else (np.nan, 0) for m in maps]
+            ax.bar(x + i * width, [s[0] for s in stats], width, yerr=[s[1] for s in stats], label=a, capsize=2)
+    for ax, title in zip(axes, ("(a) number of poses", "(b) total simulation time (s)")):
+        ax.set_xticks(x + width * (len(present) - 1) / 2)
+        ax.set_xticklabels(maps)
+        ax.set_yscale("log")
+        ax.set_title(title)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(ncol=3, fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+    return path
