@@ -1,0 +1,108 @@
+"""Maps (the maps issue): the generator, the built-in maps and full MSP runs on real maps."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from mars_gym import Explorer, World, preset
+from mars_gym.mapgen import FAMILIES, generate, validate
+from mars_gym.selection import select
+
+EXTERNAL = Path(__file__).resolve().parents[2] / "shared" / "maps-external"
+ROBOT_RADIUS = {"map1": 6, "map2": 4, "map3": 2}
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_generator_is_deterministic_per_seed(family):
+    a = generate(family, 300, 400, seed=4)
+    b = generate(family, 300, 400, seed=4)
+    c = generate(family, 300, 400, seed=5)
+    assert a.dtype == np.uint8 and set(np.unique(a)) <= {0, 255}
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("style", ["map2", "map3"])
+def test_generated_maps_are_one_region_the_robot_can_drive(family, style):
+    for seed in range(8):
+        size = (300, 400) if style == "map3" else (600, 800)
+        grid = generate(family, *size, seed=seed, style=style)
+        v = validate(grid, ROBOT_RADIUS[style])
+        assert v["components"] == 1 and v["largest_share"] == 1.0, (family, seed, v)
+        assert v["drivable_share"] >= 0.97, (family, seed, v)
+        assert 0.3 <= v["free_share"] <= 0.97, (family, seed, v)
+
+
+def test_generator_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="unknown map family"):
+        generate("maze", 100, 100)
+    with pytest.raises(ValueError, match="too small"):
+        generate("office", 20, 20)
+
+
+def test_builtin_maps_match_their_script():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "maps" / "make_maps.py"
+    spec = importlib.util.spec_from_file_location("make_maps", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for name, (family, style, seed) in module.BUILT_IN.items():
+        world = World.from_file(name)
+        assert world.shape == (900, 1600)
+        assert np.array_equal(world.free, generate(family, 900, 1600, seed=seed, style=style) >= 128), name
+        v = validate(world.free.astype(np.uint8) * 255, ROBOT_RADIUS[name])
+        assert v["components"] == 1 and v["drivable_share"] >= 0.97
+
+
+def _msp(path_or_grid, preset, seed=0, max_poses=3_000_000):
+    ex = Explorer(path_or_grid, preset)
+    ex.reset(np.random.default_rng(seed))
+    rng = np.random.default_rng(seed + 1)
+    return ex.run(lambda e: select("proximity", e.markers(), rng), max_poses=max_poses)
+
+
+def _check_complete(m):
+    assert m["done"] and m["markers_alive"] == 0, m
+    assert m["completeness"] >= 99.0, m
+    print(f"poses {m['poses']}, completeness {m['completeness']:.2f} %, abandoned {m['markers_abandoned']}")
+
+
+@pytest.mark.slow
+def test_msp_completes_map1():
+    _check_complete(_msp("map1", "map1"))
+
+
+@pytest.mark.slow
+def test_msp_completes_a_downscaled_map3():
+    # half the resolution: the robot, its range and mOd halve too (the speed in px does not)
+    world = World.from_file("map3")
+    small = cv2.resize(world.free.astype(np.uint8) * 255, (800, 450), interpolation=cv2.INTER_AREA)
+    grid = np.where(small >= 128, 255, 0).astype(np.uint8)
+    _check_complete(_msp(grid, preset("map3", radius=1.0, obstacle_dist=3.0, max_range=12.5)))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not EXTERNAL.is_dir(), reason="the shared external maps are not here")
+@pytest.mark.parametrize("name, preset", [
+    ("slam_robotis_office.png", "map2"),  # real SLAM, 2.5 cm/px
+    ("slam_ucsd_atkinson_6f.png", "map2"),  # real SLAM, 10 cm/px
+    ("houseexpo_1605d751.png", "map2"),  # HouseExpo plan, 2.5 cm/px
+    ("dungeon_101.png", "map2"),  # DungeonMap
+])
+def test_msp_completes_external_maps(name, preset):
+    _check_complete(_msp(EXTERNAL / name, preset))
+
+
+@pytest.mark.skipif(not EXTERNAL.is_dir(), reason="the shared external maps are not here")
+def test_every_external_map_loads_and_runs():
+    files = sorted(EXTERNAL.glob("*.png"))
+    assert len(files) >= 40
+    for path in files:
+        ex = Explorer(path, "map2")
+        ex.reset(np.random.default_rng(0))
+        assert ex.n_markers >= 0 and ex.observable.sum() > 0
+        ex.run(lambda e: int(e.markers().ids[0]), max_poses=ex.poses + 500)
+        assert ex.poses > 0
