@@ -3,10 +3,10 @@
 Frontier cells are known-free cells of G with an unknown 4-neighbour. They are grouped into
 8-connected clusters; a cluster's goal is the reachable cell (by A*'s passability on G) nearest
 its centroid among those within the reach radius of the cluster (so that the LiDAR sees it from
-there) and not near a goal already tried. The agent drives to the best goal with the shared controller (A* planner) and is done when
-no cluster of ``min_size`` cells with a reachable goal is left. Goals already tried are
-blacklisted (explore_lite blacklists the abandoned ones; a reached goal whose frontier is still
-there is one the LiDAR cannot clear from that spot).
+there) and not near a goal already tried. The agent drives to the best goal with the shared
+controller (A* planner) and is done when no cluster of ``min_size`` cells with a reachable goal
+is left. Goals already tried are blacklisted: explore_lite blacklists the abandoned ones, and a
+reached goal whose frontier is still there is one the LiDAR cannot clear from that spot.
 """
 
 from __future__ import annotations

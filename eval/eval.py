@@ -24,11 +24,12 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
+from report import figure7, read_runs, summary_markdown, write_atomic, write_runs  # noqa: E402
+
 import agents  # noqa: E402
 from mars_gym.config import preset as make_preset  # noqa: E402
 from mars_gym.config import preset_names  # noqa: E402
 from mars_gym.world import MapError, World, builtin_map_names  # noqa: E402
-from report import COLUMNS, figure7, read_runs, summary_markdown, write_atomic, write_runs  # noqa: E402
 
 DEFAULT_MAPS = ["map1", "map2", "map3"]
 QUICK_SEEDS = 1

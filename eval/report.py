@@ -88,7 +88,8 @@ def summary_markdown(rows: list[dict], agents_order: list[str]) -> str:
              "are not published; our maps follow Fig. 5's description, so compare orders and ratios, not values.",
              ""]
     lines += ["## Table 4: number of poses (NP) and mapping completeness (MC)", "",
-              "| map | agent | runs | NP | MC % | abandoned | paper NP | paper MC % |", "|---|---|---|---|---|---|---|---|"]
+              "| map | agent | runs | NP | MC % | abandoned | paper NP | paper MC % |",
+              "|---|---|---|---|---|---|---|---|"]
     for m in maps:
         for a in agents_present:
             g = groups.get((m, a))
