@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["FAMILIES", "Style", "STYLES", "generate", "validate", "main"]
+__all__ = ["FAMILIES", "Style", "STYLES", "generate", "validate", "main", "MapSampler"]
 
 FAMILIES = ("bsp", "office", "warehouse", "cave")
 
@@ -296,3 +296,31 @@ def main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+class MapSampler:
+    """Draws a generated map per episode: ``MarsExploreEnv(map=MapSampler(...))``.
+
+    Picklable (SubprocVecEnv with spawn), deterministic in the env's ``np_random``: the family and
+    the seed are drawn from ``seeds`` (a range of map seeds kept apart from evaluation's).
+    """
+
+    def __init__(self, families=FAMILIES, size=(200, 300), style: str = "map3", seeds=range(0, 100_000)):
+        for family in families:
+            if family not in FAMILIES:
+                raise ValueError(f"unknown map family {family!r}; known: {list(FAMILIES)}")
+        self.families = tuple(families)
+        self.size = (int(size[0]), int(size[1]))
+        self.style = style
+        self.seeds = range(seeds.start, seeds.stop) if isinstance(seeds, range) else tuple(seeds)
+
+    def __call__(self, rng: np.random.Generator):
+        from .world import World
+
+        family = self.families[int(rng.integers(len(self.families)))]
+        seed = int(self.seeds[int(rng.integers(len(self.seeds)))])
+        grid = generate(family, *self.size, seed=seed, style=self.style)
+        return World.from_image(grid, name=f"{family}_{self.style}_{seed}")
+
+    def __repr__(self) -> str:
+        return f"MapSampler({self.families}, {self.size}, {self.style!r}, {self.seeds})"

@@ -11,19 +11,34 @@ import math
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["MarkerListObservation", "MARKER_FEATURES", "ROBOT_FEATURES"]
+from .knowledge import UNKNOWN
 
-MARKER_FEATURES = ("presence", "x_robot", "y_robot", "distance", "distance_local", "age", "free_access")
+__all__ = ["MarkerListObservation", "MARKER_FEATURES", "BASE_FEATURES", "EXTRA_FEATURES", "ROBOT_FEATURES"]
+
+BASE_FEATURES = ("presence", "x_robot", "y_robot", "distance", "distance_local", "age", "free_access")
+EXTRA_FEATURES = ("unknown_around", "path_distance")
+MARKER_FEATURES = BASE_FEATURES + EXTRA_FEATURES
 ROBOT_FEATURES = ("x", "y", "cos_theta", "sin_theta", "known", "markers_alive", "budget_used")
 AGE_SCALE_TURNS = 20  # age is divided by the poses of this many full turns in place
 
 
 class MarkerListObservation:
-    """The K nearest markers (ties by id) as rows of ``MARKER_FEATURES``, a mask and robot state."""
+    """The K nearest markers (ties by id) as rows of features, a mask and robot state.
 
-    def __init__(self, max_markers: int):
+    The rows always hold ``BASE_FEATURES``; ``extra`` adds any of ``EXTRA_FEATURES``:
+    ``unknown_around``, the unknown share of G in a square of side 2 gamma around the marker (how
+    much a visit may reveal), and ``path_distance``, the robot's path length to it over the cells
+    A* may use (divided by the diagonal; 1 when unreachable), which costs a distance field per step.
+    """
+
+    def __init__(self, max_markers: int, extra: tuple[str, ...] = ()):
+        unknown = sorted(set(extra) - set(EXTRA_FEATURES))
+        if unknown:
+            raise ValueError(f"unknown marker feature(s) {unknown}; known extras: {list(EXTRA_FEATURES)}")
         self.max_markers = int(max_markers)
-        self.n_features = len(MARKER_FEATURES)
+        self.extra = tuple(f for f in EXTRA_FEATURES if f in extra)
+        self.features = BASE_FEATURES + self.extra
+        self.n_features = len(self.features)
         self.slot_ids = np.empty(0, dtype=np.int64)
 
     def space(self) -> spaces.Dict:
@@ -56,7 +71,13 @@ class MarkerListObservation:
             rows[:n, 3] = view.distance[order] / diag
             rows[:n, 4] = np.minimum(view.distance[order] / cfg.max_range, 1.0)
             rows[:n, 5] = np.minimum(view.age[order] / age_scale, 1.0)
-            rows[:n, 6] = view.free_access[order]
+            rows[:n, 6] = view.free_access_of(order)
+            col = len(BASE_FEATURES)
+            if "unknown_around" in self.extra:
+                rows[:n, col] = _unknown_share(explorer.grid, view.x[order], view.y[order], cfg.gamma_px)
+                col += 1
+            if "path_distance" in self.extra:
+                rows[:n, col] = _path_distance(explorer, view.x[order], view.y[order]) / diag
         mask = np.zeros(k, dtype=np.float32)
         mask[:n] = 1.0
         robot = np.array([
@@ -73,3 +94,41 @@ class MarkerListObservation:
             "mask": mask,
             "robot": np.clip(robot, -1.0, 1.0).astype(np.float32),
         }
+
+
+def _unknown_share(grid: np.ndarray, xs: np.ndarray, ys: np.ndarray, half: float) -> np.ndarray:
+    """Share of unknown cells in the square of side 2 half around each point (integral image)."""
+    unknown = (grid == UNKNOWN).astype(np.int32)
+    integral = np.pad(unknown.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    h, w = grid.shape
+    r = max(1, int(round(half)))
+    x0 = np.clip(xs.astype(int) - r, 0, w)
+    x1 = np.clip(xs.astype(int) + r + 1, 0, w)
+    y0 = np.clip(ys.astype(int) - r, 0, h)
+    y1 = np.clip(ys.astype(int) + r + 1, 0, h)
+    total = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+    area = np.maximum(1, (x1 - x0) * (y1 - y0))
+    return total / area
+
+
+def _path_distance(explorer, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Path length (px) from the robot to each point over A*'s passable cells; the diagonal when
+    unreachable. A marker borders unknown space, so the nearest passable cell within the reach
+    radius stands for it."""
+    from .planning import geodesic_distance, reachable_cells
+
+    cfg = explorer.config
+    x, y = explorer.position
+    r = cfg.radius
+    passable = reachable_cells(explorer.grid, explorer.d2, x, y, (r + 1.0) ** 2, r * r)
+    field = geodesic_distance(passable, int(x), int(y))
+    h, w = field.shape
+    diag = math.hypot(h, w)
+    reach = int(math.ceil(cfg.reach_px))
+    out = np.full(xs.shape[0], diag)
+    for i, (mx, my) in enumerate(zip(xs.astype(int), ys.astype(int))):
+        window = field[max(0, my - reach) : my + reach + 1, max(0, mx - reach) : mx + reach + 1]
+        best = window.min() if window.size else np.inf
+        if np.isfinite(best):
+            out[i] = min(diag, best + reach)
+    return out

@@ -41,10 +41,11 @@ class MarsExploreEnv(gym.Env):
 
     ## Observation Space
     A ``Dict`` of 1-D float32 Boxes, all within [-1, 1] (see ``mars_gym.observation``):
-    - ``markers``: ``max_markers x 7`` features, flattened row by row. Slot i holds the i-th nearest
+    - ``markers``: ``max_markers x F`` features, flattened row by row. Slot i holds the i-th nearest
       marker (Euclidean distance, ties by id); per slot: presence, x and y in the robot's frame
       (divided by the map diagonal), distance / diagonal, distance / mS (clipped), age / age scale
-      (clipped), free access (SPEC §6). Empty slots are all zero.
+      (clipped), free access (SPEC §6), then the extras asked for in ``marker_features``
+      (``unknown_around``, ``path_distance``). F = 7 + extras. Empty slots are all zero.
     - ``mask``: ``max_markers`` values, 1 where a slot holds a marker.
     - ``robot``: x and y (scaled to [-1, 1] over the map), cos and sin of the heading, the known
       share of the map, markers alive / max_markers (clipped) and the episode's pose budget used,
@@ -79,6 +80,7 @@ class MarsExploreEnv(gym.Env):
     - ``completion_check``: place markers on reachable frontier cells before declaring the map
       complete (the shadow-effect check). Default False, the paper's behaviour.
     - ``max_markers``: K, the number of marker slots. Default 32.
+    - ``marker_features``: extra per-marker features, see ``mars_gym.observation``. Default none.
     - ``step_pose_budget``: poses per step at most; default 20 mS / speed.
     - ``max_episode_poses``: truncation; default 200 (H + W) / speed (5 M poses on map3).
     - ``reward_scale``: poses per unit of reward. Default 1000.
@@ -106,6 +108,7 @@ class MarsExploreEnv(gym.Env):
         coverage_penalty: bool = True,
         plan_on: str = "knowledge",
         end_on_empty: bool = True,
+        marker_features: tuple[str, ...] = (),
         render_mode: str | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -133,7 +136,7 @@ class MarsExploreEnv(gym.Env):
         self.config = _make_config(preset, robot or {})
         self._step_budget_arg = step_pose_budget
         self._episode_budget_arg = max_episode_poses
-        self.observer = MarkerListObservation(max_markers)
+        self.observer = MarkerListObservation(max_markers, tuple(marker_features))
         self.observation_space = self.observer.space()
         self.action_space = spaces.Discrete(max_markers)
         self.explorer: Explorer | None = None

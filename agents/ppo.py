@@ -1,0 +1,48 @@
+"""The learned marker selector: a MaskablePPO policy (train/train.py) that acts with masks."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .base import Agent
+
+__all__ = ["PPOAgent", "DEFAULT_MODEL"]
+
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "ppo_selector.zip"
+
+
+class PPOAgent(Agent):
+    """Chooses a slot of the observation with the policy, never a masked one.
+
+    The env must be made with the observation the model was trained on: ``env_options`` comes
+    from the JSON file saved beside the model (max_markers, marker_features).
+    """
+
+    uses_slots = True
+
+    def __init__(self, model_path: str | Path = DEFAULT_MODEL, deterministic: bool = True, seed: int | None = None):
+        super().__init__(seed)
+        self.model_path = Path(model_path)
+        if not self.model_path.is_file():
+            raise ValueError(f"ppo: no model at {self.model_path}; train one with: python train/train.py "
+                             f"--export {DEFAULT_MODEL.relative_to(DEFAULT_MODEL.parents[1])}")
+        meta_path = self.model_path.with_suffix(".json")
+        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        self.env_options = {"max_markers": int(meta.get("max_markers", 32)),
+                            "marker_features": tuple(meta.get("marker_features", ()))}
+        from sb3_contrib import MaskablePPO
+
+        self.model = MaskablePPO.load(self.model_path, device="cpu")
+        self.deterministic = bool(deterministic)
+        self.name = "ppo"
+
+    def act(self, env, obs, info):
+        masks = np.asarray(env.unwrapped.action_masks(), dtype=bool)
+        action, _ = self.model.predict(obs, action_masks=masks, deterministic=self.deterministic)
+        action = int(np.asarray(action).reshape(()))
+        if not masks[action]:  # cannot happen with masks applied; a guard, not a fallback
+            raise RuntimeError(f"ppo picked masked slot {action}")
+        return action

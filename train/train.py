@@ -1,0 +1,204 @@
+"""Train the PPO marker selector: MaskablePPO (sb3-contrib) with MultiInputPolicy on MarsExplore-v0.
+
+    python train/train.py [--config train/ppo.yaml] [--run runs/ppo] [--timesteps N] [--resume]
+                          [--export models/ppo_selector.zip]
+
+Trains on procedurally generated maps only, evaluates on held-out generated maps with a maskable
+EvalCallback, saves checkpoints, tensorboard logs and, in the run folder (as rl-zoo does):
+config.yaml, model.zip, best_model.zip, evaluations.npz, checkpoints/, tb/. ``--resume`` goes on
+from the newest checkpoint. It prints env steps/s and simulated poses/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from mars_gym.mapgen import MapSampler  # noqa: E402
+
+
+def env_kwargs(cfg: dict, seeds: list[int]) -> dict:
+    """MarsExploreEnv keywords of the training (or evaluation) environment of a config."""
+    e = cfg["env"]
+    return {
+        "map": MapSampler(e["families"], tuple(e["size"]), e["style"], range(seeds[0], seeds[1])),
+        "preset": e["preset"],
+        "robot": dict(e.get("robot") or {}),
+        "max_markers": int(e["max_markers"]),
+        "marker_features": tuple(e.get("marker_features", ())),
+        "completion_check": bool(e.get("completion_check", True)),
+        "reward_scale": float(e.get("reward_scale", 1000.0)),
+    }
+
+
+def make_env_fn(kwargs: dict, rank: int, seed: int):
+    def _init():
+        import gymnasium as gym
+        from stable_baselines3.common.monitor import Monitor
+
+        env = gym.make("mars_gym:MarsExplore-v0", **kwargs)
+        env.reset(seed=seed + rank)
+        return Monitor(env, info_keywords=("poses", "completeness"))
+
+    return _init
+
+
+def latest_checkpoint(run: Path) -> Path | None:
+    found = []
+    for p in (run / "checkpoints").glob("*_steps.zip"):
+        m = re.search(r"_(\d+)_steps\.zip$", p.name)
+        if m:
+            found.append((int(m.group(1)), p))
+    return max(found)[1] if found else None
+
+
+def build_callbacks(cfg, run: Path, eval_env, n_envs: int):
+    from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
+    class SpeedCallback(BaseCallback):
+        """Prints env steps/s and simulated poses/s (poses summed over the envs' infos)."""
+
+        def __init__(self, every_s: float = 30.0):
+            super().__init__()
+            self.every_s = every_s
+
+        def _on_training_start(self):
+            self.t0 = self.t_last = time.perf_counter()
+            self.steps0 = self.num_timesteps
+            self.poses = 0
+
+        def _on_step(self):
+            self.poses += sum(int(i.get("step_poses", 0)) for i in self.locals["infos"])
+            now = time.perf_counter()
+            if now - self.t_last >= self.every_s:
+                self.t_last = now
+                self.report()
+            return True
+
+        def report(self):
+            dt = max(1e-9, time.perf_counter() - self.t0)
+            steps = self.num_timesteps - self.steps0
+            print(f"[speed] {self.num_timesteps} steps: {steps / dt:,.0f} env steps/s, "
+                  f"{self.poses / dt:,.0f} simulated poses/s", flush=True)
+
+        def _on_training_end(self):
+            self.report()
+
+    per_env = lambda n: max(1, int(n) // n_envs)  # callback frequencies count VecEnv steps
+    eval_cb = MaskableEvalCallback(eval_env, best_model_save_path=str(run), log_path=str(run),
+                                   eval_freq=per_env(cfg["eval_freq"]), n_eval_episodes=int(cfg["n_eval_episodes"]),
+                                   deterministic=True, verbose=1)
+    ckpt_cb = CheckpointCallback(save_freq=per_env(cfg["checkpoint_freq"]), save_path=str(run / "checkpoints"),
+                                 name_prefix="ppo")
+    return CallbackList([SpeedCallback(), eval_cb, ckpt_cb])
+
+
+def export(run: Path, cfg: dict, target: Path) -> None:
+    """Copy the best model (else the final one) and its env settings to ``target`` (atomically)."""
+    source = run / "best_model.zip" if (run / "best_model.zip").is_file() else run / "model.zip"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_suffix(".zip.tmp")
+    shutil.copyfile(source, tmp)
+    os.replace(tmp, target)
+    e = cfg["env"]
+    meta = {"max_markers": int(e["max_markers"]), "marker_features": list(e.get("marker_features", ())),
+            "trained_on": {k: e[k] for k in ("families", "size", "style", "train_seeds", "preset")},
+            "source": str(source)}
+    meta_path = target.with_suffix(".json")
+    meta_path.with_suffix(".json.tmp").write_text(json.dumps(meta, indent=2) + "\n")
+    os.replace(meta_path.with_suffix(".json.tmp"), meta_path)
+    print(f"exported {source} -> {target} ({target.stat().st_size / 1e6:.2f} MB) and {meta_path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", default=str(HERE / "ppo.yaml"))
+    parser.add_argument("--run", default="runs/ppo", help="run folder")
+    parser.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")
+    parser.add_argument("--n-envs", type=int, default=None)
+    parser.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --run")
+    parser.add_argument("--export", default=None, help="copy the best model here when done")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+
+    config_path = Path(args.config)
+    if not config_path.is_file():
+        print(f"error: no config file {config_path}", file=sys.stderr)
+        return 2
+    cfg = yaml.safe_load(config_path.read_text())
+    if args.timesteps is not None:
+        cfg["total_timesteps"] = int(args.timesteps)
+    if args.n_envs is not None:
+        cfg["n_envs"] = int(args.n_envs)
+    run = Path(args.run)
+    if run.exists() and not args.resume and latest_checkpoint(run) is not None:
+        print(f"error: {run} holds checkpoints; pass --resume to go on, or choose another --run", file=sys.stderr)
+        return 2
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    n_envs = int(cfg["n_envs"])
+    seed = int(cfg.get("seed", 0))
+    train_kwargs = env_kwargs(cfg, cfg["env"]["train_seeds"])
+    eval_kwargs = env_kwargs(cfg, cfg["env"]["eval_seeds"])
+    fns = [make_env_fn(train_kwargs, i, seed) for i in range(n_envs)]
+    venv = SubprocVecEnv(fns, start_method="spawn") if n_envs > 1 else DummyVecEnv(fns)
+    venv.seed(seed)
+    # the eval env is a VecEnv of the training env's type (SB3 warns otherwise)
+    eval_fns = [make_env_fn(eval_kwargs, 0, 12345)]
+    eval_env = SubprocVecEnv(eval_fns, start_method="spawn") if n_envs > 1 else DummyVecEnv(eval_fns)
+    tb = str(run / "tb")
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        tb = None
+        print("tensorboard is not installed: no tensorboard logs")
+    checkpoint = latest_checkpoint(run) if args.resume else None
+    if checkpoint is not None:
+        print(f"resuming from {checkpoint}")
+        model = MaskablePPO.load(checkpoint, env=venv, tensorboard_log=tb)
+        remaining = max(0, int(cfg["total_timesteps"]) - model.num_timesteps)
+    else:
+        model = MaskablePPO("MultiInputPolicy", venv, seed=seed, verbose=0, tensorboard_log=tb, **cfg["ppo"])
+        remaining = int(cfg["total_timesteps"])
+    callbacks = build_callbacks(cfg, run, eval_env, n_envs)
+    t0 = time.perf_counter()
+    progress = not args.no_progress
+    if progress:
+        try:
+            import rich  # noqa: F401
+            import tqdm  # noqa: F401
+        except ImportError:
+            progress = False
+    model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress,
+                reset_num_timesteps=checkpoint is None, tb_log_name="ppo")
+    tmp = run / "model.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, run / "model.zip")
+    wall = time.perf_counter() - t0
+    (run / "train_time.json").write_text(json.dumps({"wall_s": wall, "timesteps": model.num_timesteps}) + "\n")
+    print(f"trained {model.num_timesteps} steps in {wall:.0f} s; run folder {run}")
+    venv.close()
+    eval_env.close()
+    if args.export:
+        export(run, cfg, Path(args.export))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
