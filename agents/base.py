@@ -46,10 +46,12 @@ class Agent:
         raise NotImplementedError
 
 
-def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000) -> dict:
-    """One episode of ``agent`` on ``env`` from ``seed``; the metrics of SPEC §9 with PT, NT, TT."""
+def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000, reset_options: dict | None = None) -> dict:
+    """One episode of ``agent`` on ``env`` from ``seed``; the metrics of SPEC §9 with PT, NT, TT.
+
+    ``reset_options`` go to ``env.reset`` (e.g. a ``pose_hook`` that records every pose)."""
     base = env.unwrapped
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=reset_options)
     t0 = time.perf_counter()
     agent.reset(env, obs, info, seed=seed)
     pt = time.perf_counter() - t0

@@ -1,25 +1,22 @@
-"""Command line: ``python -m mars_gym run --map map1 [--preset P] [--rule R] [--seed S] [--out DIR]``.
+"""Watch and record one run.
 
-Runs one episode with a MARS selection rule, prints its metrics as a short table and writes the
-final map as PNG.
+    python -m mars_gym run --map NAME|PATH [--preset P] [--agent NAME] [--seed S] [--out DIR]
+                           [--show] [--video FILE] [--every N] [--log FILE] [--ros-map PREFIX]
+
+Runs one episode, prints its metrics as a short table and writes the final map as PNG. ``--show``
+opens a live window (pygame); ``--video`` records an MP4 or GIF from frames taken every n-th pose;
+``--log`` writes the paper's trajectory record (one row per pose, Parquet or CSV); ``--ros-map``
+writes the built map G as a ROS map_server pair (PGM + YAML).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
-from .config import preset, preset_names
-from .explorer import PLANNERS, Explorer
-from .render import write_final_map
-from .selection import RULES, select
+from .config import preset_names
 from .world import MapError, load_map
-
-RULE_ALIASES = {"msa": "age", "msp": "proximity", "mst": "tournament", "a3": "balanced"}
 
 
 def _parse_set(items: list[str]) -> dict:
@@ -28,58 +25,100 @@ def _parse_set(items: list[str]) -> dict:
         if "=" not in item:
             raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
-        try:
-            out[key] = int(value)
-        except ValueError:
+        for cast in (int, float):
             try:
-                out[key] = float(value)
+                out[key] = cast(value)
+                break
             except ValueError:
-                out[key] = value
+                continue
+        else:
+            out[key] = value
     return out
 
 
 def run(args: argparse.Namespace) -> dict:
+    import agents
+
+    from .envs.mars_explore import MarsExploreEnv
+    from .render import HumanViewer, VideoRecorder, render_frame
+    from .ros import write_ros_map
+    from .trajectory import TrajectoryRecorder
+
+    if args.every < 1:
+        raise ValueError(f"--every must be >= 1, got {args.every}")
     world = load_map(args.map)
     name = args.preset or (world.name if world.name in preset_names() else "map1")
-    cfg = preset(name, **_parse_set(args.set))
-    rule = RULE_ALIASES.get(args.rule, args.rule)
-    if rule not in RULES:
-        raise ValueError(f"unknown rule {args.rule!r}; known: {sorted(RULE_ALIASES) + list(RULES)}")
-    explorer = Explorer(world, cfg, planner=args.planner, completion_check=args.completion_check)
-    explorer.reset(np.random.default_rng(args.seed))
-    rng = np.random.default_rng([args.seed, 1])
-    t0 = time.perf_counter()
-    metrics = explorer.run(lambda e: select(rule, e.markers(), rng, cfg.rho, cfg.mu), max_poses=args.max_poses)
-    metrics["nt_s"] = time.perf_counter() - t0
+    agent = agents.make(args.agent, seed=args.seed)
+    video = VideoRecorder(args.video) if args.video else None  # bad names fail before the run
+    viewer = HumanViewer(f"mars_gym: {world.name} / {args.agent}") if args.show else None
+    options = dict(agent.env_options)
+    env = MarsExploreEnv(map=world, preset=name, robot=_parse_set(args.set), **options)
+    recorder = TrajectoryRecorder() if args.log else None
+
+    def frame_hook(explorer):
+        if explorer.poses % args.every == 0:
+            frame = render_frame(explorer)
+            if video:
+                video.add(frame)
+            if viewer:
+                viewer.show(frame)
+
+    def every_pose(explorer):
+        recorder(explorer)
+        if video or viewer:
+            frame_hook(explorer)
+
+    hook = None
+    if recorder is not None:
+        hook = (1, every_pose)
+    elif video or viewer:
+        hook = (args.every, frame_hook)
+    metrics = agents.run_episode(agent, env, seed=args.seed, reset_options={"pose_hook": hook} if hook else None)
+    ex = env.unwrapped.explorer
+    ex.pose_hook = None
     out = Path(args.out)
-    image = write_final_map(explorer, out / f"{world.name}_{args.rule}_seed{args.seed}.png")
-    print(f"map {world.name} ({world.width}x{world.height}), preset {cfg.name}, rule {args.rule}, seed {args.seed}")
+    image = env.unwrapped.save_map(out / f"{world.name}_{args.agent}_seed{args.seed}.png")
+    print(f"map {world.name} ({world.width}x{world.height}), preset {name}, agent {args.agent}, seed {args.seed}")
     for key in ("poses", "completeness", "completeness_reachable", "accuracy", "path_px", "markers_created",
-                "markers_abandoned", "decisions", "nt_s", "done"):
+                "markers_abandoned", "decisions", "pt_s", "nt_s", "terminated", "truncated"):
         value = metrics[key]
         text = f"{value:.2f}" if isinstance(value, float) else str(value)
         print(f"  {key:<24}{text:>14}")
     print(f"final map: {image}")
+    if video:
+        video.add(render_frame(ex))
+        print(f"video: {video.close()}")
+    if viewer:
+        viewer.close()
+    if recorder is not None:
+        print(f"trajectory log: {recorder.write(args.log)} ({len(recorder.rows)} poses)")
+    if args.ros_map:
+        pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or 0.05)
+        print(f"ROS map: {pgm} + {yml}")
+    env.close()
     return metrics
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m mars_gym", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m mars_gym", description="Watch and record one MARS run.")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("run", help="run one episode and write its final map")
+    p = sub.add_parser("run", help="run one episode, print its metrics, write its final map",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--map", default="map1", help="built-in name (map1, map2, map3) or PNG / ROS YAML path")
     p.add_argument("--preset", default=None, help="robot preset (default: the map's name, else map1)")
-    p.add_argument("--rule", default="msp", help="msp, mst, msa, a3 (or proximity, tournament, age, balanced, random)")
-    p.add_argument("--planner", choices=PLANNERS, default="a5")
-    p.add_argument("--completion-check", action="store_true", help="place markers on reachable frontiers at the end")
+    p.add_argument("--agent", default="msp", help="an agent of agents.make: msp, mst, msa, a3, random, frontier, ...")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-poses", type=int, default=5_000_000)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides, e.g. max_range=70")
-    p.add_argument("--out", default="results/run")
+    p.add_argument("--out", default="results/run", help="folder for the final map")
+    p.add_argument("--show", action="store_true", help="live window (needs pygame and a display)")
+    p.add_argument("--video", default=None, metavar="FILE", help="record an .mp4 or .gif")
+    p.add_argument("--every", type=int, default=200, help="a video / live frame every N poses")
+    p.add_argument("--log", default=None, metavar="FILE", help="trajectory record, .parquet or .csv")
+    p.add_argument("--ros-map", default=None, metavar="PREFIX", help="write G as PREFIX.pgm + PREFIX.yaml")
     args = parser.parse_args(argv)
     try:
         run(args)
-    except (MapError, ValueError) as exc:
+    except (MapError, ValueError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0

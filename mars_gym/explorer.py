@@ -230,6 +230,9 @@ class Explorer:
         p[S.P_EVADE_POSES] = math.ceil(cfg.obstacle_dist / cfg.speed_px)
         p[S.P_STOP_EMPTY] = 1.0 if self.stop_when_empty else 0.0
         self._truth_plan_maps: tuple[np.ndarray, np.ndarray] | None = None
+        #: (n, fn): fn(explorer) is called after every n-th pose (recording, live view); the
+        #: kernel then runs in chunks of n poses, which changes nothing in the poses themselves
+        self.pose_hook: tuple[int, Callable[[Explorer], None]] | None = None
         self._started = False
 
     # --- set-up ---------------------------------------------------------------------------------
@@ -323,14 +326,21 @@ class Explorer:
         remaining = int(max_poses)
         while True:
             k0 = int(self.ist[S.K])
+            chunk = remaining
+            if self.pose_hook is not None:  # stop at every n-th pose for the observer
+                chunk = min(remaining, self.pose_hook[0] - k0 % self.pose_hook[0])
             m = self.marker_list
             event, self.path_x, self.path_y = run_poses(
                 self.world.truth_u8, self.world.edt, self.grid, self.d2, *self._plan_maps(), self.near_count,
                 self.blocked,
                 m.x, m.y, m.born, m.id, self.px, self.py, self.pth, self.readings, self.end_x,
                 self.end_y, self.beam_free, self.rel_angles, self.ist, self.fst, self._params,
-                self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, remaining)
+                self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, chunk)
             remaining -= int(self.ist[S.K]) - k0
+            if self.pose_hook is not None and int(self.ist[S.K]) != k0 and self.poses % self.pose_hook[0] == 0:
+                self.pose_hook[1](self)
+            if event == S.EV_BUDGET and remaining > 0:
+                continue  # only the observer's chunk ended
             if event == S.EV_GROW:
                 self._grow()
                 continue

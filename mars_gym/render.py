@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["render_frame", "write_png", "write_final_map"]
+__all__ = ["render_frame", "write_png", "write_final_map", "HumanViewer", "VideoRecorder"]
 
 MARKER = (220, 30, 30)
 PATH = (40, 90, 230)
@@ -77,3 +77,89 @@ def write_png(path: str | os.PathLike, rgb: np.ndarray) -> Path:
 def write_final_map(explorer, path: str | os.PathLike, scale: float = 1.0) -> Path:
     """The Fig. 6 style final map of an explorer, as PNG."""
     return write_png(path, render_frame(explorer, scale=scale))
+
+
+class HumanViewer:
+    """A live window (pygame, an optional extra, as in Gymnasium's classic-control envs)."""
+
+    def __init__(self, title: str = "mars_gym", max_side: int = 1000):
+        try:
+            import pygame
+        except ImportError as exc:
+            raise RuntimeError("the live view needs pygame: pip install pygame (or mars_gym[viz])") from exc
+        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY") \
+                and os.environ.get("SDL_VIDEODRIVER") not in ("dummy", "offscreen"):
+            raise RuntimeError("the live view needs a display: none is set (DISPLAY is empty); "
+                               "use --video FILE to record the run instead")
+        self.pygame = pygame
+        self.max_side = max_side
+        self.title = title
+        self.screen = None
+
+    def show(self, rgb: np.ndarray) -> None:
+        pg = self.pygame
+        h, w = rgb.shape[:2]
+        scale = min(1.0, self.max_side / max(h, w))
+        size = (max(1, int(w * scale)), max(1, int(h * scale)))
+        if self.screen is None:
+            pg.init()
+            pg.display.set_caption(self.title)
+            self.screen = pg.display.set_mode(size)
+        if scale != 1.0:
+            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+        surface = pg.surfarray.make_surface(np.ascontiguousarray(rgb.transpose(1, 0, 2)))
+        self.screen.blit(surface, (0, 0))
+        pg.event.pump()
+        pg.display.flip()
+
+    def close(self) -> None:
+        if self.screen is not None:
+            self.pygame.display.quit()
+            self.pygame.quit()
+            self.screen = None
+
+
+class VideoRecorder:
+    """Frames to MP4 (OpenCV) or GIF (Pillow), written when closed; no display needed."""
+
+    def __init__(self, path: str | os.PathLike, fps: int = 20, max_side: int = 800):
+        self.path = Path(path)
+        suffix = self.path.suffix.lower()
+        if suffix not in (".mp4", ".gif"):
+            raise ValueError(f"video {str(self.path)!r}: use a .mp4 or .gif file name")
+        if suffix == ".gif":
+            try:
+                import PIL  # noqa: F401
+            except ImportError as exc:
+                raise RuntimeError("GIF output needs Pillow: pip install pillow (or write .mp4)") from exc
+        self.fps = int(fps)
+        self.max_side = max_side
+        self.frames: list[np.ndarray] = []
+
+    def add(self, rgb: np.ndarray) -> None:
+        h, w = rgb.shape[:2]
+        scale = min(1.0, self.max_side / max(h, w))
+        if scale != 1.0:
+            rgb = cv2.resize(rgb, (int(w * scale) // 2 * 2, int(h * scale) // 2 * 2), interpolation=cv2.INTER_AREA)
+        self.frames.append(rgb)
+
+    def close(self) -> Path | None:
+        if not self.frames:
+            return None
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(self.path.stem + ".tmp" + self.path.suffix)
+        if self.path.suffix.lower() == ".gif":
+            from PIL import Image
+
+            images = [Image.fromarray(f) for f in self.frames]
+            images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / self.fps), loop=0)
+        else:
+            h, w = self.frames[0].shape[:2]
+            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+            if not writer.isOpened():
+                raise RuntimeError(f"OpenCV cannot write MP4 to {tmp}")
+            for f in self.frames:
+                writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+            writer.release()
+        os.replace(tmp, self.path)
+        return self.path

@@ -35,8 +35,11 @@ def _check_no_unexpected_warnings(record):
     assert not bad, bad
 
 
-def test_gymnasium_check_env_passes(tmp_path):
+def test_gymnasium_check_env_passes(tmp_path, monkeypatch):
     from gymnasium.utils.env_checker import check_env
+
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # the render check opens the "human" mode too
 
     from mars_gym.render import write_png
 

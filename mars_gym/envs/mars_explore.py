@@ -14,7 +14,7 @@ from gymnasium import spaces
 from ..config import RobotConfig, preset, preset_names
 from ..explorer import Explorer, MarkerView
 from ..observation import MarkerListObservation
-from ..render import render_frame, write_final_map
+from ..render import HumanViewer, render_frame, write_final_map
 from ..world import World, load_map
 
 __all__ = ["MarsExploreEnv"]
@@ -61,7 +61,9 @@ class MarsExploreEnv(gym.Env):
     The start cell is drawn uniformly from the largest free component's cells with clearance of at
     least radius + mOd, the heading uniformly in [-pi, pi), both from ``np_random``; or given with
     ``reset(options={"start": (x, y, theta)})``. Then the 360 deg initial rotation runs (Algorithm 1,
-    lines 6-11). With several maps, one is drawn from ``np_random`` at every reset.
+    lines 6-11). ``options={"pose_hook": (n, fn)}`` calls ``fn(explorer)`` after every n-th pose of
+    the episode, the rotation included (recording, live view; it changes no pose). With several
+    maps, one is drawn from ``np_random`` at every reset.
 
     ## Episode End
     Terminated when the marker list is empty after the initial rotation (the map is complete by
@@ -89,10 +91,11 @@ class MarsExploreEnv(gym.Env):
       know the map, SPEC §12).
     - ``end_on_empty``: an empty marker list ends the episode (default True, the paper's rule);
       False for agents that decide themselves when they are done (``step_goal``, ``finish``).
-    - ``render_mode``: ``None`` or ``"rgb_array"``.
+    - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (a pygame window, drawn after
+      every step; pygame is an optional extra and a display is needed).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(
         self,
@@ -142,6 +145,7 @@ class MarsExploreEnv(gym.Env):
         self.explorer: Explorer | None = None
         self._explorers: dict[int, Explorer] = {}
         self._terminal = False
+        self._viewer = None
 
     # --- set-up ---------------------------------------------------------------------------------
     @staticmethod
@@ -183,12 +187,15 @@ class MarsExploreEnv(gym.Env):
                                 stop_when_empty=self.end_on_empty)
             if index >= 0:
                 self._explorers[index] = explorer
+        explorer.pose_hook = options.get("pose_hook")
         explorer.reset(rng=self.np_random, start=options.get("start"))
         self.explorer = explorer
         self.step_pose_budget, self.max_episode_poses = self._budgets(world)
         self._terminal = False
         self._invalid = False
         self._obs = self.observer.observe(explorer, self.max_episode_poses)
+        if self.render_mode == "human":
+            self.render()
         return self._obs, self._info(step_poses=explorer.poses)
 
     def step(self, action):
@@ -258,6 +265,8 @@ class MarsExploreEnv(gym.Env):
         info = self._info(step_poses=used)
         info["invalid_action"] = invalid
         info["target_end"] = ex.target_end
+        if self.render_mode == "human":
+            self.render()
         return self._obs, float(reward), bool(terminated), bool(truncated), info
 
     def uncovered_charge(self) -> float:
@@ -299,8 +308,14 @@ class MarsExploreEnv(gym.Env):
         return self.explorer.metrics()
 
     def render(self):
-        if self.render_mode == "rgb_array" and self.explorer is not None:
-            return render_frame(self.explorer)
+        if self.explorer is None or self.render_mode is None:
+            return None
+        frame = render_frame(self.explorer)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            self._viewer = HumanViewer("MarsExplore-v0")
+        self._viewer.show(frame)
         return None
 
     def save_map(self, path: str | os.PathLike, scale: float = 1.0):
@@ -308,7 +323,9 @@ class MarsExploreEnv(gym.Env):
         return write_final_map(self.explorer, path, scale=scale)
 
     def close(self):
-        pass
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
 
 
 def _make_config(preset_name: str | RobotConfig, overrides: dict) -> RobotConfig:

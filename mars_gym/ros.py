@@ -1,0 +1,68 @@
+"""The knowledge map G as a ROS map_server pair (PGM + YAML), and back.
+
+map_server's trinary convention (negate 0): free 254, occupied 0, unknown 205; a cell is free when
+(255 - v) / 255 < free_thresh, occupied when above occupied_thresh, unknown between.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from .knowledge import FREE, OCCUPIED, UNKNOWN
+
+__all__ = ["write_ros_map", "read_ros_map"]
+
+PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN = 254, 0, 205
+FREE_THRESH, OCCUPIED_THRESH = 0.196, 0.65
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def write_ros_map(grid: np.ndarray, prefix: str | os.PathLike, resolution: float = 0.05,
+                  origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[Path, Path]:
+    """Write ``prefix.pgm`` and ``prefix.yaml``. Row 0 of G is the image's top row, as map_server
+    expects; ``origin`` is the pose of the lower-left pixel (metres, radians)."""
+    if not resolution > 0:
+        raise ValueError(f"resolution must be > 0 m/px, got {resolution!r}")
+    prefix = Path(prefix)
+    prefix.parent.mkdir(parents=True, exist_ok=True)
+    pgm = np.full(grid.shape, PGM_UNKNOWN, np.uint8)
+    pgm[grid == FREE] = PGM_FREE
+    pgm[grid == OCCUPIED] = PGM_OCCUPIED
+    ok, data = cv2.imencode(".pgm", pgm)
+    if not ok:
+        raise OSError(f"could not encode {prefix}.pgm")
+    pgm_path = prefix.with_suffix(".pgm")
+    yaml_path = prefix.with_suffix(".yaml")
+    _atomic_write(pgm_path, data.tobytes())
+    meta = {"image": pgm_path.name, "mode": "trinary", "resolution": float(resolution),
+            "origin": [float(v) for v in origin], "negate": 0, "occupied_thresh": OCCUPIED_THRESH,
+            "free_thresh": FREE_THRESH}
+    _atomic_write(yaml_path, yaml.safe_dump(meta, sort_keys=False).encode())
+    return pgm_path, yaml_path
+
+
+def read_ros_map(yaml_path: str | os.PathLike) -> np.ndarray:
+    """A map_server pair as a trinary grid in G's values (150 unknown, 255 free, 0 occupied)."""
+    yaml_path = Path(yaml_path)
+    meta = yaml.safe_load(yaml_path.read_text())
+    image = yaml_path.parent / meta["image"]
+    gray = cv2.imread(str(image), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise ValueError(f"{yaml_path}: cannot read its image {image}")
+    p = gray / 255.0 if int(meta.get("negate", 0)) else (255.0 - gray) / 255.0
+    out = np.full(gray.shape, UNKNOWN, np.uint8)
+    out[p < float(meta.get("free_thresh", FREE_THRESH))] = FREE
+    out[p > float(meta.get("occupied_thresh", OCCUPIED_THRESH))] = OCCUPIED
+    return out
+
+

@@ -1,0 +1,82 @@
+"""The paper's trajectory record (Sec. 4, 4.6): one row per pose, written as Parquet or CSV.
+
+Columns: pose, time_s, x, y, theta, target (marker id; -1 none, -2 a point goal), markers_alive,
+coverage (% of the observable free space known free), beam_000 .. beam_N (LiDAR readings, px).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ._jit import njit
+from .knowledge import FREE
+
+__all__ = ["TrajectoryRecorder", "load_log"]
+
+
+@njit
+def _count_free(grid, mask):
+    n = 0
+    gf = grid.ravel()
+    mf = mask.ravel()
+    for i in range(gf.shape[0]):
+        if mf[i] and gf[i] == FREE:
+            n += 1
+    return n
+
+
+class TrajectoryRecorder:
+    """A pose hook (``env.reset(options={"pose_hook": (1, recorder)})``): one row per pose."""
+
+    def __init__(self):
+        self.rows: list[tuple] = []
+        self.readings: list[np.ndarray] = []
+        self._observable = None
+
+    def __call__(self, explorer) -> None:
+        if self._observable is None:  # set at the episode's first pose
+            self.dt = explorer.config.dt
+            self._observable = explorer.observable
+            self._total = max(1, int(self._observable.sum()))
+        x, y, theta = explorer.pose
+        coverage = 100.0 * _count_free(explorer.grid, self._observable) / self._total
+        self.rows.append((explorer.poses, explorer.poses * self.dt, x, y, theta, explorer.target_id,
+                          explorer.n_markers, coverage))
+        self.readings.append(explorer.readings.astype(np.float32))
+
+    def frame(self):
+        import pandas as pd
+
+        cols = ["pose", "time_s", "x", "y", "theta", "target", "markers_alive", "coverage"]
+        df = pd.DataFrame(self.rows, columns=cols)
+        if self.readings:
+            beams = np.stack(self.readings)
+            beam_df = pd.DataFrame(beams, columns=[f"beam_{i:03d}" for i in range(beams.shape[1])])
+            df = pd.concat([df, beam_df], axis=1)
+        return df
+
+    def write(self, path: str | os.PathLike) -> Path:
+        """Parquet for ``.parquet`` (needs pyarrow), else CSV; written atomically."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        df = self.frame()
+        if path.suffix == ".parquet":
+            df.to_parquet(tmp, index=False)
+        else:
+            df.to_csv(tmp, index=False)
+        os.replace(tmp, path)
+        return path
+
+
+def load_log(path: str | os.PathLike):
+    """Read a trajectory record back as a pandas DataFrame."""
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no trajectory log at {path}")
+    return pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
