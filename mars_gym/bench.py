@@ -34,10 +34,10 @@ __all__ = ["measure", "ReferenceSimulator", "main"]
 
 @njit
 def _replay_scans(truth, grid, d2, xs, ys, thetas, rel_angles, max_range, readings, end_x, end_y, beam_free,
-                  off_x, off_y, off_d2):
+                  off_x, off_y, off_d2, tally, counts):
     for i in range(xs.shape[0]):
         scan(truth, grid, d2, xs[i], ys[i], thetas[i], rel_angles, max_range, readings, end_x, end_y, beam_free,
-             off_x, off_y, off_d2)
+             off_x, off_y, off_d2, tally, counts)
 
 
 class ReferenceSimulator:
@@ -125,13 +125,15 @@ def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float =
     args = (ex.world.truth_u8, grid, d2)
     n = ex.rel_angles.shape[0]
     bufs = (np.zeros(n), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.bool_))
+    tally = (ex.observable.astype(np.uint8) | (ex.reachable.astype(np.uint8) << 1))
+    counts = np.zeros(3, np.int64)
     xs, ys, ths = (np.ascontiguousarray(traj[:, i]) for i in range(3))
-    _replay_scans(*args, xs[:2], ys[:2], ths[:2], ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off)
+    _replay_scans(*args, xs[:2], ys[:2], ths[:2], ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off, tally, counts)
     lidar_s = math.inf
     for _ in range(repeats):
         grid[:] = UNKNOWN
         t0 = time.process_time()
-        _replay_scans(*args, xs, ys, ths, ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off)
+        _replay_scans(*args, xs, ys, ths, ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off, tally, counts)
         lidar_s = min(lidar_s, time.process_time() - t0)
 
     # the reference replays poses spread evenly over the run (its first poses are the initial

@@ -25,9 +25,7 @@ from .knowledge import (
     OCCUPIED,
     UNKNOWN,
     accuracy,
-    completeness,
     disk_offsets,
-    known_fraction,
     new_knowledge,
 )
 from .lidar import beam_angles, scan
@@ -63,7 +61,7 @@ def _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk
 @njit
 def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx, my, mborn, mid, px, py, pth, readings,
               end_x, end_y, beam_free, rel_angles, ist, fst, prm, path_x, path_y, obs_x, obs_y, obs_d2,
-              gam_x, gam_y, blk_x, blk_y, max_poses):
+              gam_x, gam_y, blk_x, blk_y, tally, counts, max_poses):
     """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y).
 
     The scan updates G (``grid``, ``d2``); the controller plans on ``plan_grid``/``plan_d2``, which
@@ -99,7 +97,7 @@ def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx,
         pth[k] = ntheta
         fst[S.PATH_PX] += math.hypot(nx - x, ny - y)
         scan(truth, grid, d2, nx, ny, ntheta, rel_angles, prm[S.P_RANGE], readings, end_x, end_y,
-             beam_free, obs_x, obs_y, obs_d2)
+             beam_free, obs_x, obs_y, obs_d2, tally, counts)
         if ist[S.TARGET_ID] != -1 and math.hypot(fst[S.TX] - nx, fst[S.TY] - ny) <= prm[S.P_REACH]:
             _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
                          S.END_REACHED)
@@ -276,6 +274,11 @@ class Explorer:
                 )
         self._observable = observable_mask(self.world, cfg.radius, cfg.max_range, x, y)
         self._reachable = self.world.reachable_from(x, y)
+        self._tally = self._observable.astype(np.uint8) | (self._reachable.astype(np.uint8) << 1)
+        self._n_observable = int(self._observable.sum())
+        self._n_reachable = int(self._reachable.sum())
+        self.counts = np.zeros(3, dtype=np.int64)  # known cells, known-free observable, reachable
+        self._accuracy = 100.0
         self.grid, self.d2 = new_knowledge(self.world.shape)
         self.near_count = np.zeros(self.world.shape, dtype=np.int16)
         self.blocked = np.zeros(self.world.shape, dtype=np.uint8)
@@ -335,7 +338,8 @@ class Explorer:
                 self.blocked,
                 m.x, m.y, m.born, m.id, self.px, self.py, self.pth, self.readings, self.end_x,
                 self.end_y, self.beam_free, self.rel_angles, self.ist, self.fst, self._params,
-                self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, chunk)
+                self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, self._tally,
+                self.counts, chunk)
             remaining -= int(self.ist[S.K]) - k0
             if self.pose_hook is not None and int(self.ist[S.K]) != k0 and self.poses % self.pose_hook[0] == 0:
                 self.pose_hook[1](self)
@@ -509,17 +513,25 @@ class Explorer:
 
     def metrics_known_fraction(self) -> float:
         """Share of G that is known (what the robot can tell of its progress)."""
-        return known_fraction(self.grid)
+        return int(self.counts[0]) / self.grid.size
 
-    def metrics(self) -> dict:
-        """SPEC §9: NP, completeness (observable and reachable), accuracy and the counters."""
+    def metrics(self, exact: bool = True) -> dict:
+        """SPEC §9: NP, completeness (observable and reachable), accuracy and the counters.
+
+        Completeness comes from counters the LiDAR kernel keeps (and the completion check), so it
+        costs nothing per step. Accuracy needs a pass over the map against the ground truth: with
+        ``exact=False`` the last exact value is reported (the env does so between reset and the
+        last step; G only ever takes values read from the ground truth, so it cannot change)."""
         ist = self.ist
+        if exact:
+            self._accuracy = accuracy(self.grid, self.world.free)
+        known = int(self.counts[0])
         return {
             "poses": self.poses,
-            "completeness": completeness(self.grid, self._observable),
-            "completeness_reachable": completeness(self.grid, self._reachable),
-            "accuracy": accuracy(self.grid, self.world.free),
-            "known_fraction": known_fraction(self.grid),
+            "completeness": 100.0 * int(self.counts[1]) / max(1, self._n_observable),
+            "completeness_reachable": 100.0 * int(self.counts[2]) / max(1, self._n_reachable),
+            "accuracy": self._accuracy,
+            "known_fraction": known / self.grid.size,
             "path_px": float(self.fst[S.PATH_PX]),
             "markers_created": int(ist[S.CREATED]),
             "markers_abandoned": int(ist[S.ABANDONED]),

@@ -93,16 +93,19 @@ def cast_ray(truth, x, y, angle, max_range):
 
 @njit
 def scan(truth, grid, d2, x, y, theta, rel_angles, max_range, readings, end_x, end_y, beam_free,
-         off_x, off_y, off_d2):
+         off_x, off_y, off_d2, tally, counts):
     """One scan from pose (x, y, theta), fused with the update of G and of the clearance raster.
 
     Fills ``readings`` (px), ``end_x``/``end_y`` (end cells) and ``beam_free`` (out of range);
     returns the number of obstacle cells seen for the first time. The walk runs on flat indices
     and skips the bounds test for beams whose whole segment lies inside the map (measured: 1.4x).
+    Coverage is counted as it grows: ``counts[0]`` known cells, ``counts[1]`` and ``counts[2]``
+    free cells newly known where ``tally`` has bit 1 (observable) and bit 2 (reachable) set.
     """
     h, w = truth.shape
     truth_flat = truth.ravel()
     grid_flat = grid.ravel()
+    tally_flat = tally.ravel()
     new_obstacles = 0
     for b in range(rel_angles.shape[0]):
         angle = theta + rel_angles[b]
@@ -125,8 +128,16 @@ def scan(truth, grid, d2, x, y, theta, rel_angles, max_range, readings, end_x, e
                     grid_flat[idx] = OCCUPIED
                     paint_obstacle_d2(d2, cx, cy, off_x, off_y, off_d2)
                     new_obstacles += 1
+                    counts[0] += 1
                 break
-            grid_flat[idx] = FREE
+            if grid_flat[idx] != FREE:  # unknown: a truth-free cell is never marked occupied
+                grid_flat[idx] = FREE
+                counts[0] += 1
+                bits = tally_flat[idx]
+                if bits & 1:
+                    counts[1] += 1
+                if bits & 2:
+                    counts[2] += 1
             last = idx
             if t_max_x < t_max_y:
                 t = t_max_x

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mars_gym import Explorer, MapError, World, preset
-from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN
+from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, completeness
 from mars_gym.mapgen import generate
 from mars_gym.robot import collides
 from mars_gym.selection import select, select_index
@@ -26,6 +26,9 @@ def test_full_msp_episode_ends_with_no_marker_and_full_coverage(small_map):
     assert m["accuracy"] == 100.0  # exact traversal: G never disagrees with the ground truth
     assert m["markers_abandoned"] <= 2
     assert m["poses"] == ex.poses and m["path_px"] > 0
+    # the kernel's coverage counters agree with a full count over the map
+    assert m["completeness"] == pytest.approx(completeness(ex.grid, ex.observable))
+    assert m["completeness_reachable"] == pytest.approx(completeness(ex.grid, ex.reachable))
 
 
 def test_initial_rotation_is_a_full_turn_in_place():

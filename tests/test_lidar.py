@@ -15,8 +15,12 @@ def _scan(truth, x, y, theta, angles, max_range):
     ey = np.zeros(n, np.int64)
     bf = np.zeros(n, np.bool_)
     off = disk_offsets(3.0)
+    tally = np.full(truth.shape, 3, np.uint8)
+    counts = np.zeros(3, np.int64)
     new = scan(truth, grid, d2, x, y, theta, np.asarray(angles, float), float(max_range), readings, ex, ey,
-               bf, *off)
+               bf, *off, tally, counts)
+    assert counts[0] == np.count_nonzero(grid != UNKNOWN)
+    assert counts[1] == counts[2] == np.count_nonzero(grid == FREE)
     return grid, d2, readings, ex, ey, bf, new
 
 

@@ -262,7 +262,7 @@ class MarsExploreEnv(gym.Env):
         self._terminal = terminated or truncated
         self._invalid = invalid
         self._obs = self.observer.observe(ex, self.max_episode_poses)
-        info = self._info(step_poses=used)
+        info = self._info(step_poses=used, exact=self._terminal)
         info["invalid_action"] = invalid
         info["target_end"] = ex.target_end
         if self.render_mode == "human":
@@ -276,8 +276,8 @@ class MarsExploreEnv(gym.Env):
         uncovered = int(np.count_nonzero(observable & (ex.grid != 255)))
         return uncovered / (2.0 * self.config.max_range * self.config.speed_px)
 
-    def _info(self, step_poses: int) -> dict[str, Any]:
-        m = self.explorer.metrics()
+    def _info(self, step_poses: int, exact: bool = True) -> dict[str, Any]:
+        m = self.explorer.metrics(exact=exact)
         return {
             "poses": m["poses"],
             "step_poses": int(step_poses),
