@@ -27,30 +27,13 @@ sys.path.insert(0, str(HERE))
 from report import figure7, read_runs, summary_markdown, write_atomic, write_runs  # noqa: E402
 
 import agents  # noqa: E402
+from mars_gym.config import parse_overrides, preset_names  # noqa: E402
 from mars_gym.config import preset as make_preset  # noqa: E402
-from mars_gym.config import preset_names  # noqa: E402
 from mars_gym.world import MapError, World, builtin_map_names  # noqa: E402
 
 DEFAULT_MAPS = ["map1", "map2", "map3"]
 QUICK_SEEDS = 1
 MODEL = HERE.parent / "models" / "ppo_selector.zip"
-
-
-def parse_set(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        key, value = item.split("=", 1)
-        for cast in (int, float):
-            try:
-                out[key] = cast(value)
-                break
-            except ValueError:
-                continue
-        else:
-            out[key] = value
-    return out
 
 
 def expand_maps(specs: list[str]) -> list[tuple[str, str]]:
@@ -108,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     # --- everything is checked before any run starts
     try:
         maps = expand_maps(args.maps)
-        overrides = parse_set(args.set)
+        overrides = parse_overrides(args.set)
         if args.preset is not None and args.preset not in preset_names():
             raise ValueError(f"--preset {args.preset!r}: unknown; known: {preset_names()}")
         names = args.agents or agents.names()

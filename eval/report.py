@@ -5,12 +5,12 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-import tempfile
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+
+from mars_gym.files import write_atomic
 
 COLUMNS = ["map", "preset", "agent", "seed", "settings", "poses", "completeness", "completeness_reachable",
            "accuracy", "path_px", "markers_created", "markers_abandoned", "decisions", "pt_s", "nt_s", "tt_s",
@@ -27,20 +27,6 @@ PAPER_NP = {
 }
 PAPER_MC = {"map3": {"mst": (99.8, 0.5), "msp": (99.5, 1.4)}}
 PAPER_PT = {"map1": {"aco": 1756.0}, "map2": {"aco": 11459.0}, "map3": {"aco": 118235.0}}
-
-
-def write_atomic(path: Path, text: str | bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(text.encode() if isinstance(text, str) else text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def read_runs(path: Path) -> list[dict]:

@@ -15,25 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from .config import preset_names
+from .config import parse_overrides, preset_names
 from .world import MapError, load_map
-
-
-def _parse_set(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        key, value = item.split("=", 1)
-        for cast in (int, float):
-            try:
-                out[key] = cast(value)
-                break
-            except ValueError:
-                continue
-        else:
-            out[key] = value
-    return out
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -52,7 +35,7 @@ def run(args: argparse.Namespace) -> dict:
     video = VideoRecorder(args.video) if args.video else None  # bad names fail before the run
     viewer = HumanViewer(f"mars_gym: {world.name} / {args.agent}") if args.show else None
     options = dict(agent.env_options)
-    env = MarsExploreEnv(map=world, preset=name, robot=_parse_set(args.set), **options)
+    env = MarsExploreEnv(map=world, preset=name, robot=parse_overrides(args.set), **options)
     recorder = TrajectoryRecorder() if args.log else None
 
     def frame_hook(explorer):

@@ -11,7 +11,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-__all__ = ["RobotConfig", "PRESETS", "preset", "preset_names"]
+__all__ = ["RobotConfig", "PRESETS", "preset", "preset_names", "parse_overrides"]
 
 
 @dataclass(frozen=True)
@@ -121,3 +121,21 @@ def preset(name: str | RobotConfig = "map1", **overrides) -> RobotConfig:
             raise ValueError(f"unknown preset {name!r}; known presets: {preset_names()}")
         base = PRESETS[name]
     return base.replace(**overrides) if overrides else base
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["max_range=70", "radius=3"]`` from a command line as a dict of numbers (or strings)."""
+    out: dict = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        for cast in (int, float):
+            try:
+                out[key] = cast(value)
+                break
+            except ValueError:
+                continue
+        else:
+            out[key] = value
+    return out

@@ -24,8 +24,8 @@ import numpy as np
 
 from . import state as S
 from ._jit import njit
-from .knowledge import OCCUPIED
 from .planning import astar, pathfind_a5
+from .robot import obstacle_within
 from .selection import free_access
 
 __all__ = ["choose_wheel_speeds", "front_blocked", "ACT_MOVE", "ACT_ABANDON", "ACT_REACHED"]
@@ -48,29 +48,11 @@ def front_blocked(readings, rel_angles, cone, obstacle_dist, radius):
 
 
 @njit
-def hits_known_obstacle(grid, x, y, radius):
-    """True when a known obstacle cell's centre lies within ``radius`` of (x, y): the robot's own
-    collision test (robot.collides), run on G instead of the ground truth."""
-    h, w = grid.shape
-    r = int(math.ceil(radius)) + 1
-    cx = int(math.floor(x))
-    cy = int(math.floor(y))
-    r2 = radius * radius
-    for yy in range(cy - r, cy + r + 1):
-        for xx in range(cx - r, cx + r + 1):
-            ddx = xx + 0.5 - x
-            ddy = yy + 0.5 - y
-            if ddx * ddx + ddy * ddy <= r2:
-                if xx < 0 or yy < 0 or xx >= w or yy >= h or grid[yy, xx] == OCCUPIED:
-                    return True
-    return False
-
-
-@njit
 def _forward_blocked(grid, x, y, theta, v_left, v_right, radius):
     """Would the translation of these wheel speeds run into a known obstacle?"""
     v = 0.5 * (v_left + v_right)
-    return hits_known_obstacle(grid, x + v * math.cos(theta), y + v * math.sin(theta), radius)
+    # G marks obstacles 0 like the ground truth: the robot's own collision test, run on G
+    return obstacle_within(grid, x + v * math.cos(theta), y + v * math.sin(theta), radius)
 
 
 @njit
@@ -106,19 +88,21 @@ def _plan(ist, fst, prm, grid, d2, x, y, px, py):
 
 
 @njit
-def _replan(ist, fst, prm):
-    """No progress for ``stall_limit`` poses: plan again with A*; True when the target must be
-    abandoned instead (``max_plans`` replans used). The caller drops its path."""
+def _check_stall(ist, fst, prm, path_x, path_y):
+    """After ``stall_limit`` poses without progress, plan again with A* (the path is dropped);
+    after ``max_plans`` such replans, abandon. Returns (path_x, path_y, abandon)."""
+    if ist[S.STALL] <= prm[S.P_STALL]:
+        return path_x, path_y, False
     ist[S.PLANS] += 1
     if ist[S.PLANS] > prm[S.P_MAX_PLANS]:
-        return True
+        return path_x, path_y, True
     ist[S.FORCE_ASTAR] = 1
     ist[S.DIRECT] = 0
     ist[S.STALL] = 0
     ist[S.EVADE_PHASE] = 0
     ist[S.PATH_POS] = 0
     fst[S.BEST_DIST] = np.inf
-    return False
+    return np.empty(0, dtype=np.float64), np.empty(0, dtype=np.float64), False
 
 
 @njit
@@ -139,11 +123,9 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
     # --- evasion in progress; it makes no progress towards the goal, so its poses count as stalled
     if ist[S.EVADE_PHASE] != 0:
         ist[S.STALL] += 1
-        if ist[S.STALL] > prm[S.P_STALL]:
-            if _replan(ist, fst, prm):
-                return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-            path_x = np.empty(0, dtype=np.float64)
-            path_y = np.empty(0, dtype=np.float64)
+        path_x, path_y, abandon = _check_stall(ist, fst, prm, path_x, path_y)
+        if abandon:
+            return 0.0, 0.0, ACT_ABANDON, path_x, path_y
     if ist[S.EVADE_PHASE] == 1:
         if front_blocked(readings, rel_angles, cone, mod, radius):
             vl, vr = _turn(speed, ist[S.EVADE_DIR])
@@ -210,11 +192,9 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
         ist[S.STALL] = 0
     else:
         ist[S.STALL] += 1
-    if ist[S.STALL] > prm[S.P_STALL]:
-        if _replan(ist, fst, prm):
-            return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-        path_x = np.empty(0, dtype=np.float64)
-        path_y = np.empty(0, dtype=np.float64)
+    path_x, path_y, abandon = _check_stall(ist, fst, prm, path_x, path_y)
+    if abandon:
+        return 0.0, 0.0, ACT_ABANDON, path_x, path_y
     # --- steering
     err = math.atan2(gy - y, gx - x) - theta
     err = math.atan2(math.sin(err), math.cos(err))

@@ -15,7 +15,7 @@ import numpy as np
 from ._jit import njit
 from .knowledge import FREE, OCCUPIED, paint_obstacle_d2
 
-__all__ = ["beam_angles", "scan", "cast_ray", "dda_start"]
+__all__ = ["beam_angles", "scan", "cast_ray", "dda_start", "dda_next"]
 
 _INF = 1e30
 
@@ -63,6 +63,15 @@ def dda_start(x, y, angle):
 
 
 @njit
+def dda_next(cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y):
+    """One step of the traversal: the next cell, the updated crossings, and the distance at which
+    the ray enters the next cell."""
+    if t_max_x < t_max_y:
+        return cx + step_x, cy, t_max_x + t_delta_x, t_max_y, t_max_x
+    return cx, cy + step_y, t_max_x, t_max_y + t_delta_y, t_max_y
+
+
+@njit
 def cast_ray(truth, x, y, angle, max_range):
     """Walk one ray from (x, y); returns (distance, end cell x, end cell y, hit).
 
@@ -79,14 +88,7 @@ def cast_ray(truth, x, y, angle, max_range):
             return t, cx, cy, True
         last_x = cx
         last_y = cy
-        if t_max_x < t_max_y:
-            t = t_max_x
-            t_max_x += t_delta_x
-            cx += step_x
-        else:
-            t = t_max_y
-            t_max_y += t_delta_y
-            cy += step_y
+        cx, cy, t_max_x, t_max_y, t = dda_next(cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y)
         if t > max_range:
             return max_range, last_x, last_y, False
 

@@ -19,6 +19,16 @@ __all__ = ["pathfind_a5", "astar", "reachable_cells", "geodesic_distance"]
 
 
 @njit
+def _to_arrays(out_x, out_y):
+    wx = np.empty(len(out_x), dtype=np.float64)
+    wy = np.empty(len(out_y), dtype=np.float64)
+    for i in range(len(out_x)):
+        wx[i] = out_x[i]
+        wy[i] = out_y[i]
+    return wx, wy
+
+
+@njit
 def pathfind_a5(px, py, k, z, search_step, grid, d2, radius2):
     """Algorithm A5 over the pose list P[0..k].
 
@@ -48,11 +58,7 @@ def pathfind_a5(px, py, k, z, search_step, grid, d2, radius2):
         out_x.append(px[found])
         out_y.append(py[found])
         cur = found
-    wx = np.empty(len(out_x), dtype=np.float64)
-    wy = np.empty(len(out_y), dtype=np.float64)
-    for i in range(len(out_x)):
-        wx[i] = out_x[i]
-        wy[i] = out_y[i]
+    wx, wy = _to_arrays(out_x, out_y)
     return wx, wy, True
 
 
@@ -164,11 +170,7 @@ def astar(grid, d2, x0, y0, tx, ty, goal_radius, block_r2, start_r2, soft_r2, so
         out_x.append(ax)
         out_y.append(ay)
         i = j + 1
-    wx = np.empty(len(out_x), dtype=np.float64)
-    wy = np.empty(len(out_y), dtype=np.float64)
-    for i in range(len(out_x)):
-        wx[i] = out_x[i]
-        wy[i] = out_y[i]
+    wx, wy = _to_arrays(out_x, out_y)
     return wx, wy, True
 
 

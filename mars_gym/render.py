@@ -4,11 +4,12 @@ black), markers red, the driven path, the planned path, the robot and its target
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from .files import write_atomic
 
 __all__ = ["render_frame", "write_png", "write_final_map", "HumanViewer", "VideoRecorder"]
 
@@ -56,22 +57,11 @@ def render_frame(explorer, scale: float = 1.0, path: bool = True) -> np.ndarray:
 def write_png(path: str | os.PathLike, rgb: np.ndarray) -> Path:
     """Write an RGB (H, W, 3) or grey (H, W) image atomically (a temporary file renamed into place)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     image = rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
     ok, data = cv2.imencode(".png", image)
     if not ok:
         raise OSError(f"could not encode PNG for {path}")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.tobytes())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_atomic(path, data.tobytes())
 
 
 def write_final_map(explorer, path: str | os.PathLike, scale: float = 1.0) -> Path:

@@ -11,7 +11,7 @@ import math
 
 from ._jit import njit
 
-__all__ = ["collides", "step"]
+__all__ = ["collides", "obstacle_within", "step"]
 
 
 @njit
@@ -24,6 +24,16 @@ def collides(truth, edt, x, y, radius):
         return True
     if edt[cy, cx] > radius + 0.7072:  # the cell centre is at most sqrt(2)/2 from (x, y)
         return False
+    return obstacle_within(truth, x, y, radius)
+
+
+@njit
+def obstacle_within(grid, x, y, radius):
+    """True when a cell of value 0 (an obstacle of the ground truth, or of G), or a cell outside
+    the grid, has its centre within ``radius`` of (x, y)."""
+    h, w = grid.shape
+    cx = int(math.floor(x))
+    cy = int(math.floor(y))
     r = int(math.ceil(radius)) + 1
     r2 = radius * radius
     for yy in range(cy - r, cy + r + 1):
@@ -31,7 +41,7 @@ def collides(truth, edt, x, y, radius):
             ddx = xx + 0.5 - x
             ddy = yy + 0.5 - y
             if ddx * ddx + ddy * ddy <= r2:
-                if xx < 0 or yy < 0 or xx >= w or yy >= h or truth[yy, xx] == 0:
+                if xx < 0 or yy < 0 or xx >= w or yy >= h or grid[yy, xx] == 0:
                     return True
     return False
 

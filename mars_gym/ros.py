@@ -13,18 +13,13 @@ import cv2
 import numpy as np
 import yaml
 
+from .files import write_atomic
 from .knowledge import FREE, OCCUPIED, UNKNOWN
 
 __all__ = ["write_ros_map", "read_ros_map"]
 
 PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN = 254, 0, 205
 FREE_THRESH, OCCUPIED_THRESH = 0.196, 0.65
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def write_ros_map(grid: np.ndarray, prefix: str | os.PathLike, resolution: float = 0.05,
@@ -43,11 +38,11 @@ def write_ros_map(grid: np.ndarray, prefix: str | os.PathLike, resolution: float
         raise OSError(f"could not encode {prefix}.pgm")
     pgm_path = prefix.with_suffix(".pgm")
     yaml_path = prefix.with_suffix(".yaml")
-    _atomic_write(pgm_path, data.tobytes())
+    write_atomic(pgm_path, data.tobytes())
     meta = {"image": pgm_path.name, "mode": "trinary", "resolution": float(resolution),
             "origin": [float(v) for v in origin], "negate": 0, "occupied_thresh": OCCUPIED_THRESH,
             "free_thresh": FREE_THRESH}
-    _atomic_write(yaml_path, yaml.safe_dump(meta, sort_keys=False).encode())
+    write_atomic(yaml_path, yaml.safe_dump(meta, sort_keys=False).encode())
     return pgm_path, yaml_path
 
 

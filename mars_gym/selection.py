@@ -19,7 +19,7 @@ import numpy as np
 
 from ._jit import njit
 from .knowledge import FREE
-from .lidar import dda_start
+from .lidar import dda_next, dda_start
 
 __all__ = ["segment_clear", "free_access", "free_access_all", "RULES", "select", "select_index"]
 
@@ -44,14 +44,7 @@ def segment_clear(grid, d2, x0, y0, x1, y1, need_free, near_len, near_r2, far_r2
         limit = near_r2 if t < near_len else far_r2
         if d2[cy, cx] <= limit:
             return False
-        if t_max_x < t_max_y:
-            t = t_max_x
-            t_max_x += t_delta_x
-            cx += step_x
-        else:
-            t = t_max_y
-            t_max_y += t_delta_y
-            cy += step_y
+        cx, cy, t_max_x, t_max_y, t = dda_next(cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y)
         if t > length:
             return True
 

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from ._jit import njit
-from .lidar import dda_start
+from .lidar import dda_next, dda_start
 
 __all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "MapError"]
 
@@ -241,14 +241,7 @@ def _sees_drivable(free, drivable, x, y, angle, max_range):
             return False
         if drivable[cy, cx] != 0:
             return True
-        if t_max_x < t_max_y:
-            t = t_max_x
-            t_max_x += t_delta_x
-            cx += step_x
-        else:
-            t = t_max_y
-            t_max_y += t_delta_y
-            cy += step_y
+        cx, cy, t_max_x, t_max_y, t = dda_next(cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y)
     return False
 
 
