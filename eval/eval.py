@@ -32,6 +32,7 @@ from mars_gym.config import preset as make_preset  # noqa: E402
 from mars_gym.world import MapError, World, builtin_map_names  # noqa: E402
 
 DEFAULT_MAPS = ["map1", "map2", "map3"]
+MARS_AGENTS = ("mst", "msp", "msa", "a3", "random", "ppo")
 QUICK_SEEDS = 1
 MODEL = HERE.parent / "models" / "ppo_selector.zip"
 
@@ -59,9 +60,9 @@ def run_one(task: dict) -> dict:
     """One run in a worker process: returns its runs.csv row (and writes its Figure 6 image)."""
     from mars_gym.envs import MarsExploreEnv
 
-    agent = agents.make(task["agent"], seed=task["seed"])
+    agent = agents.make(task["agent_name"], seed=task["seed"])
     options = dict(agent.env_options)
-    options.update(task.get("env", {}))
+    options.update(task["env"])
     env = MarsExploreEnv(map=task["path"], preset=task["preset"], robot=task["overrides"], **options)
     result = agents.run_episode(agent, env, seed=task["seed"])
     if task.get("image"):
@@ -86,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", default="results")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seed per map and agent")
+    parser.add_argument("--completion-check", action="store_true",
+                        help="also run the MARS agents with the shadow-effect check (labelled NAME+cc)")
     args = parser.parse_args(argv)
 
     # --- everything is checked before any run starts
@@ -114,9 +117,14 @@ def main(argv: list[str] | None = None) -> int:
             key = settings_key(name, overrides)
             for agent in names:
                 agents.make(agent, seed=0)
-                for seed in range(seeds):
-                    tasks.append({"map": label, "path": path, "preset": name, "agent": agent, "seed": seed,
-                                  "settings": key, "overrides": overrides})
+                variants = [("", {})]
+                if args.completion_check and agent in MARS_AGENTS:
+                    variants.append(("+cc", {"completion_check": True}))
+                for suffix, env in variants:
+                    for seed in range(seeds):
+                        tasks.append({"map": label, "path": path, "preset": name, "agent": agent + suffix,
+                                      "agent_name": agent, "env": env, "seed": seed, "settings": key,
+                                      "overrides": overrides})
     except (MapError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -153,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"{float(row['completeness']):.2f} %")
     if bar:
         bar.close()
-    order = agents.names()
+    order = [n + suffix for n in agents.names() for suffix in ("", "+cc")]
     summary = summary_markdown([r for r in rows if r["agent"] in order], order)
     write_atomic(out / "summary.md", summary)
     fig = figure7(rows, order, out / "figure7.png")

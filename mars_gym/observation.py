@@ -97,18 +97,13 @@ class MarkerListObservation:
 
 
 def _unknown_share(grid: np.ndarray, xs: np.ndarray, ys: np.ndarray, half: float) -> np.ndarray:
-    """Share of unknown cells in the square of side 2 half around each point (integral image)."""
-    unknown = (grid == UNKNOWN).astype(np.int32)
-    integral = np.pad(unknown.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
-    h, w = grid.shape
+    """Share of unknown cells in the square of side 2 half + 1 around each point (clipped to the map)."""
     r = max(1, int(round(half)))
-    x0 = np.clip(xs.astype(int) - r, 0, w)
-    x1 = np.clip(xs.astype(int) + r + 1, 0, w)
-    y0 = np.clip(ys.astype(int) - r, 0, h)
-    y1 = np.clip(ys.astype(int) + r + 1, 0, h)
-    total = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
-    area = np.maximum(1, (x1 - x0) * (y1 - y0))
-    return total / area
+    out = np.empty(xs.shape[0])
+    for i, (x, y) in enumerate(zip(xs.astype(int), ys.astype(int))):
+        window = grid[max(0, y - r) : y + r + 1, max(0, x - r) : x + r + 1]
+        out[i] = np.count_nonzero(window == UNKNOWN) / max(1, window.size)
+    return out
 
 
 def _path_distance(explorer, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

@@ -1,0 +1,66 @@
+"""eval/eval.py: a tiny sweep writes every file, resumes, and rejects bad arguments up front."""
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mars_gym.mapgen import generate
+from mars_gym.render import write_png
+
+from .conftest import rooms_map
+
+ROOT = Path(__file__).resolve().parents[1]
+EVAL = [sys.executable, str(ROOT / "eval" / "eval.py")]
+REQUIRED = {"map", "preset", "agent", "seed", "poses", "completeness", "accuracy", "path_px", "markers_created",
+            "markers_abandoned", "pt_s", "nt_s", "tt_s", "terminated", "truncated"}
+
+
+@pytest.fixture(scope="module")
+def maps_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("maps")
+    write_png(d / "rooms.png", rooms_map())
+    write_png(d / "office.png", generate("office", 100, 140, 1, "map3"))
+    return d
+
+
+def _run(args, timeout=600):
+    return subprocess.run(EVAL + args, capture_output=True, text=True, timeout=timeout)
+
+
+def test_tiny_sweep_writes_every_file_and_resumes(maps_dir, tmp_path):
+    out = tmp_path / "res"
+    args = ["--maps", str(maps_dir), "--preset", "map3", "--agents", "msp", "zigzag", "--seeds", "2", "--jobs", "2",
+            "--out", str(out)]
+    first = _run(args)
+    assert first.returncode == 0, first.stderr[-2000:]
+    with (out / "runs.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * 2 * 2 and REQUIRED <= set(rows[0])
+    assert {r["agent"] for r in rows} == {"msp", "zigzag"} and {r["seed"] for r in rows} == {"0", "1"}
+    summary = (out / "summary.md").read_text()
+    for heading in ("Table 4", "Table 5", "Table 6"):
+        assert heading in summary
+    assert (out / "figure7.png").stat().st_size > 0
+    assert sorted(p.name for p in (out / "maps").glob("*.png")) == [
+        "office_msp.png", "office_zigzag.png", "rooms_msp.png", "rooms_zigzag.png"]
+    again = _run(args)
+    assert again.returncode == 0 and "8 already in" in again.stdout and "0 to do" in again.stdout
+    with (out / "runs.csv").open() as fh:
+        assert len(list(csv.DictReader(fh))) == 8
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--maps", "/no/such/maps"], "no such file or folder"),
+    (["--agents", "msp", "teleport"], "unknown agent 'teleport'"),
+    (["--set", "max_range=-1"], "max_range must be a positive number"),
+    (["--set", "warp=9"], "unknown preset parameter"),
+    (["--preset", "map7"], "unknown; known"),
+])
+def test_bad_arguments_fail_before_any_run(args, message, tmp_path):
+    out = tmp_path / "res"
+    result = _run(args + ["--out", str(out)], timeout=120)
+    assert result.returncode == 2 and message in result.stderr
+    assert not out.exists()
