@@ -12,7 +12,11 @@ env:
   marker_features: [unknown_around]
   completion_check: true    # SPEC §13: train with the shadow-effect check on
   reward_scale: 1000.0
-total_timesteps: 300000
+behaviour_cloning:          # warm start: imitate a scripted rule on training maps, then PPO
+  rule: proximity
+  episodes: 8
+  epochs: 8
+total_timesteps: 100000
 n_envs: 2
 eval_freq: 20000            # env steps (all envs together) between evaluations
 n_eval_episodes: 6

@@ -6,7 +6,9 @@
 Trains on procedurally generated maps only, evaluates on held-out generated maps with a maskable
 EvalCallback, saves checkpoints, tensorboard logs and, in the run folder (as rl-zoo does):
 config.yaml, model.zip, best_model.zip, evaluations.npz, checkpoints/, tb/. ``--resume`` goes on
-from the newest checkpoint. It prints env steps/s and simulated poses/s.
+from the newest checkpoint. It prints env steps/s and simulated poses/s. With
+``behaviour_cloning`` in the config, the policy is first fitted to a scripted rule's choices (MSP by
+default) on training maps, then PPO goes on from there.
 """
 
 from __future__ import annotations
@@ -105,6 +107,65 @@ def build_callbacks(cfg, run: Path, eval_env, n_envs: int):
     return CallbackList([SpeedCallback(), eval_cb, ckpt_cb])
 
 
+def collect_rule_demos(kwargs: dict, episodes: int, seed: int, rule: str = "proximity"):
+    """Observations, masks and the slot a scripted rule picks, from ``episodes`` runs on training maps.
+
+    Steps where the rule's marker is not among the observed slots are skipped."""
+    import numpy as np
+
+    from mars_gym.envs import MarsExploreEnv
+    from mars_gym.selection import select
+
+    env = MarsExploreEnv(**kwargs)
+    rng = np.random.default_rng(seed)
+    obs_list, masks, actions = [], [], []
+    obs, _ = env.reset(seed=seed)
+    for _ in range(episodes):
+        while True:
+            marker = select(rule, env.marker_view(), rng)
+            slots = env.observer.slot_ids
+            hit = np.flatnonzero(slots == marker)
+            if hit.size:
+                obs_list.append({k: v.copy() for k, v in obs.items()})
+                masks.append(env.action_masks().copy())
+                actions.append(int(hit[0]))
+            obs, _, terminated, truncated, _ = env.step_marker(marker)
+            if terminated or truncated:
+                break
+        obs, _ = env.reset()
+    return obs_list, np.array(masks), np.array(actions)
+
+
+def behaviour_clone(model, demos, epochs: int, batch_size: int = 256) -> float:
+    """Warm start: fit the policy's masked action distribution to the demonstrations (cross-entropy).
+    Returns the final share of demonstrations whose action the policy ranks first."""
+    import numpy as np
+    import torch as th
+
+    obs_list, masks, actions = demos
+    keys = obs_list[0].keys()
+    obs = {k: th.as_tensor(np.stack([o[k] for o in obs_list])) for k in keys}
+    acts = th.as_tensor(actions)
+    policy = model.policy
+    optimizer = th.optim.Adam(policy.parameters(), lr=1e-3)
+    n = acts.shape[0]
+    gen = th.Generator().manual_seed(0)
+    for _ in range(epochs):
+        order = th.randperm(n, generator=gen)
+        for start in range(0, n, batch_size):
+            idx = order[start : start + batch_size]
+            batch = {k: v[idx] for k, v in obs.items()}
+            dist = policy.get_distribution(batch, action_masks=masks[idx.numpy()])
+            loss = -dist.log_prob(acts[idx]).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+    with th.no_grad():
+        dist = policy.get_distribution(obs, action_masks=masks)
+        agree = (dist.distribution.probs.argmax(dim=1) == acts).float().mean().item()
+    return agree
+
+
 def export(run: Path, cfg: dict, target: Path) -> None:
     """Copy the best model (else the final one) and its env settings to ``target`` (atomically)."""
     source = run / "best_model.zip" if (run / "best_model.zip").is_file() else run / "model.zip"
@@ -176,6 +237,14 @@ def main(argv: list[str] | None = None) -> int:
     else:
         model = MaskablePPO("MultiInputPolicy", venv, seed=seed, verbose=0, tensorboard_log=tb, **cfg["ppo"])
         remaining = int(cfg["total_timesteps"])
+        bc = cfg.get("behaviour_cloning") or {}
+        if int(bc.get("episodes", 0)) > 0:
+            t_bc = time.perf_counter()
+            demos = collect_rule_demos(train_kwargs, int(bc["episodes"]), seed + 777, bc.get("rule", "proximity"))
+            agree = behaviour_clone(model, demos, int(bc.get("epochs", 5)))
+            print(f"behaviour cloning of {bc.get('rule', 'proximity')}: {len(demos[2])} steps of "
+                  f"{bc['episodes']} episodes, policy agrees on {100 * agree:.1f} % "
+                  f"({time.perf_counter() - t_bc:.0f} s)", flush=True)
     callbacks = build_callbacks(cfg, run, eval_env, n_envs)
     t0 = time.perf_counter()
     progress = not args.no_progress
