@@ -401,9 +401,15 @@ class Explorer:
         return added
 
     def set_target(self, marker_id: int) -> None:
-        """Make the marker with this id the target (Algorithm 1, line 14)."""
+        """Make the marker with this id the target (Algorithm 1, line 14).
+
+        Choosing the current target again keeps its plan, stall count and replans, so a target
+        that cannot be reached is still abandoned after ``max_plans`` replans however often an
+        agent insists on it."""
         if self._done:
             raise RuntimeError("the map is complete: there is no marker to choose")
+        if int(marker_id) == self.target_id:
+            return  # the current target again (a step's pose budget ran out): carry on, plans and all
         n = self.n_markers
         ids = self.marker_list.id[:n]
         where = np.flatnonzero(ids == int(marker_id))

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import mars_gym
+import mars_gym.state
 from mars_gym import Explorer
 from mars_gym.envs import MarsExploreEnv
 from mars_gym.selection import select
@@ -233,3 +234,25 @@ def test_bad_env_arguments_are_named():
         MarsExploreEnv(map="/no/such/map.png")
     with pytest.raises(ValueError, match="unknown preset parameter"):
         make_env(robot={"lidar_color": 3})
+
+
+def test_insisting_on_an_unreachable_marker_still_ends_in_abandonment():
+    # a marker beyond a wall with a tiny pose budget per step: choosing it again and again must
+    # not reset its replans, so it is abandoned and the episode ends
+    env = make_env(step_pose_budget=50, coverage_penalty=False)
+    env.reset(seed=0)
+    base = env.unwrapped
+    ex = base.explorer
+    view = base.marker_view()
+    target = int(view.ids[np.argmax(view.distance)])
+    ex.set_target(target)
+    plans_before = ex.ist[mars_gym.state.PLANS]
+    for _ in range(2000):
+        if target not in base.marker_view().ids:
+            break
+        _, _, terminated, truncated, info = base.step_marker(target)
+        assert ex.ist[mars_gym.state.PLANS] >= plans_before
+        plans_before = ex.ist[mars_gym.state.PLANS]
+        if terminated or truncated:
+            break
+    assert target not in base.marker_view().ids
