@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from mars_gym.knowledge import FREE, UNKNOWN
-from mars_gym.planning import geodesic_distance, reachable_cells
+from mars_gym.planning import geodesic_distance
 
 from .base import Agent
 
@@ -33,16 +33,18 @@ def frontier_clusters(grid: np.ndarray, min_size: int) -> list[np.ndarray]:
     n, labels = cv2.connectedComponents(frontier, connectivity=8)
     if n <= 1:
         return []
-    flat = labels.ravel()
-    order = np.argsort(flat, kind="stable")
-    counts = np.bincount(flat, minlength=n)
+    cells = np.flatnonzero(frontier)  # only the frontier cells, not the whole map, are sorted
+    lab = labels.ravel()[cells]
+    order = np.argsort(lab, kind="stable")
+    cells, lab = cells[order], lab[order]
+    counts = np.bincount(lab, minlength=n)
     starts = np.concatenate([[0], np.cumsum(counts)])
     w = grid.shape[1]
     out = []
     for label in range(1, n):
         if counts[label] < min_size:
             continue
-        idx = order[starts[label] : starts[label + 1]]
+        idx = cells[starts[label] : starts[label + 1]]
         out.append(np.stack([idx // w, idx % w], axis=1))
     return out
 
@@ -85,11 +87,16 @@ class FrontierAgent(Agent):
         cfg = base.config
         x, y = ex.position
         r = cfg.radius
-        passable = reachable_cells(grid, ex.d2, x, y, (r + 1.0) ** 2, r * r)
         clusters = frontier_clusters(grid, self.min_size)
         if not clusters:
             return None
-        dist = geodesic_distance(passable, int(math.floor(x)), int(math.floor(y)))
+        # A*'s passability rule, everywhere; the distance field reaches only what is reachable
+        sx, sy = int(math.floor(x)), int(math.floor(y))
+        passable = (grid == FREE) & (ex.d2 > (r + 1.0) ** 2)
+        near = passable[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3]
+        near |= (grid[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3] == FREE) & (
+            ex.d2[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3] > r * r)
+        dist = geodesic_distance(passable, sx, sy)
         reach = cfg.reach_px
         size = 2 * int(math.ceil(reach)) + 1
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))

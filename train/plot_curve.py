@@ -25,6 +25,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+")
     parser.add_argument("--out", default="docs/learning_curve.png")
+    parser.add_argument("--reference", type=float, default=None, help="a pose cost to draw, e.g. MSP's")
+    parser.add_argument("--reference-label", default="MSP")
     args = parser.parse_args(argv)
     import matplotlib
 
@@ -43,6 +45,8 @@ def main(argv=None) -> int:
         axes[0].plot(steps, ret, marker="o", label=label)
         axes[0].fill_between(steps, ret - std, ret + std, alpha=0.2)
         axes[1].plot(steps, -ret * scale, marker="o", label=label)
+    if args.reference is not None:
+        axes[1].axhline(args.reference, color="k", linestyle="--", label=args.reference_label)
     axes[0].set_title("eval return (held-out generated maps)")
     axes[1].set_title("pose cost = -return x reward_scale")
     for ax in axes:
