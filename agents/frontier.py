@@ -52,12 +52,14 @@ def frontier_clusters(grid: np.ndarray, min_size: int) -> list[np.ndarray]:
 class FrontierAgent(Agent):
     """``cost="distance"``: the nearest goal by path distance. ``cost="explore_lite"``:
     ``distance_weight x path distance - size_weight x cluster size`` (explore_lite's potential and
-    gain scales, both in px)."""
+    gain scales, both in px). Goals are first searched within ``search_ranges`` x mS of path
+    distance, and on the whole map only when none lies there: exact for the nearest rule, a
+    bound on the cost rule (a bigger cluster farther away is not weighed against a near one)."""
 
     env_options = {"end_on_empty": False, "planner": "astar"}
 
     def __init__(self, cost: str = "distance", min_size: int = 4, distance_weight: float = 3.0,
-                 size_weight: float = 1.0, seed: int | None = None):
+                 size_weight: float = 1.0, search_ranges: float = 8.0, seed: int | None = None):
         super().__init__(seed)
         if cost not in ("distance", "explore_lite"):
             raise ValueError(f"unknown frontier cost {cost!r}; known: ['distance', 'explore_lite']")
@@ -67,6 +69,7 @@ class FrontierAgent(Agent):
         self.min_size = int(min_size)
         self.distance_weight = float(distance_weight)
         self.size_weight = float(size_weight)
+        self.search_ranges = float(search_ranges)
         self.name = "frontier" if cost == "distance" else "frontier-cost"
         self.blacklist: list[tuple[float, float]] = []
         self._last_goal: tuple[float, float] | None = None
@@ -96,7 +99,18 @@ class FrontierAgent(Agent):
         near = passable[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3]
         near |= (grid[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3] == FREE) & (
             ex.d2[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3] > r * r)
-        dist = geodesic_distance(passable, sx, sy)
+        # search near the robot first: most goals lie within a few ranges; the whole map only
+        # when no frontier is reachable in the window (exact for the nearest rule)
+        bound = self.search_ranges * cfg.max_range
+        dist = geodesic_distance(passable, sx, sy, bound)
+        goal = self._best_goal(grid, clusters, dist, cfg)
+        if goal is None and np.isfinite(bound):
+            dist = geodesic_distance(passable, sx, sy)
+            goal = self._best_goal(grid, clusters, dist, cfg)
+        self._last_goal = goal
+        return goal
+
+    def _best_goal(self, grid, clusters, dist, cfg):
         reach = cfg.reach_px
         size = 2 * int(math.ceil(reach)) + 1
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
@@ -129,5 +143,4 @@ class FrontierAgent(Agent):
             cost = d if self.cost == "distance" else self.distance_weight * d - self.size_weight * len(cells)
             if cost < best_cost:
                 best, best_cost = goal, cost
-        self._last_goal = best
         return best

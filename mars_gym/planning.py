@@ -203,11 +203,13 @@ def reachable_cells(grid, d2, x0, y0, block_r2, start_r2):
 
 
 @njit
-def geodesic_distance(passable, x0, y0):
+def geodesic_distance(passable, x0, y0, max_dist=np.inf):
     """Path distance (px) from cell (x0, y0) over ``passable`` cells, 8-connected.
 
     Dial's bucket queue on the 2-3 chamfer metric (orthogonal step 2, diagonal 3, halved at the
-    end): linear time, within 8 % of the Euclidean length of a straight path. Unreached: inf.
+    end): linear time, within 8 % of the Euclidean length of a straight path. Cells farther than
+    ``max_dist`` are not searched (the search settles cells in order of distance, so all nearer
+    ones are exact). Unreached: inf.
     """
     h, w = passable.shape
     big = np.int64(1) << 40
@@ -224,7 +226,8 @@ def geodesic_distance(passable, x0, y0):
     buckets[0].append(start)
     pending = 1
     d = 0
-    while pending > 0:
+    limit = 2.0 * max_dist
+    while pending > 0 and d <= limit:
         bucket = buckets[d % n_buckets]
         while len(bucket) > 0:
             cur = bucket.pop()
