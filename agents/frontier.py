@@ -70,6 +70,8 @@ class FrontierAgent(Agent):
         self.distance_weight = float(distance_weight)
         self.size_weight = float(size_weight)
         self.search_ranges = float(search_ranges)
+        self.max_clears = 2
+        self._clears = 0
         self.name = "frontier" if cost == "distance" else "frontier-cost"
         self.blacklist: list[tuple[float, float]] = []
         self._last_goal: tuple[float, float] | None = None
@@ -78,6 +80,7 @@ class FrontierAgent(Agent):
         super().reset(env, obs, info, seed)
         self.blacklist = []
         self._last_goal = None
+        self._clears = 0
 
     def act(self, env, obs, info):
         base = env.unwrapped
@@ -106,6 +109,12 @@ class FrontierAgent(Agent):
         goal = self._best_goal(grid, clusters, dist, cfg)
         if goal is None and np.isfinite(bound):
             dist = geodesic_distance(passable, sx, sy)
+            goal = self._best_goal(grid, clusters, dist, cfg)
+        if goal is None and self.blacklist and self._clears < self.max_clears:
+            # every reachable frontier lies near a goal already tried: forget the old goals and
+            # look again (a bounded number of times, so unclearable frontiers cannot loop)
+            self._clears += 1
+            self.blacklist = []
             goal = self._best_goal(grid, clusters, dist, cfg)
         self._last_goal = goal
         return goal
