@@ -1,5 +1,6 @@
 """Maps (the maps issue): the generator, the built-in maps and full MSP runs on real maps."""
 
+import os
 from pathlib import Path
 
 import cv2
@@ -10,7 +11,18 @@ from mars_gym import Explorer, World, preset
 from mars_gym.mapgen import FAMILIES, generate, validate
 from mars_gym.selection import select
 
-EXTERNAL = Path(__file__).resolve().parents[2] / "shared" / "maps-external"
+
+def _external_maps() -> Path:
+    """The shared external maps: $MARS_GYM_EXTERNAL_MAPS, ../shared beside the clone, or /work/shared."""
+    for candidate in (os.environ.get("MARS_GYM_EXTERNAL_MAPS"),
+                      Path(__file__).resolve().parents[2] / "shared" / "maps-external",
+                      "/work/shared/maps-external"):
+        if candidate and Path(candidate).is_dir():
+            return Path(candidate)
+    return Path("/nonexistent")
+
+
+EXTERNAL = _external_maps()
 ROBOT_RADIUS = {"map1": 6, "map2": 4, "map3": 2}
 
 
