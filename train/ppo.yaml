@@ -9,7 +9,7 @@ env:
   preset: map3
   robot: {m2p: 20}          # 4x the map3 speed (0.4 px and 0.2 rad per pose): 4x fewer poses per decision
   max_markers: 16
-  marker_features: [unknown_around]
+  marker_features: []       # the ablation (docs/ppo.md): unknown_around made the selector worse
   completion_check: true    # SPEC §13: train with the shadow-effect check on
   reward_scale: 1000.0
 behaviour_cloning:          # warm start: imitate a scripted rule on training maps, then PPO
