@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from mars_gym.knowledge import FREE, UNKNOWN
-from mars_gym.planning import geodesic_distance
+from mars_gym.planning import geodesic_distance, passable_mask
 
 from .base import Agent
 
@@ -92,16 +92,12 @@ class FrontierAgent(Agent):
         grid = base.knowledge_view()
         cfg = base.config
         x, y = ex.position
-        r = cfg.radius
         clusters = frontier_clusters(grid, self.min_size)
         if not clusters:
             return None
         # A*'s passability rule, everywhere; the distance field reaches only what is reachable
         sx, sy = int(math.floor(x)), int(math.floor(y))
-        passable = (grid == FREE) & (ex.d2 > (r + 1.0) ** 2)
-        near = passable[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3]
-        near |= (grid[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3] == FREE) & (
-            ex.d2[max(0, sy - 2) : sy + 3, max(0, sx - 2) : sx + 3] > r * r)
+        passable = passable_mask(grid, ex.d2, x, y, cfg.radius)
         # search near the robot first: most goals lie within a few ranges; the whole map only
         # when no frontier is reachable in the window (exact for the nearest rule)
         bound = self.search_ranges * cfg.max_range

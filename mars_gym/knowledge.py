@@ -18,7 +18,7 @@ OCCUPIED = np.uint8(0)
 D2_FAR = np.int32(1 << 30)  # no known obstacle within the painted radius
 
 __all__ = ["UNKNOWN", "FREE", "OCCUPIED", "D2_FAR", "new_knowledge", "disk_offsets",
-           "completeness", "accuracy", "known_fraction"]
+           "completeness", "accuracy"]
 
 
 def new_knowledge(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -65,7 +65,3 @@ def accuracy(grid: np.ndarray, free: np.ndarray) -> float:
         return 100.0
     right = np.count_nonzero((grid == FREE) & free) + np.count_nonzero((grid == OCCUPIED) & ~free)
     return float(100.0 * right / n_known)
-
-
-def known_fraction(grid: np.ndarray) -> float:
-    return float(np.count_nonzero(grid != UNKNOWN)) / grid.size

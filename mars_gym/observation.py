@@ -110,12 +110,11 @@ def _path_distance(explorer, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """Path length (px) from the robot to each point over A*'s passable cells; the diagonal when
     unreachable. A marker borders unknown space, so the nearest passable cell within the reach
     radius stands for it."""
-    from .planning import geodesic_distance, reachable_cells
+    from .planning import geodesic_distance, passable_mask
 
     cfg = explorer.config
     x, y = explorer.position
-    r = cfg.radius
-    passable = reachable_cells(explorer.grid, explorer.d2, x, y, (r + 1.0) ** 2, r * r)
+    passable = passable_mask(explorer.grid, explorer.d2, x, y, cfg.radius)
     field = geodesic_distance(passable, int(x), int(y))
     h, w = field.shape
     diag = math.hypot(h, w)

@@ -15,7 +15,7 @@ from ._jit import njit
 from .knowledge import FREE
 from .selection import segment_clear
 
-__all__ = ["pathfind_a5", "astar", "reachable_cells", "geodesic_distance"]
+__all__ = ["pathfind_a5", "astar", "reachable_cells", "geodesic_distance", "passable_mask"]
 
 
 @njit
@@ -60,6 +60,16 @@ def pathfind_a5(px, py, k, z, search_step, grid, d2, radius2):
         cur = found
     wx, wy = _to_arrays(out_x, out_y)
     return wx, wy, True
+
+
+def passable_mask(grid, d2, x0, y0, radius):
+    """A*'s passability rule (``_passable``) as a mask over the whole map, for distance fields:
+    known free with clearance above radius + 1, or above radius within two cells of (x0, y0)."""
+    sx, sy = int(math.floor(x0)), int(math.floor(y0))
+    mask = (grid == FREE) & (d2 > (radius + 1.0) ** 2)
+    ys, xs = slice(max(0, sy - 2), sy + 3), slice(max(0, sx - 2), sx + 3)
+    mask[ys, xs] |= (grid[ys, xs] == FREE) & (d2[ys, xs] > radius * radius)
+    return mask
 
 
 @njit
