@@ -16,6 +16,7 @@ import math
 import cv2
 import numpy as np
 
+from mars_gym._jit import njit
 from mars_gym.knowledge import FREE, UNKNOWN
 from mars_gym.planning import geodesic_distance, passable_mask
 
@@ -24,29 +25,77 @@ from .base import Agent
 __all__ = ["FrontierAgent", "frontier_clusters"]
 
 
-def frontier_clusters(grid: np.ndarray, min_size: int) -> list[np.ndarray]:
-    """Frontier cells grouped into 8-connected clusters of at least ``min_size`` cells, as (y, x)."""
-    unknown = (grid == UNKNOWN).astype(np.uint8)
-    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
-    near_unknown = cv2.dilate(unknown, cross) > 0
-    frontier = ((grid == FREE) & near_unknown).astype(np.uint8)
-    n, labels = cv2.connectedComponents(frontier, connectivity=8)
-    if n <= 1:
-        return []
-    cells = np.flatnonzero(frontier)  # only the frontier cells, not the whole map, are sorted
-    lab = labels.ravel()[cells]
-    order = np.argsort(lab, kind="stable")
-    cells, lab = cells[order], lab[order]
-    counts = np.bincount(lab, minlength=n)
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    w = grid.shape[1]
-    out = []
-    for label in range(1, n):
-        if counts[label] < min_size:
+@njit
+def _frontier_clusters(grid, free, unknown, min_size):
+    """Frontier cells (free, with an unknown 4-neighbour) labelled 8-connected by a flood fill
+    seeded in raster order: (cells, starts), cluster i is cells[starts[i]:starts[i + 1]] (flat
+    indices, ascending). One pass over the map and one over its frontier: no full-map labels."""
+    h, w = grid.shape
+    pending = np.zeros(h * w, dtype=np.bool_)
+    seeds = []
+    for y in range(h):
+        for x in range(w):
+            if grid[y, x] != free:
+                continue
+            if ((y > 0 and grid[y - 1, x] == unknown) or (y + 1 < h and grid[y + 1, x] == unknown)
+                    or (x > 0 and grid[y, x - 1] == unknown) or (x + 1 < w and grid[y, x + 1] == unknown)):
+                pending[y * w + x] = True
+                seeds.append(y * w + x)
+    cells = np.empty(len(seeds), dtype=np.int64)
+    starts = [0]
+    top = 0
+    for seed in seeds:
+        if not pending[seed]:
             continue
-        idx = cells[starts[label] : starts[label + 1]]
-        out.append(np.stack([idx // w, idx % w], axis=1))
-    return out
+        pending[seed] = False
+        begin = top
+        cells[top] = seed
+        top += 1
+        head = begin
+        while head < top:
+            cur = cells[head]
+            head += 1
+            cx = cur % w
+            cy = cur // w
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    nx = cx + dx
+                    ny = cy + dy
+                    if nx < 0 or ny < 0 or nx >= w or ny >= h:
+                        continue
+                    nxt = ny * w + nx
+                    if pending[nxt]:
+                        pending[nxt] = False
+                        cells[top] = nxt
+                        top += 1
+        if top - begin < min_size:
+            top = begin  # too small: dropped
+        else:
+            cells[begin:top] = np.sort(cells[begin:top])
+            starts.append(top)
+    return cells[:top], np.array(starts, dtype=np.int64)
+
+
+def frontier_clusters(grid: np.ndarray, min_size: int) -> list[np.ndarray]:
+    """Frontier cells grouped into 8-connected clusters of at least ``min_size`` cells, as (y, x),
+    in the raster order of each cluster's first cell."""
+    cells, starts = _frontier_clusters(grid, FREE, UNKNOWN, int(min_size))
+    w = grid.shape[1]
+    yx = np.stack([cells // w, cells % w], axis=1)
+    return [yx[starts[i] : starts[i + 1]] for i in range(len(starts) - 1)]
+
+
+@njit
+def _paint_disk(mask, cx, cy, r2):
+    """Set the cells whose centre lies closer than sqrt(r2) to (cx, cy)."""
+    h, w = mask.shape
+    r = math.sqrt(r2)
+    for y in range(max(0, int(math.floor(cy - r))), min(h, int(math.ceil(cy + r)) + 1)):
+        for x in range(max(0, int(math.floor(cx - r))), min(w, int(math.ceil(cx + r)) + 1)):
+            ddx = x + 0.5 - cx
+            ddy = y + 0.5 - cy
+            if ddx * ddx + ddy * ddy < r2:
+                mask[y, x] = 1
 
 
 class FrontierAgent(Agent):
@@ -75,22 +124,37 @@ class FrontierAgent(Agent):
         self.name = "frontier" if cost == "distance" else "frontier-cost"
         self.blacklist: list[tuple[float, float]] = []
         self._last_goal: tuple[float, float] | None = None
+        self._blocked: np.ndarray | None = None
 
     def reset(self, env, obs, info, seed=None):
         super().reset(env, obs, info, seed)
         self.blacklist = []
         self._last_goal = None
         self._clears = 0
+        self._blocked = None
+
+    def _forget_goals(self):
+        self.blacklist = []
+        if self._blocked is not None:
+            self._blocked[:] = 0
+
+    def _block(self, goal, shape, cfg):
+        """Blacklist ``goal``: a raster of the cells near tried goals keeps the per-candidate
+        test O(1), however many goals were tried (thousands on map3)."""
+        self.blacklist.append(goal)
+        if self._blocked is None:
+            self._blocked = np.zeros(shape, np.uint8)
+        _paint_disk(self._blocked, goal[0], goal[1], (cfg.gamma_px / 2.0) ** 2 + cfg.reach_px ** 2)
 
     def act(self, env, obs, info):
         base = env.unwrapped
         ex = base.explorer
+        grid = base.knowledge_view()
+        cfg = base.config
         if self._last_goal is not None:
             # a goal is tried once: reached, the frontier it served has moved on (or can never be
             # seen from there); abandoned, it is unreachable (explore_lite blacklists these)
-            self.blacklist.append(self._last_goal)
-        grid = base.knowledge_view()
-        cfg = base.config
+            self._block(self._last_goal, grid.shape, cfg)
         x, y = ex.position
         clusters = frontier_clusters(grid, self.min_size)
         if not clusters:
@@ -110,16 +174,19 @@ class FrontierAgent(Agent):
             # every reachable frontier lies near a goal already tried: forget the old goals and
             # look again (a bounded number of times, so unclearable frontiers cannot loop)
             self._clears += 1
-            self.blacklist = []
+            self._forget_goals()
             goal = self._best_goal(grid, clusters, dist, cfg)
         self._last_goal = goal
         return goal
+
+    def _cost(self, d, size):
+        return d if self.cost == "distance" else self.distance_weight * d - self.size_weight * size
 
     def _best_goal(self, grid, clusters, dist, cfg):
         reach = cfg.reach_px
         size = 2 * int(math.ceil(reach)) + 1
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-        black_r2 = (cfg.gamma_px / 2.0) ** 2 + reach * reach
+        blocked = self._blocked if self.blacklist else None
         best, best_cost = None, math.inf
         for cells in clusters:
             y0, x0 = cells.min(axis=0)
@@ -127,25 +194,26 @@ class FrontierAgent(Agent):
             pad = size
             ya, xa = max(0, y0 - pad), max(0, x0 - pad)
             yb, xb = min(grid.shape[0], y1 + pad), min(grid.shape[1], x1 + pad)
+            window = dist[ya:yb, xa:xb]
+            nearest = window.min()
+            # no goal of this cluster is reachable, or none can beat the best: its cost is at
+            # least that of the nearest reachable cell around it (exact pruning, both costs)
+            if not np.isfinite(nearest) or self._cost(float(nearest), len(cells)) >= best_cost:
+                continue
             local = np.zeros((yb - ya, xb - xa), np.uint8)
             local[cells[:, 0] - ya, cells[:, 1] - xa] = 1
-            near = (cv2.dilate(local, disk) > 0) & np.isfinite(dist[ya:yb, xa:xb])
+            near = (cv2.dilate(local, disk) > 0) & np.isfinite(window)
+            if blocked is not None:
+                near &= blocked[ya:yb, xa:xb] == 0
             cand = np.argwhere(near)
             if cand.size == 0:
-                continue  # no reachable cell sees this frontier
+                continue  # no reachable cell sees this frontier, or all lie near tried goals
             cy, cx = cells.mean(axis=0)
             gy = cand[:, 0] + ya + 0.5
             gx = cand[:, 1] + xa + 0.5
-            ok = np.ones(len(gx), bool)
-            for bx, by in self.blacklist:
-                ok &= (gx - bx) ** 2 + (gy - by) ** 2 >= black_r2
-            if not ok.any():
-                continue
-            gy, gx = gy[ok], gx[ok]
             k = int(np.argmin((gy - 0.5 - cy) ** 2 + (gx - 0.5 - cx) ** 2))
             goal = (float(gx[k]), float(gy[k]))
-            d = float(dist[int(gy[k]), int(gx[k])])
-            cost = d if self.cost == "distance" else self.distance_weight * d - self.size_weight * len(cells)
+            cost = self._cost(float(dist[int(gy[k]), int(gx[k])]), len(cells))
             if cost < best_cost:
                 best, best_cost = goal, cost
         return best

@@ -72,6 +72,12 @@ def run_one(task: dict) -> dict:
     return row
 
 
+def expected_poses(world: World, cfg) -> float:
+    """A rough size of a run, to start the longest first: the free area over the area one pose
+    sweeps (range x step). Only the order of the runs depends on it."""
+    return float(world.free.sum()) / (cfg.max_range * cfg.speed_px)
+
+
 def settings_key(preset: str, overrides: dict) -> str:
     text = json.dumps({"preset": preset, "set": overrides}, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
@@ -112,8 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         tasks = []
         for label, path in maps:
             name = args.preset or (label if label in preset_names() else "map2")
-            make_preset(name, **overrides)  # bad keys or values fail here
-            World.from_file(path)  # unreadable maps fail here
+            cfg = make_preset(name, **overrides)  # bad keys or values fail here
+            world = World.from_file(path)  # unreadable maps fail here
+            cost = expected_poses(world, cfg)
             key = settings_key(name, overrides)
             for agent in names:
                 agents.make(agent, seed=0)
@@ -124,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
                     for seed in range(seeds):
                         tasks.append({"map": label, "path": path, "preset": name, "agent": agent + suffix,
                                       "agent_name": agent, "env": env, "seed": seed, "settings": key,
-                                      "overrides": overrides})
+                                      "overrides": overrides, "cost": cost})
     except (MapError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -134,6 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = read_runs(runs_path)
     done = {(r["map"], r["preset"], r["agent"], str(r["seed"]), r["settings"]) for r in rows}
     todo = [t for t in tasks if (t["map"], t["preset"], t["agent"], str(t["seed"]), t["settings"]) not in done]
+    # longest first (a stable sort keeps the agents' order within a map): with a pool, a long
+    # run started last leaves the other workers idle at the end
+    todo.sort(key=lambda t: -t["cost"])
     for t in todo:
         if t["seed"] == 0:
             t["image"] = str(out / "maps" / f"{t['map']}_{t['agent']}.png")

@@ -222,8 +222,8 @@ def geodesic_distance(passable, x0, y0, max_dist=np.inf):
     ones are exact). Unreached: inf.
     """
     h, w = passable.shape
-    big = np.int64(1) << 40
-    dist = np.full(h * w, big, dtype=np.int64)
+    big = np.int32(2**31 - 1)
+    dist = np.full(h * w, big, dtype=np.int32)
     out = np.full((h, w), np.inf)
     if x0 < 0 or y0 < 0 or x0 >= w or y0 >= h or not passable[y0, x0]:
         return out
@@ -234,6 +234,8 @@ def geodesic_distance(passable, x0, y0, max_dist=np.inf):
     start = y0 * w + x0
     dist[start] = 0
     buckets[0].append(start)
+    settled = [np.int64(start)]
+    settled.pop()
     pending = 1
     d = 0
     limit = 2.0 * max_dist
@@ -244,6 +246,7 @@ def geodesic_distance(passable, x0, y0, max_dist=np.inf):
             pending -= 1
             if dist[cur] != d:
                 continue
+            settled.append(cur)
             cx = cur % w
             cy = cur // w
             for dy in range(-1, 2):
@@ -262,7 +265,7 @@ def geodesic_distance(passable, x0, y0, max_dist=np.inf):
                         buckets[nd % n_buckets].append(nxt)
                         pending += 1
         d += 1
-    for i in range(h * w):
-        if dist[i] < big:
-            out[i // w, i % w] = dist[i] / 2.0
+    # only settled cells are exact: a cell queued beyond the limit stays unreached (inf)
+    for cur in settled:
+        out[cur // w, cur % w] = dist[cur] / 2.0
     return out

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import agents
+from agents.frontier import _paint_disk, frontier_clusters
 from agents.routes import aco_order, nearest_neighbour_order, path_length, two_opt, zigzag_order
 from mars_gym.envs import MarsExploreEnv
 
@@ -70,3 +71,41 @@ def test_registry_builds_every_name_and_rejects_unknown_ones():
         agents.make("msp", temperature=3)
     with pytest.raises(ValueError, match="rho must be"):
         agents.make("mst", rho=0)
+
+
+def _clusters_by_cv2(grid, min_size):
+    """The reference: frontier mask by dilation, 8-connected labels by OpenCV, as sets of cells."""
+    import cv2
+
+    from mars_gym.knowledge import FREE, UNKNOWN
+
+    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
+    frontier = ((grid == FREE) & (cv2.dilate((grid == UNKNOWN).astype(np.uint8), cross) > 0)).astype(np.uint8)
+    n, labels = cv2.connectedComponents(frontier, connectivity=8)
+    out = set()
+    for label in range(1, n):
+        cells = np.argwhere(labels == label)
+        if len(cells) >= min_size:
+            out.add(frozenset(map(tuple, cells.tolist())))
+    return out
+
+
+def test_frontier_clusters_match_opencv_labels_in_raster_order():
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        h, w = rng.integers(5, 60, 2)
+        grid = rng.choice(np.array([0, 150, 255], np.uint8), size=(h, w), p=rng.dirichlet([1, 1, 1]))
+        min_size = int(rng.integers(1, 5))
+        clusters = frontier_clusters(grid, min_size)
+        assert {frozenset(map(tuple, c.tolist())) for c in clusters} == _clusters_by_cv2(grid, min_size)
+        firsts = [tuple(c[0]) for c in clusters]  # each cluster's first cell, (y, x)
+        assert firsts == sorted(firsts)
+        assert all((np.diff(c[:, 0] * w + c[:, 1]) > 0).all() for c in clusters)
+
+
+def test_frontier_blacklist_raster_marks_the_cells_near_a_tried_goal():
+    mask = np.zeros((30, 40), np.uint8)
+    _paint_disk(mask, 12.3, 17.8, 6.5**2)
+    ys, xs = np.mgrid[:30, :40]
+    expected = (xs + 0.5 - 12.3) ** 2 + (ys + 0.5 - 17.8) ** 2 < 6.5**2
+    assert np.array_equal(mask.astype(bool), expected)

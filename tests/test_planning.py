@@ -3,7 +3,7 @@
 import numpy as np
 
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, disk_offsets, new_knowledge, paint_obstacle_d2
-from mars_gym.planning import astar, pathfind_a5
+from mars_gym.planning import astar, geodesic_distance, pathfind_a5
 from mars_gym.selection import segment_clear
 
 
@@ -65,3 +65,31 @@ def test_astar_does_not_plan_through_unknown():
     grid[:, 20] = UNKNOWN
     _, _, ok = astar(grid, d2, 5.5, 10.5, 35.5, 10.5, 2.0, 1.0, 1.0, 4.0, 2.0)
     assert not ok
+
+
+def test_geodesic_distance_is_the_chamfer_length_around_walls():
+    passable = np.ones((20, 30), bool)
+    d = geodesic_distance(passable, 2, 3)
+    assert d[3, 2] == 0.0
+    assert d[3, 12] == 10.0  # ten orthogonal steps
+    assert d[13, 12] == 15.0  # ten diagonal steps of 1.5
+    passable[:15, 15] = False  # a wall from the top, open below row 15
+    d = geodesic_distance(passable, 10, 5)
+    assert d[5, 20] == d[15, 15] + geodesic_distance(passable, 15, 15)[5, 20]  # through the gap
+    assert d[5, 20] > 10.0
+    passable[:, 15] = False  # closed: the right side is unreachable
+    d = geodesic_distance(passable, 10, 5)
+    assert np.isinf(d[:, 16:]).all() and np.isfinite(d[:, :15]).all()
+    assert np.isinf(geodesic_distance(passable, 15, 5)).all()  # a start that is not passable
+
+
+def test_bounded_geodesic_distance_is_exact_within_its_bound_and_inf_beyond():
+    rng = np.random.default_rng(4)
+    passable = rng.random((60, 80)) > 0.25
+    passable[30, 40] = True
+    full = geodesic_distance(passable, 40, 30)
+    part = geodesic_distance(passable, 40, 30, 12.0)
+    near = full <= 12.0
+    assert near.sum() > 50
+    assert np.array_equal(part[near], full[near])
+    assert np.isinf(part[~near]).all()
