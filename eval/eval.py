@@ -139,8 +139,16 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     runs_path = out / "runs.csv"
     rows = read_runs(runs_path)
-    done = {(r["map"], r["preset"], r["agent"], str(r["seed"]), r["settings"]) for r in rows}
-    todo = [t for t in tasks if (t["map"], t["preset"], t["agent"], str(t["seed"]), t["settings"]) not in done]
+
+    def run_key(r):
+        return r["map"], r["preset"], r["agent"], str(r["seed"]), r["settings"]
+
+    # runs.csv lists this sweep's runs in the order of --maps, agents and seeds, whatever order
+    # they finish in; rows of other sweeps in the same folder follow, as they were
+    rank = {run_key(t): i for i, t in enumerate(tasks)}
+    rows.sort(key=lambda r: rank.get(run_key(r), len(rank)))
+    done = {run_key(r) for r in rows}
+    todo = [t for t in tasks if run_key(t) not in done]
     # longest first (a stable sort keeps the agents' order within a map): with a pool, a long
     # run started last leaves the other workers idle at the end
     todo.sort(key=lambda t: -t["cost"])
@@ -152,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(todo), unit="run", dynamic_ncols=True)
+        bar = tqdm(total=len(todo), unit="run", dynamic_ncols=True) if todo else None
     except ImportError:
         bar = None
     if todo:
@@ -162,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                 t = futures[fut]
                 row = fut.result()
                 rows.append(row)
+                rows.sort(key=lambda r: rank.get(run_key(r), len(rank)))
                 write_runs(runs_path, rows)
                 if bar:
                     bar.set_postfix_str(f"{t['map']} {t['agent']} s{t['seed']}: {row['poses']} poses")

@@ -39,7 +39,9 @@ def test_tiny_sweep_writes_every_file_and_resumes(maps_dir, tmp_path):
     with (out / "runs.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 * 2 * 2 and REQUIRED <= set(rows[0])
-    assert {r["agent"] for r in rows} == {"msp", "zigzag"} and {r["seed"] for r in rows} == {"0", "1"}
+    # in the order of the sweep (maps, agents, seeds), whichever job finished first
+    assert [(r["map"], r["agent"], r["seed"]) for r in rows] == [
+        (m, a, s) for m in ("office", "rooms") for a in ("msp", "zigzag") for s in ("0", "1")]
     summary = (out / "summary.md").read_text()
     for heading in ("Table 4", "Table 5", "Table 6"):
         assert heading in summary
