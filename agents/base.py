@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Agent", "run_episode", "EPISODE_KEYS"]
+__all__ = ["Agent", "apply_choice", "run_episode", "EPISODE_KEYS"]
 
 EPISODE_KEYS = ("poses", "completeness", "completeness_reachable", "accuracy", "path_px", "markers_created",
                 "markers_abandoned", "decisions", "pt_s", "nt_s", "tt_s", "terminated", "truncated")
@@ -46,6 +46,18 @@ class Agent:
         raise NotImplementedError
 
 
+def apply_choice(agent: Agent, env, choice):
+    """Carry out what ``act`` returned (see the module docstring); the env's step 5-tuple."""
+    base = env.unwrapped
+    if choice is None:
+        return base.finish()
+    if isinstance(choice, tuple):
+        return base.step_goal(*choice)
+    if getattr(agent, "uses_slots", False):
+        return env.step(int(choice))  # a slot of the observation (the learned selector)
+    return base.step_marker(int(choice))
+
+
 def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000, reset_options: dict | None = None) -> dict:
     """One episode of ``agent`` on ``env`` from ``seed``; the metrics of SPEC §9 with PT, NT, TT.
 
@@ -61,15 +73,7 @@ def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000, reset
         pt = 0.0  # its reset counts as navigation
     terminated = truncated = False
     for _ in range(max_steps):
-        choice = agent.act(env, obs, info)
-        if choice is None:
-            obs, _, terminated, truncated, info = base.finish()
-        elif isinstance(choice, tuple):
-            obs, _, terminated, truncated, info = base.step_goal(*choice)
-        elif isinstance(choice, (int, np.integer)) and getattr(agent, "uses_slots", False):
-            obs, _, terminated, truncated, info = env.step(int(choice))
-        else:
-            obs, _, terminated, truncated, info = base.step_marker(int(choice))
+        obs, _, terminated, truncated, info = apply_choice(agent, env, agent.act(env, obs, info))
         if terminated or truncated:
             break
     nt = time.perf_counter() - t0

@@ -66,3 +66,19 @@ def test_bad_arguments_fail_before_any_run(args, message, tmp_path):
     result = _run(args + ["--out", str(out)], timeout=120)
     assert result.returncode == 2 and message in result.stderr
     assert not out.exists()
+
+
+def test_agent_bench_times_act_and_step_apart(maps_dir):
+    import json
+
+    bench = [sys.executable, str(ROOT / "eval" / "bench_agents.py")]
+    done = subprocess.run(bench + ["--map", str(maps_dir / "rooms.png"), "--preset", "map3", "--agents", "msp",
+                                   "frontier", "--decisions", "4", "--json"], capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    results = json.loads(done.stdout)["results"]
+    assert [r["agent"] for r in results] == ["msp", "frontier"]
+    for r in results:
+        assert r["decisions"] == 4 and r["poses"] > 0 and r["act_s"] >= 0 and r["step_s"] > 0
+    bad = subprocess.run(bench + ["--agents", "teleport"], capture_output=True, text=True, timeout=600)
+    assert bad.returncode == 2 and "unknown agent 'teleport'" in bad.stderr
