@@ -64,11 +64,16 @@ def pathfind_a5(px, py, k, z, search_step, grid, d2, radius2):
 
 def passable_mask(grid, d2, x0, y0, radius):
     """A*'s passability rule (``_passable``) as a mask over the whole map, for distance fields:
-    known free with clearance above radius + 1, or above radius within two cells of (x0, y0)."""
+    known free with clearance above radius + 1, or above radius within two cells of (x0, y0).
+    The start cell itself is passable, as A* expands its start whatever its clearance: a robot
+    that touches a wall (clearance exactly its radius) still has somewhere to go."""
     sx, sy = int(math.floor(x0)), int(math.floor(y0))
     mask = (grid == FREE) & (d2 > (radius + 1.0) ** 2)
     ys, xs = slice(max(0, sy - 2), sy + 3), slice(max(0, sx - 2), sx + 3)
     mask[ys, xs] |= (grid[ys, xs] == FREE) & (d2[ys, xs] > radius * radius)
+    h, w = grid.shape
+    if 0 <= sx < w and 0 <= sy < h:
+        mask[sy, sx] = True
     return mask
 
 

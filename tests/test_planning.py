@@ -3,7 +3,7 @@
 import numpy as np
 
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, disk_offsets, new_knowledge, paint_obstacle_d2
-from mars_gym.planning import astar, geodesic_distance, pathfind_a5
+from mars_gym.planning import astar, geodesic_distance, passable_mask, pathfind_a5
 from mars_gym.selection import segment_clear
 
 
@@ -93,3 +93,20 @@ def test_bounded_geodesic_distance_is_exact_within_its_bound_and_inf_beyond():
     assert near.sum() > 50
     assert np.array_equal(part[near], full[near])
     assert np.isinf(part[~near]).all()
+
+
+def test_a_robot_touching_a_wall_still_gets_a_distance_field():
+    # map2 seed 1 once ended the frontier agent at 50 % coverage: the robot stood with clearance
+    # exactly its radius, its cell failed the passability rule and every distance was inf
+    free = np.ones((40, 60), bool)
+    free[:10, :] = False
+    grid, d2 = _known(free)
+    radius = 4.0
+    x, y = 30.5, 13.5  # clearance 4 (= radius) at its cell: 4 rows below the wall's last one
+    assert d2[13, 30] == radius * radius
+    passable = passable_mask(grid, d2, x, y, radius)
+    assert passable[13, 30] and not passable[13, 29] and passable[14, 30]
+    dist = geodesic_distance(passable, 30, 13)
+    assert dist[30, 30] == 17.0
+    wx, wy, ok = astar(grid, d2, x, y, 30.5, 30.5, 1.0, (radius + 1) ** 2, radius**2, 0.0, 0.0)
+    assert ok  # A* agrees: it expands its start whatever the clearance
