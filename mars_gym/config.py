@@ -34,7 +34,7 @@ class RobotConfig:
     search_step: int = 10  # s of Algorithm A5 *default*
     obstacle_cone_deg: float = 25.0  # Sec. 4.4: readings within +-25 deg are checked
     turn_in_place_deg: float = 30.0  # heading error above which the robot turns in place
-    max_plans: int = 3  # plans per target before it is abandoned (SPEC §7)
+    max_plans: int = 3  # replans per target before it is abandoned, and 3x as many paths (SPEC §7)
     stall_poses: int = 0  # poses without progress before replanning; 0 means derived
     rho: int = 3  # tournament size *default*
     mu: float = 2.0  # A3 balance parameter *default*

@@ -34,6 +34,9 @@ ACT_MOVE = 0
 ACT_ABANDON = 1
 ACT_REACHED = 2
 SOFT_COST = 2.0  # A*: extra cost per step on cells closer than mOd to a known obstacle
+# paths planned for one target, of any outcome, before it is abandoned: x max_plans. No target
+# needed more than 3 in MSP and A3 runs on map1 and map2; a cycling one needs them without end
+ROUTES_PER_PLAN = 3
 
 
 @njit
@@ -154,6 +157,12 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
         gy = ty
     else:
         if ist[S.PATH_POS] >= path_x.shape[0] and ist[S.DIRECT] == 0:
+            # every plan counts here, successful or not: a path that is driven to its end, then
+            # lost (free access comes and goes by a wall) and planned again resets the stall count
+            # each time, and would cycle for ever (SPEC §7: abandoned after a few plans)
+            ist[S.ROUTES] += 1
+            if ist[S.ROUTES] > ROUTES_PER_PLAN * prm[S.P_MAX_PLANS]:
+                return 0.0, 0.0, ACT_ABANDON, path_x, path_y
             path_x, path_y, ok = _plan(ist, fst, prm, grid, d2, x, y, px, py)
             ist[S.PATH_POS] = 0
             ist[S.FORCE_ASTAR] = 0

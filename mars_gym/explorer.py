@@ -439,7 +439,7 @@ class Explorer:
         fst[S.TY] = y
         fst[S.BEST_DIST] = np.inf
         for field in (S.PATH_POS, S.PATH_ENDS_AT_TARGET, S.DIRECT, S.PLANS, S.STALL, S.FORCE_ASTAR,
-                      S.TARGET_END):
+                      S.TARGET_END, S.ROUTES):
             ist[field] = 0
         ist[S.DECISIONS] += 1
         self.path_x = np.empty(0)

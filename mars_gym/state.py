@@ -17,7 +17,7 @@ DIRECT = 7  # a planned path was driven: go straight to the target
 EVADE_PHASE = 8  # 0 none, 1 turning away, 2 driving along the free side
 EVADE_TIMER = 9
 EVADE_DIR = 10
-PLANS = 11  # plans made for the current target
+PLANS = 11  # replans forced by a stall or a failed plan, for the current target
 STALL = 12  # poses without progress towards the current goal
 ROTATING = 13  # the initial 360 deg rotation is running
 CREATED = 14
@@ -31,7 +31,8 @@ A5_PLANS = 21
 ASTAR_PLANS = 22
 EVADES = 23
 TARGET_END = 24  # how the last target ended: 1 reached, 2 removed by A4, 3 abandoned
-N_INT = 25
+ROUTES = 25  # paths planned for the current target, of any outcome
+N_INT = 26
 
 # float64 state
 TX = 0

@@ -158,3 +158,30 @@ def test_start_inside_an_obstacle_is_rejected(small_map):
         ex.reset(start=(-5.0, 10.0, 0.0))
     with pytest.raises(ValueError, match="needs an rng"):
         ex.reset()
+
+
+def _far_target_without_free_access(ex):
+    view = ex.markers()
+    order = np.argsort(-view.distance)
+    free = view.free_access_of(order)
+    return int(view.ids[order[np.flatnonzero(~free)[0]]])
+
+
+@pytest.mark.parametrize("routes_so_far, abandoned", [(0, False), (9, True)])
+def test_a_target_is_abandoned_after_three_times_max_plans_paths(routes_so_far, abandoned):
+    # SPEC §7: a target not reached after a few plans is abandoned. Successful plans reset the
+    # stall count, so they are capped too (3 x max_plans): a target whose path is driven, lost
+    # and planned again without end once ran A3 on map3 into its 5 M pose budget
+    from mars_gym import state as S
+
+    ex = Explorer(rooms_map(), "map3")
+    ex.reset(np.random.default_rng(0))
+    assert ex.config.max_plans == 3
+    target = _far_target_without_free_access(ex)
+    ex.set_target(target)
+    ex.ist[S.ROUTES] = routes_so_far
+    before = int(ex.ist[S.ABANDONED])
+    ex.advance(1)  # the first pose plans a path to the target
+    assert (ex.target_end == S.END_ABANDONED) == abandoned
+    assert int(ex.ist[S.ABANDONED]) - before == int(abandoned)
+    assert (target in ex.markers().ids) != abandoned
