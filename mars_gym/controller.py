@@ -35,7 +35,7 @@ ACT_ABANDON = 1
 ACT_REACHED = 2
 SOFT_COST = 2.0  # A*: extra cost per step on cells closer than mOd to a known obstacle
 # paths planned for one target, of any outcome, before it is abandoned: x max_plans. No target
-# needed more than 3 in MSP and A3 runs on map1 and map2; a cycling one needs them without end
+# needed more than 3 in an MSP run on map2 or an A3 run on map1; a cycling one needs them without end
 ROUTES_PER_PLAN = 3
 
 
