@@ -186,7 +186,7 @@ class FrontierAgent(Agent):
         reach = cfg.reach_px
         size = 2 * int(math.ceil(reach)) + 1
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-        blocked = self._blocked if self.blacklist else None
+        blocked = self._blocked  # None until a goal is tried; all zero after the goals are forgotten
         best, best_cost = None, math.inf
         for cells in clusters:
             y0, x0 = cells.min(axis=0)

@@ -146,7 +146,11 @@ def main(argv: list[str] | None = None) -> int:
     # runs.csv lists this sweep's runs in the order of --maps, agents and seeds, whatever order
     # they finish in; rows of other sweeps in the same folder follow, as they were
     rank = {run_key(t): i for i, t in enumerate(tasks)}
-    rows.sort(key=lambda r: rank.get(run_key(r), len(rank)))
+
+    def sweep_order(r):
+        return rank.get(run_key(r), len(rank))
+
+    rows.sort(key=sweep_order)
     done = {run_key(r) for r in rows}
     todo = [t for t in tasks if run_key(t) not in done]
     # longest first (a stable sort keeps the agents' order within a map): with a pool, a long
@@ -170,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
                 t = futures[fut]
                 row = fut.result()
                 rows.append(row)
-                rows.sort(key=lambda r: rank.get(run_key(r), len(rank)))
+                rows.sort(key=sweep_order)
                 write_runs(runs_path, rows)
                 if bar:
                     bar.set_postfix_str(f"{t['map']} {t['agent']} s{t['seed']}: {row['poses']} poses")
