@@ -4,6 +4,7 @@
 |---|---|
 | mst, msp, msa, a3 | MARS with tournament, proximity, age or A3's balanced rule (SPEC §6) |
 | random | a uniformly random free-access marker: the floor |
+| ttr | time to reach: fewest driving plus weighted turning poses (ours, beyond the paper) |
 | frontier, frontier-cost | Yamauchi frontier exploration; nearest, or explore_lite's cost |
 | zigzag, aco | the routes that know the map (SPEC §12) |
 | ppo | the learned selector (models/ppo_selector.zip) |
@@ -26,6 +27,7 @@ _REGISTRY: dict[str, Callable[..., Agent]] = {
     "msa": lambda **kw: MarsAgent("age", **kw),
     "a3": lambda **kw: MarsAgent("balanced", **kw),
     "random": lambda **kw: MarsAgent("random", **kw),
+    "ttr": lambda **kw: MarsAgent("ttr", **kw),
     "frontier": lambda **kw: FrontierAgent("distance", **kw),
     "frontier-cost": lambda **kw: FrontierAgent("explore_lite", **kw),
     "zigzag": lambda **kw: RouteAgent("zigzag", **kw),

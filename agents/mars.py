@@ -1,8 +1,11 @@
-"""The MARS selection rules as agents (Algorithm A3, SPEC §6): mst, msp, msa, a3 and random."""
+"""The MARS selection rules as agents (Algorithm A3, SPEC §6): mst, msp, msa, a3, random, and our
+time-to-reach rule ttr."""
 
 from __future__ import annotations
 
-from mars_gym.selection import select
+import numpy as np
+
+from mars_gym.selection import RULES, TURN_WEIGHT, select
 
 from .base import Agent
 
@@ -12,13 +15,21 @@ __all__ = ["MarsAgent"]
 class MarsAgent(Agent):
     """Picks the next marker from the full list with one of the rules of ``mars_gym.selection``.
 
-    rule: ``tournament`` (MST), ``proximity`` (MSP), ``age`` (MSA), ``balanced`` (A3 as printed) or
-    ``random`` (uniform over free-access markers: the floor). rho: tournament size; mu: A3's
-    balance parameter. With no free-access marker every rule falls back to A3's tournament.
+    rule: ``tournament`` (MST), ``proximity`` (MSP), ``age`` (MSA), ``balanced`` (A3 as printed),
+    ``random`` (uniform over free-access markers: the floor) or ``ttr`` (fewest driving plus
+    weighted turning poses; beyond the paper). rho: tournament size; mu: A3's balance parameter;
+    turn_weight: ttr's weight of turning poses. With no free-access marker every rule falls back
+    to A3's tournament.
     """
 
-    def __init__(self, rule: str = "proximity", rho: int = 3, mu: float = 2.0, seed: int | None = None):
+    def __init__(self, rule: str = "proximity", rho: int = 3, mu: float = 2.0, turn_weight: float = TURN_WEIGHT,
+                 seed: int | None = None):
         super().__init__(seed)
+        if rule not in RULES:
+            raise ValueError(f"unknown selection rule {rule!r}; known: {list(RULES)}")
+        if not (np.isfinite(turn_weight) and float(turn_weight) >= 0):
+            raise ValueError(f"turn_weight must be a number >= 0, got {turn_weight!r}")
+        self.turn_weight = float(turn_weight)
         if int(rho) < 1:
             raise ValueError(f"rho must be >= 1, got {rho!r}")
         if float(mu) <= 0:
@@ -29,4 +40,4 @@ class MarsAgent(Agent):
         self.name = {"tournament": "mst", "proximity": "msp", "age": "msa", "balanced": "a3"}.get(rule, rule)
 
     def act(self, env, obs, info):
-        return select(self.rule, env.unwrapped.marker_view(), self.rng, self.rho, self.mu)
+        return select(self.rule, env.unwrapped.marker_view(), self.rng, self.rho, self.mu, self.turn_weight)

@@ -1,11 +1,14 @@
 """Reproduce the paper's comparison (Tables 4-6, Figures 6-7) for every agent, in one command.
 
     python eval/eval.py [--maps NAME|PATH|DIR ...] [--agents NAME ...] [--seeds N] [--preset P]
-                        [--set KEY=VALUE ...] [--jobs J] [--out DIR] [--quick]
+                        [--set KEY=VALUE ...] [--planner a5|astar ...] [--prune on|off]
+                        [--jobs J] [--out DIR] [--quick]
 
 Defaults: maps map1, map2 and map3, each with its own preset; every agent (ppo when a model is
-present); 10 seeds, as in the paper. Runs go to a process pool; each finished run is appended to
-``runs.csv`` (rewritten atomically), so an interrupted sweep resumes where it stopped.
+present); 10 seeds, as in the paper; the paper's A5 planner; the env's pruning rule default.
+Runs go to a process pool; each finished run is appended to ``runs.csv`` (rewritten atomically),
+so an interrupted sweep resumes where it stopped. The planner and the pruning rule are recorded
+with each run; a MARS agent run with another planner than A5 is labelled NAME@astar.
 """
 
 from __future__ import annotations
@@ -29,10 +32,12 @@ from report import figure7, read_runs, summary_markdown, write_atomic, write_run
 import agents  # noqa: E402
 from mars_gym.config import parse_overrides, preset_names  # noqa: E402
 from mars_gym.config import preset as make_preset  # noqa: E402
+from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT  # noqa: E402
 from mars_gym.world import MapError, World, builtin_map_names  # noqa: E402
 
 DEFAULT_MAPS = ["map1", "map2", "map3"]
-MARS_AGENTS = ("mst", "msp", "msa", "a3", "random", "ppo")
+MARS_AGENTS = ("mst", "msp", "msa", "a3", "random", "ttr", "ppo")  # they choose markers: cc and planner apply
+DEFAULT_PLANNER = "a5"
 QUICK_SEEDS = 1
 MODEL = HERE.parent / "models" / "ppo_selector.zip"
 
@@ -68,6 +73,9 @@ def run_one(task: dict) -> dict:
     if task.get("image"):
         env.unwrapped.save_map(task["image"], scale=0.5)
     row = {k: task[k] for k in ("map", "preset", "agent", "seed", "settings")}
+    row.update(planner=env.planner, prune=int(env.prune_unreachable))
+    metrics = env.unwrapped.metrics()
+    row.update({k: metrics[k] for k in ("targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned")})
     row.update(result)
     return row
 
@@ -78,8 +86,8 @@ def expected_poses(world: World, cfg) -> float:
     return float(world.free.sum()) / (cfg.max_range * cfg.speed_px)
 
 
-def settings_key(preset: str, overrides: dict) -> str:
-    text = json.dumps({"preset": preset, "set": overrides}, sort_keys=True)
+def settings_key(preset: str, overrides: dict, prune: bool) -> str:
+    text = json.dumps({"preset": preset, "set": overrides, "prune": prune}, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
@@ -95,6 +103,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seed per map and agent")
     parser.add_argument("--completion-check", action="store_true",
                         help="also run the MARS agents with the shadow-effect check (labelled NAME+cc)")
+    parser.add_argument("--planner", nargs="+", choices=PLANNERS, default=[DEFAULT_PLANNER],
+                        help="path finder(s) of the MARS agents (default a5, the paper's; one run each, "
+                             "labelled NAME@astar for A*)")
+    parser.add_argument("--prune", choices=("on", "off"), default="on" if PRUNE_DEFAULT else "off",
+                        help="drop markers that G shows the robot cannot reach (default: the env's, "
+                             f"{'on' if PRUNE_DEFAULT else 'off'}; off is the paper's behaviour)")
     args = parser.parse_args(argv)
 
     # --- everything is checked before any run starts
@@ -121,12 +135,18 @@ def main(argv: list[str] | None = None) -> int:
             cfg = make_preset(name, **overrides)  # bad keys or values fail here
             world = World.from_file(path)  # unreadable maps fail here
             cost = expected_poses(world, cfg)
-            key = settings_key(name, overrides)
+            prune = args.prune == "on"
+            key = settings_key(name, overrides, prune)
             for agent in names:
                 agents.make(agent, seed=0)
                 variants = [("", {})]
                 if args.completion_check and agent in MARS_AGENTS:
                     variants.append(("+cc", {"completion_check": True}))
+                if agent in MARS_AGENTS:  # the others plan their own way (A* to point goals)
+                    variants = [(sfx + ("" if planner == DEFAULT_PLANNER else f"@{planner}"),
+                                 {**env, "planner": planner})
+                                for planner in dict.fromkeys(args.planner) for sfx, env in variants]
+                variants = [(sfx, {**env, "prune_unreachable": prune}) for sfx, env in variants]
                 for suffix, env in variants:
                     for seed in range(seeds):
                         tasks.append({"map": label, "path": path, "preset": name, "agent": agent + suffix,
@@ -184,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"{float(row['completeness']):.2f} %")
     if bar:
         bar.close()
-    order = [n + suffix for n in agents.names() for suffix in ("", "+cc")]
+    order = [n + cc + planner for n in agents.names() for planner in ("", "@astar") for cc in ("", "+cc")]
     summary = summary_markdown([r for r in rows if r["agent"] in order], order)
     write_atomic(out / "summary.md", summary)
     fig = figure7(rows, order, out / "figure7.png")

@@ -12,9 +12,10 @@ import numpy as np
 
 from mars_gym.files import write_atomic
 
-COLUMNS = ["map", "preset", "agent", "seed", "settings", "poses", "completeness", "completeness_reachable",
-           "accuracy", "path_px", "markers_created", "markers_abandoned", "decisions", "pt_s", "nt_s", "tt_s",
-           "terminated", "truncated"]
+COLUMNS = ["map", "preset", "agent", "seed", "settings", "planner", "prune", "poses", "completeness",
+           "completeness_reachable", "accuracy", "path_px", "markers_created", "markers_abandoned", "targets_capped",
+           "markers_pruned", "poses_abandoned", "poses_pruned", "decisions", "pt_s", "nt_s", "tt_s", "terminated",
+           "truncated"]
 
 # SPEC §11: the paper's figures (10 runs each), NP mean and std, and MC where below 100 %.
 PAPER_NP = {
@@ -74,8 +75,8 @@ def summary_markdown(rows: list[dict], agents_order: list[str]) -> str:
              "are not published; our maps follow Fig. 5's description, so compare orders and ratios, not values.",
              ""]
     lines += ["## Table 4: number of poses (NP) and mapping completeness (MC)", "",
-              "| map | agent | runs | NP | MC % | abandoned | paper NP | paper MC % |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| map | agent | runs | NP | MC % | abandoned (capped) | pruned | paper NP | paper MC % |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for m in maps:
         for a in agents_present:
             g = groups.get((m, a))
@@ -84,9 +85,11 @@ def summary_markdown(rows: list[dict], agents_order: list[str]) -> str:
             np_ = _stat([float(r["poses"]) for r in g])
             mc = _stat([float(r["completeness"]) for r in g])
             ab = sum(int(float(r["markers_abandoned"])) for r in g)
+            capped = sum(int(float(r["targets_capped"])) for r in g)
+            pruned = sum(int(float(r["markers_pruned"])) for r in g)
             p_np = PAPER_NP.get(m, {}).get(a)
             p_mc = PAPER_MC.get(m, {}).get(a, (100.0, 0.0) if p_np else None)
-            lines.append(f"| {m} | {a} | {len(g)} | {_fmt(*np_)} | {_fmt(*mc, 2)} | {ab} | "
+            lines.append(f"| {m} | {a} | {len(g)} | {_fmt(*np_)} | {_fmt(*mc, 2)} | {ab} ({capped}) | {pruned} | "
                          f"{_fmt(*p_np) if p_np else '-'} | {_fmt(*p_mc, 1) if p_mc else '-'} |")
     lines += ["", "## Table 5: preprocessing (PT), navigation (NT) and total (TT) time, seconds", "",
               "| map | agent | PT | NT | TT | paper PT |", "|---|---|---|---|---|---|"]

@@ -13,7 +13,8 @@ would touch a known obstacle of G) is a safety net: the
 evasion turns towards the freer side until the way ahead is clear, then drives on for mOd before it
 aims again, so that it cannot alternate "turn away" and "turn back" in place (SPEC §7's deadlock).
 A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with A*; after
-``max_plans`` such replans the target is abandoned.
+``max_plans`` such replans the target is abandoned. With the pruning rule on (``prune_unreachable``,
+beyond the paper) a marker for which A* finds no path on G is dropped at once instead.
 """
 
 from __future__ import annotations
@@ -28,11 +29,12 @@ from .planning import astar, pathfind_a5
 from .robot import obstacle_within
 from .selection import free_access
 
-__all__ = ["choose_wheel_speeds", "front_blocked", "ACT_MOVE", "ACT_ABANDON", "ACT_REACHED"]
+__all__ = ["choose_wheel_speeds", "front_blocked", "ACT_MOVE", "ACT_ABANDON", "ACT_REACHED", "ACT_UNREACHABLE"]
 
 ACT_MOVE = 0
 ACT_ABANDON = 1
 ACT_REACHED = 2
+ACT_UNREACHABLE = 3  # the pruning rule: A* finds no path on G from a pose with room to move
 SOFT_COST = 2.0  # A*: extra cost per step on cells closer than mOd to a known obstacle
 # paths planned for one target, of any outcome, before it is abandoned: x max_plans. No target
 # needed more than 3 in an MSP run on map2 or an A3 run on map1; a cycling one needs them without end
@@ -168,6 +170,14 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
             ist[S.FORCE_ASTAR] = 0
             fst[S.BEST_DIST] = np.inf
             ist[S.STALL] = 0
+            if not ok and prm[S.P_PRUNE] != 0 and ist[S.TARGET_ID] >= 0 and ist[S.PATH_ENDS_AT_TARGET] != 0:
+                # A* searched every cell it may use from here and none lies within reach of the
+                # marker: G shows it cannot be reached. From a pose with less room than A*'s
+                # margin the search says more about the robot's spot than the marker's: replan.
+                rx = int(math.floor(x))
+                ry = int(math.floor(y))
+                if d2[ry, rx] > (radius + 1.0) * (radius + 1.0):
+                    return 0.0, 0.0, ACT_UNREACHABLE, path_x, path_y
             if not ok:
                 ist[S.PLANS] += 1
                 ist[S.DIRECT] = 1

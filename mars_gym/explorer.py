@@ -9,6 +9,7 @@ to grow a buffer. Decisions — which marker next — are made in Python, by a c
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -18,7 +19,7 @@ import numpy as np
 from . import state as S
 from ._jit import njit
 from .config import RobotConfig, preset
-from .controller import ACT_ABANDON, ACT_REACHED, choose_wheel_speeds, evade_direction
+from .controller import ACT_ABANDON, ACT_MOVE, ACT_UNREACHABLE, choose_wheel_speeds, evade_direction
 from .knowledge import (
     D2_FAR,
     FREE,
@@ -29,13 +30,21 @@ from .knowledge import (
     new_knowledge,
 )
 from .lidar import beam_angles, scan
-from .markers import MarkerList, add_from_scan, paint_blocked, paint_count, remove_at, remove_known
+from .markers import (
+    MarkerList,
+    add_from_scan,
+    paint_blocked,
+    paint_count,
+    remove_at,
+    remove_known,
+    remove_unhostable,
+)
 from .planning import reachable_cells
 from .robot import collides, step
 from .selection import free_access_all
 from .world import MapError, World, load_map, observable_mask
 
-__all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON"]
+__all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "default_target_pose_cap"]
 
 PLANNERS = ("a5", "astar")
 PLAN_ON = ("knowledge", "truth")
@@ -50,18 +59,33 @@ def _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk
             paint_blocked(blocked, mx[i], my[i], blk_x, blk_y)
             ist[S.N_MARKERS] = remove_at(i, mx, my, mborn, mid, n, near_count, gam_x, gam_y)
             break
+    _end_target(ist, end)
+
+
+@njit
+def _end_target(ist, end):
+    """Book the poses the target took under how it ended; no target afterwards."""
     ist[S.TARGET_ID] = -1
     ist[S.TARGET_END] = end
     if end == S.END_REACHED:
         ist[S.REACHED] += 1
+        ist[S.POSES_REACHED] += ist[S.TARGET_POSES]
+    elif end == S.END_REMOVED:
+        ist[S.REMOVED_TARGETS] += 1
+        ist[S.POSES_REMOVED] += ist[S.TARGET_POSES]
+    elif end == S.END_PRUNED:
+        ist[S.PRUNED] += 1
+        ist[S.POSES_PRUNED] += ist[S.TARGET_POSES]
     else:
         ist[S.ABANDONED] += 1
+        ist[S.POSES_ABANDONED] += ist[S.TARGET_POSES]
+    ist[S.TARGET_POSES] = 0
 
 
 @njit
 def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx, my, mborn, mid, px, py, pth, readings,
               end_x, end_y, beam_free, rel_angles, ist, fst, prm, path_x, path_y, obs_x, obs_y, obs_d2,
-              gam_x, gam_y, blk_x, blk_y, tally, counts, max_poses):
+              gam_x, gam_y, blk_x, blk_y, reach_x, reach_y, tally, counts, max_poses):
     """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y).
 
     The scan updates G (``grid``, ``d2``); the controller plans on ``plan_grid``/``plan_d2``, which
@@ -76,10 +100,20 @@ def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx,
         x = px[k]
         y = py[k]
         theta = pth[k]
+        if ist[S.TARGET_ID] != -1 and prm[S.P_TARGET_CAP] > 0 and ist[S.TARGET_POSES] >= prm[S.P_TARGET_CAP]:
+            # Algorithm 1 keeps a target until it ends; one pursued this long is abandoned
+            ist[S.CAPPED] += 1
+            _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
+                         S.END_ABANDONED)
+            return S.EV_DECISION, path_x, path_y
         v_left, v_right, action, path_x, path_y = choose_wheel_speeds(
             ist, fst, prm, plan_grid, plan_d2, x, y, theta, readings, rel_angles, px, py, path_x, path_y)
-        if action == ACT_ABANDON or action == ACT_REACHED:
-            end = S.END_ABANDONED if action == ACT_ABANDON else S.END_REACHED
+        if action != ACT_MOVE:
+            end = S.END_REACHED
+            if action == ACT_ABANDON:
+                end = S.END_ABANDONED
+            elif action == ACT_UNREACHABLE:
+                end = S.END_PRUNED
             _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y, end)
             return S.EV_DECISION, path_x, path_y
         nx, ny, ntheta, blocked_step = step(truth, edt, x, y, theta, v_left, v_right,
@@ -92,24 +126,34 @@ def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx,
                     ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
                 ist[S.EVADE_PHASE] = 1
         k += 1
+        if ist[S.TARGET_ID] != -1 and ist[S.ROTATING] == 0:
+            ist[S.TARGET_POSES] += 1
         px[k] = nx
         py[k] = ny
         pth[k] = ntheta
         fst[S.PATH_PX] += math.hypot(nx - x, ny - y)
-        scan(truth, grid, d2, nx, ny, ntheta, rel_angles, prm[S.P_RANGE], readings, end_x, end_y,
-             beam_free, obs_x, obs_y, obs_d2, tally, counts)
+        new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, prm[S.P_RANGE], readings, end_x,
+                             end_y, beam_free, obs_x, obs_y, obs_d2, tally, counts)
         if ist[S.TARGET_ID] != -1 and math.hypot(fst[S.TX] - nx, fst[S.TY] - ny) <= prm[S.P_REACH]:
             _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
                          S.END_REACHED)
         n, removed = remove_known(grid, mx, my, mborn, mid, ist[S.N_MARKERS], near_count, gam_x, gam_y,
                                   ist[S.TARGET_ID], nx, ny, prm[S.P_RANGE] + 3.0)
         if removed:
-            ist[S.TARGET_ID] = -1
-            ist[S.TARGET_END] = S.END_REMOVED
-            ist[S.REMOVED_TARGETS] += 1
+            _end_target(ist, S.END_REMOVED)
         n2, next_id = add_from_scan(grid, end_x, end_y, beam_free, k, mx, my, mborn, mid, n,
                                     ist[S.NEXT_ID], near_count, blocked, gam_x, gam_y)
         ist[S.CREATED] += n2 - n
+        if prm[S.P_PRUNE] != 0 and (new_obstacles > 0 or n2 > n):
+            # only new obstacles can make a spot unreachable, and only near the scan
+            n2, dropped, count = remove_unhostable(
+                grid, d2, mx, my, mborn, mid, n2, near_count, gam_x, gam_y, blocked, blk_x, blk_y,
+                ist[S.TARGET_ID], nx, ny, prm[S.P_RANGE] + prm[S.P_REACH] + prm[S.P_OBSTACLE] + 3.0,
+                reach_x, reach_y, (radius + 1.0) * (radius + 1.0))
+            ist[S.PRUNED] += count
+            if dropped:
+                ist[S.PRUNED] -= 1  # counted again as the target's end
+                _end_target(ist, S.END_PRUNED)
         ist[S.N_MARKERS] = n2
         ist[S.NEXT_ID] = next_id
         ist[S.K] = k
@@ -123,6 +167,19 @@ def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx,
         if ist[S.TARGET_ID] == -1:
             return S.EV_DECISION, path_x, path_y
     return S.EV_BUDGET, path_x, path_y
+
+
+#: the pruning rule's default (``prune_unreachable``); see docs/design.md
+PRUNE_DEFAULT = False
+#: the pose cap per target, in poses to drive this many times the map's half-perimeter
+CAP_HALF_PERIMETERS = 4.0
+
+
+def default_target_pose_cap(shape: tuple[int, int], config: RobotConfig) -> int:
+    """Poses one target may take before it is abandoned: the poses to drive
+    ``CAP_HALF_PERIMETERS`` x (H + W) at top speed (sized from measured runs: see docs)."""
+    h, w = shape
+    return int(math.ceil(CAP_HALF_PERIMETERS * (h + w) / config.speed_px))
 
 
 class MarkerView:
@@ -147,7 +204,30 @@ class MarkerView:
         self.born = _readonly(m.born[:n])  # pose index that placed it
         self.age = _readonly(explorer.poses - m.born[:n])  # poses since then
         self.distance = _readonly(np.hypot(self.x - x, self.y - y))  # Euclidean, robot to marker (px)
+        self._theta = explorer.pose[2]
         self._free = np.zeros(n, dtype=np.int8) - 1  # -1 unknown, 0 / 1
+
+    # computed on first use: most rules read only the distance
+    @functools.cached_property
+    def bearing(self) -> np.ndarray:
+        """Angle from the robot's heading to the marker (rad, in [-pi, pi])."""
+        x, y = self._explorer.position
+        b = np.arctan2(self.y - y, self.x - x) - self._theta
+        return _readonly(np.arctan2(np.sin(b), np.cos(b)))
+
+    @functools.cached_property
+    def drive_poses(self) -> np.ndarray:
+        """Poses to drive the straight line to the marker at top speed."""
+        return _readonly(self.distance / self._explorer.config.speed_px)
+
+    @functools.cached_property
+    def turn_poses(self) -> np.ndarray:
+        """Poses to turn in place until the robot faces the marker."""
+        return _readonly(np.abs(self.bearing) / self._explorer.config.turn_rate)
+
+    def time_to_reach(self, turn_weight: float) -> np.ndarray:
+        """Driving plus weighted turning poses per marker: what the ``ttr`` rule minimises."""
+        return self.drive_poses + float(turn_weight) * self.turn_poses
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
@@ -189,7 +269,8 @@ class Explorer:
     """
 
     def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
-                 completion_check: bool = False, plan_on: str = "knowledge", stop_when_empty: bool = True):
+                 completion_check: bool = False, plan_on: str = "knowledge", stop_when_empty: bool = True,
+                 target_pose_cap: int | None = None, prune_unreachable: bool = PRUNE_DEFAULT):
         self.world = load_map(world)
         self.config = preset(config) if isinstance(config, str) else config
         if not isinstance(self.config, RobotConfig):
@@ -198,8 +279,14 @@ class Explorer:
             raise ValueError(f"unknown planner {planner!r}; known: {list(PLANNERS)}")
         if plan_on not in PLAN_ON:
             raise ValueError(f"unknown plan_on {plan_on!r}; known: {list(PLAN_ON)}")
+        if target_pose_cap is not None and (isinstance(target_pose_cap, bool) or not isinstance(
+                target_pose_cap, (int, np.integer)) or target_pose_cap < 1):
+            raise ValueError(f"target_pose_cap must be an integer >= 1 or None, got {target_pose_cap!r}")
         self.planner = planner
         self.plan_on = plan_on
+        self.prune_unreachable = bool(prune_unreachable)
+        self.target_pose_cap = int(target_pose_cap) if target_pose_cap is not None else default_target_pose_cap(
+            self.world.shape, self.config)
         self.stop_when_empty = bool(stop_when_empty)
         self.completion_check = bool(completion_check)
         cfg = self.config
@@ -210,6 +297,9 @@ class Explorer:
         strict = gd2 < cfg.gamma_px ** 2  # A2: a marker closer than gamma blocks a proposal
         self._gam_off = (gx[strict], gy[strict])
         self._blk_off = disk_offsets(cfg.gamma_px / 2.0)[:2]
+        rx, ry, rd2 = disk_offsets(cfg.reach_px)
+        nearest_first = np.argsort(rd2, kind="stable")
+        self._reach_off = (rx[nearest_first], ry[nearest_first])
         self._params = np.zeros(S.N_PARAM, dtype=np.float64)
         p = self._params
         p[S.P_RANGE] = cfg.max_range
@@ -227,6 +317,8 @@ class Explorer:
         p[S.P_WAYPOINT_REACH] = max(1.0, 2.0 * cfg.speed_px)
         p[S.P_EVADE_POSES] = math.ceil(cfg.obstacle_dist / cfg.speed_px)
         p[S.P_STOP_EMPTY] = 1.0 if self.stop_when_empty else 0.0
+        p[S.P_TARGET_CAP] = self.target_pose_cap
+        p[S.P_PRUNE] = 1.0 if self.prune_unreachable else 0.0
         self._truth_plan_maps: tuple[np.ndarray, np.ndarray] | None = None
         #: (n, fn): fn(explorer) is called after every n-th pose (recording, live view); the
         #: kernel then runs in chunks of n poses, which changes nothing in the poses themselves
@@ -338,7 +430,7 @@ class Explorer:
                 self.blocked,
                 m.x, m.y, m.born, m.id, self.px, self.py, self.pth, self.readings, self.end_x,
                 self.end_y, self.beam_free, self.rel_angles, self.ist, self.fst, self._params,
-                self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, self._tally,
+                self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, *self._reach_off, self._tally,
                 self.counts, chunk)
             remaining -= int(self.ist[S.K]) - k0
             if self.pose_hook is not None and int(self.ist[S.K]) != k0 and self.poses % self.pose_hook[0] == 0:
@@ -433,6 +525,9 @@ class Explorer:
 
     def _aim(self, target_id: int, born: int, x: float, y: float) -> None:
         ist, fst = self.ist, self.fst
+        if ist[S.TARGET_ID] != -1:  # another target was alive: the core allows a switch, the env never asks for one
+            ist[S.POSES_SWITCHED] += ist[S.TARGET_POSES]
+        ist[S.TARGET_POSES] = 0
         ist[S.TARGET_ID] = target_id
         ist[S.TARGET_BORN] = born
         fst[S.TX] = x
@@ -541,6 +636,13 @@ class Explorer:
             "path_px": float(self.fst[S.PATH_PX]),
             "markers_created": int(ist[S.CREATED]),
             "markers_abandoned": int(ist[S.ABANDONED]),
+            "targets_capped": int(ist[S.CAPPED]),
+            "markers_pruned": int(ist[S.PRUNED]),
+            "poses_reached": int(ist[S.POSES_REACHED]),
+            "poses_removed": int(ist[S.POSES_REMOVED]),
+            "poses_abandoned": int(ist[S.POSES_ABANDONED]),
+            "poses_pruned": int(ist[S.POSES_PRUNED]),
+            "poses_switched": int(ist[S.POSES_SWITCHED]),
             "markers_reached": int(ist[S.REACHED]),
             "targets_removed": int(ist[S.REMOVED_TARGETS]),
             "markers_alive": self.n_markers,

@@ -15,9 +15,10 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import njit
-from .knowledge import UNKNOWN
+from .knowledge import OCCUPIED, UNKNOWN
 
-__all__ = ["MarkerList", "unknown_around", "add_from_scan", "remove_known", "remove_at", "paint_count"]
+__all__ = ["MarkerList", "unknown_around", "add_from_scan", "remove_known", "remove_at", "paint_count", "can_host",
+           "remove_unhostable"]
 
 
 @njit
@@ -121,6 +122,47 @@ def remove_known(grid, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, targ
             if mid[i] == target_id:
                 target_removed = True
     return kept, target_removed
+
+
+@njit
+def can_host(grid, d2, x, y, off_x, off_y, block_r2):
+    """Could the robot ever stand within reach of cell (x, y)? True when some cell of the reach
+    disk (``off_x``, ``off_y``, nearest first, so that an open spot answers at once) is not a
+    known obstacle and has known clearance above A*'s margin. Known cells never change and the
+    clearance raster only falls, so a False is final."""
+    h, w = grid.shape
+    for i in range(off_x.shape[0]):
+        xx = x + off_x[i]
+        yy = y + off_y[i]
+        if 0 <= xx < w and 0 <= yy < h and grid[yy, xx] != OCCUPIED and d2[yy, xx] > block_r2:
+            return True
+    return False
+
+
+@njit
+def remove_unhostable(grid, d2, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, blocked, blk_x, blk_y,
+                      target_id, x, y, within, off_x, off_y, block_r2):
+    """The pruning rule's local test: drop the markers within ``within`` of (x, y) that no robot
+    pose could reach (``can_host`` is False), and block their spots as abandonment does.
+    Returns (new n, whether the marker with id ``target_id`` was among them, how many)."""
+    kept = 0
+    target_dropped = False
+    within2 = within * within
+    for i in range(n):
+        ddx = mx[i] + 0.5 - x
+        ddy = my[i] + 0.5 - y
+        if ddx * ddx + ddy * ddy > within2 or can_host(grid, d2, mx[i], my[i], off_x, off_y, block_r2):
+            mx[kept] = mx[i]
+            my[kept] = my[i]
+            mborn[kept] = mborn[i]
+            mid[kept] = mid[i]
+            kept += 1
+        else:
+            paint_count(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
+            paint_blocked(blocked, mx[i], my[i], blk_x, blk_y)
+            if mid[i] == target_id:
+                target_dropped = True
+    return kept, target_dropped, n - kept
 
 
 class MarkerList:

@@ -9,6 +9,11 @@ reached from there (SPEC §7).
 
 The rules pick among the free-access markers Mf; with Mf empty every rule falls back to A3's lines
 3-7, a tournament of rho markers from all of M, where the closest wins.
+
+``ttr`` (time to reach) is ours, beyond the paper: the free-access marker with the fewest poses to
+get there, ``distance / speed + turn_weight * |bearing| / turn_rate``, driving poses plus turning
+poses. MSP ignores the turn, and turning in place costs poses (SPEC §14: MSP turns about five
+times as much as frontier exploration over the same path).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from ._jit import njit
 from .knowledge import FREE
 from .lidar import dda_next, dda_start
 
-__all__ = ["segment_clear", "free_access", "free_access_all", "RULES", "select", "select_index"]
+__all__ = ["segment_clear", "free_access", "free_access_all", "RULES", "TURN_WEIGHT", "select", "select_index"]
 
 
 @njit
@@ -82,14 +87,16 @@ def _tournament(candidates: np.ndarray, dist: np.ndarray, rng: np.random.Generat
     return _closest(np.sort(drawn), dist)
 
 
-RULES = ("age", "proximity", "tournament", "balanced", "random")
+RULES = ("age", "proximity", "tournament", "balanced", "random", "ttr")
+TURN_WEIGHT = 3.0  # ttr's default weight of turning poses against driving poses
 
 
 def select_index(rule: str, born: np.ndarray, ids: np.ndarray, dist: np.ndarray, free: np.ndarray,
-                 rng: np.random.Generator, rho: int = 3, mu: float = 2.0) -> int:
+                 rng: np.random.Generator, rho: int = 3, mu: float = 2.0, time_to_reach: np.ndarray | None = None) -> int:
     """Index into the marker list chosen by ``rule`` (SPEC §6); the list must not be empty.
 
-    ``born``, ``ids``, ``dist`` (robot to marker) and ``free`` (free access) are per marker.
+    ``born``, ``ids``, ``dist`` (robot to marker) and ``free`` (free access) are per marker;
+    ``time_to_reach`` (poses, ``MarkerView.time_to_reach``) is what ``ttr`` minimises.
     ``random`` draws uniformly from Mf: the floor every rule must beat.
     """
     n = ids.shape[0]
@@ -106,6 +113,10 @@ def select_index(rule: str, born: np.ndarray, ids: np.ndarray, dist: np.ndarray,
         return _tournament(mf, dist, rng, rho)
     if rule == "random":
         return int(mf[rng.integers(mf.size)])
+    if rule == "ttr":
+        if time_to_reach is None:
+            raise ValueError("select_index: rule 'ttr' needs time_to_reach")
+        return int(mf[np.lexsort((mf, time_to_reach[mf]))[0]])  # ties: the lower index
     order = np.lexsort((ids[mf], born[mf]))  # oldest: smallest born index, then smallest id
     oldest = int(mf[order[0]])
     if rule == "age":
@@ -124,18 +135,26 @@ def _first_free(view, order: np.ndarray, chunk: int = 8) -> int:
     return -1
 
 
-def select(rule: str, view, rng: np.random.Generator, rho: int = 3, mu: float = 2.0) -> int:
+def select(rule: str, view, rng: np.random.Generator, rho: int = 3, mu: float = 2.0,
+           turn_weight: float = TURN_WEIGHT) -> int:
     """The id of the marker ``rule`` picks from an explorer's ``MarkerView``.
 
     Same choice as ``select_index`` on the full free-access array (the tests check it), but
-    proximity, age and balanced stop at the first free marker in their order instead of testing
-    free access for every marker.
+    proximity, age, balanced and ttr stop at the first free marker in their order instead of
+    testing free access for every marker.
     """
     if rule not in RULES:
         raise ValueError(f"unknown selection rule {rule!r}; known: {list(RULES)}")
     n = len(view)
     if n == 0:
         raise ValueError("select: the marker list is empty")
+    if rule == "ttr":
+        time_to_reach = view.time_to_reach(turn_weight)
+        found = _first_free(view, np.lexsort((np.arange(n), time_to_reach)))
+        if found >= 0:
+            return int(view.ids[found])
+        i = select_index(rule, view.born, view.ids, view.distance, view.free_access, rng, rho, mu, time_to_reach)
+        return int(view.ids[i])
     if rule in ("proximity", "age", "balanced"):
         by_distance = np.lexsort((np.arange(n), view.distance))
         closest = _first_free(view, by_distance) if rule != "age" else -1

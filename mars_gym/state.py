@@ -32,7 +32,15 @@ ASTAR_PLANS = 22
 EVADES = 23
 TARGET_END = 24  # how the last target ended: 1 reached, 2 removed by A4, 3 abandoned
 ROUTES = 25  # paths planned for the current target, of any outcome
-N_INT = 26
+TARGET_POSES = 26  # poses spent on the current target so far
+CAPPED = 27  # targets abandoned because they were pursued for the pose cap
+POSES_REACHED = 28  # poses spent on targets that ended reached ...
+POSES_REMOVED = 29  # ... removed by A4 ...
+POSES_ABANDONED = 30  # ... abandoned (replans, paths or the pose cap) ...
+POSES_PRUNED = 31  # ... dropped as unreachable by the pruning rule ...
+POSES_SWITCHED = 32  # ... or given up by set_target choosing another while they lived
+PRUNED = 33  # markers dropped as unreachable (the pruning rule), targets or not
+N_INT = 34
 
 # float64 state
 TX = 0
@@ -58,7 +66,9 @@ P_PLANNER = 11  # 0 A5 (A* fallback), 1 A*
 P_WAYPOINT_REACH = 12
 P_EVADE_POSES = 13
 P_STOP_EMPTY = 14  # an empty marker list ends the episode (MARS); 0 for goal-driven agents
-N_PARAM = 15
+P_TARGET_CAP = 15  # poses one target may take before it is abandoned (Algorithm 1's commitment)
+P_PRUNE = 16  # 1: drop markers that G shows the robot cannot reach (beyond the paper)
+N_PARAM = 17
 
 GOAL_ID = -2
 
@@ -67,6 +77,7 @@ END_NONE = 0
 END_REACHED = 1
 END_REMOVED = 2
 END_ABANDONED = 3
+END_PRUNED = 4  # G shows that the robot cannot reach it (the pruning rule)
 
 # events returned by the pose loop
 EV_DECISION = 0  # no target: a marker must be chosen

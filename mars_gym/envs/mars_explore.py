@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..config import RobotConfig, preset, preset_names
-from ..explorer import Explorer, MarkerView
+from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView
 from ..observation import MarkerListObservation
 from ..render import HumanViewer, render_frame, write_final_map
 from ..world import World, load_map
@@ -105,7 +105,8 @@ class MarsExploreEnv(gym.Env):
         planner: str = "a5",
         completion_check: bool = False,
         max_markers: int = 32,
-        step_pose_budget: int | None = None,
+        target_pose_cap: int | None = None,
+        prune_unreachable: bool | None = None,
         max_episode_poses: int | None = None,
         reward_scale: float = 1000.0,
         coverage_penalty: bool = True,
@@ -120,8 +121,8 @@ class MarsExploreEnv(gym.Env):
             raise ValueError(f"max_markers must be an integer >= 1, got {max_markers!r}")
         if not (isinstance(reward_scale, (int, float)) and reward_scale > 0):
             raise ValueError(f"reward_scale must be > 0, got {reward_scale!r}")
-        for name, value in (("step_pose_budget", step_pose_budget), ("max_episode_poses", max_episode_poses)):
-            if value is not None and (not isinstance(value, int) or value < 1):
+        for name, value in (("target_pose_cap", target_pose_cap), ("max_episode_poses", max_episode_poses)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
                 raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
         self.render_mode = render_mode
         self.plan_on = plan_on
@@ -137,8 +138,9 @@ class MarsExploreEnv(gym.Env):
             first = map if isinstance(map, str) else None
             preset = first if first in preset_names() else "map1"
         self.config = _make_config(preset, robot or {})
-        self._step_budget_arg = step_pose_budget
-        self._episode_budget_arg = max_episode_poses
+        self.target_pose_cap_arg = None if target_pose_cap is None else int(target_pose_cap)
+        self.prune_unreachable = PRUNE_DEFAULT if prune_unreachable is None else bool(prune_unreachable)
+        self._episode_budget_arg = None if max_episode_poses is None else int(max_episode_poses)
         self.observer = MarkerListObservation(max_markers, tuple(marker_features))
         self.observation_space = self.observer.space()
         self.action_space = spaces.Discrete(max_markers)
@@ -168,11 +170,9 @@ class MarsExploreEnv(gym.Env):
         i = int(self.np_random.integers(len(self._worlds))) if len(self._worlds) > 1 else 0
         return i, self._worlds[i]
 
-    def _budgets(self, world: World) -> tuple[int, int]:
+    def _episode_budget(self, world: World) -> int:
         speed = self.config.speed_px
-        step_budget = self._step_budget_arg or int(math.ceil(20 * self.config.max_range / speed))
-        episode = self._episode_budget_arg or int(math.ceil(200 * (world.height + world.width) / speed))
-        return step_budget, episode
+        return self._episode_budget_arg or int(math.ceil(200 * (world.height + world.width) / speed))
 
     # --- Gymnasium API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -184,13 +184,14 @@ class MarsExploreEnv(gym.Env):
         else:
             explorer = Explorer(world, self.config, planner=self.planner,
                                 completion_check=self.completion_check, plan_on=self.plan_on,
-                                stop_when_empty=self.end_on_empty)
+                                stop_when_empty=self.end_on_empty, target_pose_cap=self.target_pose_cap_arg,
+                                prune_unreachable=self.prune_unreachable)
             if index >= 0:
                 self._explorers[index] = explorer
         explorer.pose_hook = options.get("pose_hook")
         explorer.reset(rng=self.np_random, start=options.get("start"))
         self.explorer = explorer
-        self.step_pose_budget, self.max_episode_poses = self._budgets(world)
+        self.max_episode_poses = self._episode_budget(world)
         self._terminal = False
         self._invalid = False
         self._obs = self.observer.observe(explorer, self.max_episode_poses)
@@ -251,8 +252,9 @@ class MarsExploreEnv(gym.Env):
                 ex.set_goal(*goal)
             else:
                 ex.set_target(marker_id)
-            budget = min(self.step_pose_budget, self.max_episode_poses - ex.poses)
-            ex.advance(max(1, budget))
+            # Algorithm 1: the target is kept until it ends (reached, removed, abandoned, pruned);
+            # the explorer's pose cap per target bounds the step, the episode budget truncates it
+            ex.advance(max(1, self.max_episode_poses - ex.poses))
         used = ex.poses - k0
         terminated = ex.done
         truncated = not terminated and ex.poses >= self.max_episode_poses
