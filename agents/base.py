@@ -27,7 +27,9 @@ class Agent:
     """Base class: a seeded policy over MarsExploreEnv."""
 
     name = "agent"
-    #: keyword arguments the env must be made with for this agent (eval.py applies them)
+    #: keyword arguments the env must be made with for this agent (eval.py applies them); an
+    #: agent that never reads the observation asks for ``observation="none"``, so that it does
+    #: not pay for building one
     env_options: dict[str, Any] = {}
     #: True for agents that plan before they move (routes): their reset time is the PT column;
     #: for online agents PT is 0 and everything they do counts as navigation time (SPEC §9)

@@ -105,7 +105,7 @@ class FrontierAgent(Agent):
     distance, and on the whole map only when none lies there: exact for the nearest rule, a
     bound on the cost rule (a bigger cluster farther away is not weighed against a near one)."""
 
-    env_options = {"end_on_empty": False, "planner": "astar"}
+    env_options = {"end_on_empty": False, "planner": "astar", "observation": "none"}
 
     def __init__(self, cost: str = "distance", min_size: int = 4, distance_weight: float = 3.0,
                  size_weight: float = 1.0, search_ranges: float = 8.0, seed: int | None = None):

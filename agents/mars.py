@@ -22,6 +22,8 @@ class MarsAgent(Agent):
     to A3's tournament.
     """
 
+    env_options = {"observation": "none"}  # it reads marker_view(), never the observation
+
     def __init__(self, rule: str = "proximity", rho: int = 3, mu: float = 2.0, turn_weight: float = TURN_WEIGHT,
                  seed: int | None = None):
         super().__init__(seed)

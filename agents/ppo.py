@@ -18,7 +18,7 @@ class PPOAgent(Agent):
     """Chooses a slot of the observation with the policy, never a masked one.
 
     The env must be made with the observation the model was trained on: ``env_options`` comes
-    from the JSON file saved beside the model (max_markers, marker_features).
+    from the JSON file saved beside the model (max_markers, observation, marker_features).
     """
 
     uses_slots = True
@@ -32,6 +32,7 @@ class PPOAgent(Agent):
         meta_path = self.model_path.with_suffix(".json")
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         self.env_options = {"max_markers": int(meta.get("max_markers", 32)),
+                            "observation": str(meta.get("observation", "v1")),  # models before v2 read v1
                             "marker_features": tuple(meta.get("marker_features", ()))}
         from sb3_contrib import MaskablePPO
 

@@ -244,7 +244,7 @@ def aco_order(dist: np.ndarray, rng: np.random.Generator, n_ants: int = 10, iter
 class RouteAgent(Agent):
     """``method="zigzag"`` or ``"aco"``: plans a route over the known map at reset, then drives it."""
 
-    env_options = {"end_on_empty": False, "plan_on": "truth", "planner": "astar"}
+    env_options = {"end_on_empty": False, "plan_on": "truth", "planner": "astar", "observation": "none"}
     plans_ahead = True
 
     def __init__(self, method: str = "zigzag", spacing_factor: float = 0.75, iterations: int = 60,

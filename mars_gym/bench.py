@@ -1,4 +1,5 @@
-"""Speed of the simulator: ``python -m mars_gym.bench [--json]``.
+"""Speed of the simulator: ``python -m mars_gym.bench [--json]``; with ``--decisions``, the cost
+per decision of each feature of the observation (v2) instead.
 
 Per preset, on the built-in 900 x 1600 map of the same name, one process measures:
 - ``poses_per_s``: the whole pose loop (controller, move, scan, G, A4, A2, free access, planning)
@@ -25,19 +26,19 @@ import numpy as np
 from ._jit import njit
 from .config import preset
 from .explorer import Explorer
-from .knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
+from .knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge, unknown_block_counts
 from .lidar import scan
 from .selection import select
 
-__all__ = ["measure", "ReferenceSimulator", "main"]
+__all__ = ["measure", "measure_decisions", "ReferenceSimulator", "main"]
 
 
 @njit
 def _replay_scans(truth, grid, d2, xs, ys, thetas, rel_angles, max_range, readings, end_x, end_y, beam_free,
-                  off_x, off_y, off_d2, tally, counts):
+                  off_x, off_y, off_d2, tally, counts, unknown_blocks, block_size):
     for i in range(xs.shape[0]):
         scan(truth, grid, d2, xs[i], ys[i], thetas[i], rel_angles, max_range, readings, end_x, end_y, beam_free,
-             off_x, off_y, off_d2, tally, counts)
+             off_x, off_y, off_d2, tally, counts, unknown_blocks, block_size)
 
 
 class ReferenceSimulator:
@@ -127,13 +128,16 @@ def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float =
     bufs = (np.zeros(n), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.bool_))
     tally = (ex.observable.astype(np.uint8) | (ex.reachable.astype(np.uint8) << 1))
     counts = np.zeros(3, np.int64)
+    blocks = unknown_block_counts(ex.world.shape, ex.block_size)
     xs, ys, ths = (np.ascontiguousarray(traj[:, i]) for i in range(3))
-    _replay_scans(*args, xs[:2], ys[:2], ths[:2], ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off, tally, counts)
+    _replay_scans(*args, xs[:2], ys[:2], ths[:2], ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off, tally, counts, blocks,
+                  ex.block_size)
     lidar_s = math.inf
     for _ in range(repeats):
         grid[:] = UNKNOWN
         t0 = time.process_time()
-        _replay_scans(*args, xs, ys, ths, ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off, tally, counts)
+        _replay_scans(*args, xs, ys, ths, ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off, tally, counts, blocks,
+                  ex.block_size)
         lidar_s = min(lidar_s, time.process_time() - t0)
 
     # the reference replays poses spread evenly over the run (its first poses are the initial
@@ -154,14 +158,49 @@ def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float =
     }
 
 
+def measure_decisions(preset_name: str, decisions: int = 300, seed: int = 0) -> dict:
+    """Per-decision cost (ms) of each feature of observation v2 (the path distance extra
+    included), over the decisions of an MSP run on the built-in map of the preset's name."""
+    from .observation import MarkerObservation
+
+    ex = Explorer(preset_name, preset_name)
+    ex.reset(rng=np.random.default_rng(seed))
+    observer = MarkerObservation(32, ("path_distance",))
+    observer.observe(ex, 10**9, {})  # compile the kernels
+    timings: dict[str, float] = {}
+    rng = np.random.default_rng(seed)
+    count = 0
+    while count < decisions and not ex.done:
+        observer.observe(ex, 10**9, timings)
+        count += 1
+        ex.set_target(select("proximity", ex.markers(), rng))
+        ex.advance(10**9)
+    per = {name: 1e3 * t / max(1, count) for name, t in timings.items()}
+    per["all but path_distance"] = sum(v for k, v in per.items() if k != "path_distance")
+    return {"decisions": count, "ms_per_decision": per}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Simulator speed per preset on the built-in maps.")
     parser.add_argument("--presets", nargs="+", default=["map1", "map2", "map3"])
     parser.add_argument("--poses", type=int, default=20000, help="poses of the timed MSP run")
     parser.add_argument("--reference-seconds", type=float, default=3.0)
+    parser.add_argument("--decisions", type=int, nargs="?", const=300, default=None, metavar="N",
+                        help="instead: the cost per decision of each observation feature (v2), over N decisions")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     results = {}
+    if args.decisions is not None:
+        for name in args.presets:
+            r = measure_decisions(name, args.decisions)
+            results[name] = r
+            if not args.json:
+                parts = ", ".join(f"{k} {v:.3f}" for k, v in r["ms_per_decision"].items())
+                print(f"{name} ({r['decisions']} decisions), ms per decision: {parts}", flush=True)
+        if args.json:
+            json.dump(results, sys.stdout)
+            print()
+        return
     for name in args.presets:
         r = measure(name, args.poses, args.reference_seconds)
         results[name] = {k: r[k] for k in ("poses_per_s", "lidar_poses_per_s", "reference_poses_per_s")}

@@ -93,6 +93,15 @@ def _plan(ist, fst, prm, grid, d2, x, y, px, py):
 
 
 @njit
+def _reachable_at_all(grid, d2, x, y, tx, ty, reach, radius):
+    """Is there a path over known-free cells that clear the robot's radius, to within reach of
+    (tx, ty)? A* without its margin: what the robot could drive, as far as G shows."""
+    r2 = radius * radius
+    wx, wy, ok = astar(grid, d2, x, y, tx, ty, reach, r2, r2, r2, 0.0)
+    return ok
+
+
+@njit
 def _check_stall(ist, fst, prm, path_x, path_y):
     """After ``stall_limit`` poses without progress, plan again with A* (the path is dropped);
     after ``max_plans`` such replans, abandon. Returns (path_x, path_y, abandon)."""
@@ -170,14 +179,11 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
             ist[S.FORCE_ASTAR] = 0
             fst[S.BEST_DIST] = np.inf
             ist[S.STALL] = 0
-            if not ok and prm[S.P_PRUNE] != 0 and ist[S.TARGET_ID] >= 0 and ist[S.PATH_ENDS_AT_TARGET] != 0:
-                # A* searched every cell it may use from here and none lies within reach of the
-                # marker: G shows it cannot be reached. From a pose with less room than A*'s
-                # margin the search says more about the robot's spot than the marker's: replan.
-                rx = int(math.floor(x))
-                ry = int(math.floor(y))
-                if d2[ry, rx] > (radius + 1.0) * (radius + 1.0):
-                    return 0.0, 0.0, ACT_UNREACHABLE, path_x, path_y
+            if (not ok and prm[S.P_PRUNE] != 0 and ist[S.TARGET_ID] >= 0 and ist[S.PATH_ENDS_AT_TARGET] != 0
+                    and not _reachable_at_all(grid, d2, x, y, fst[S.TX], fst[S.TY], prm[S.P_REACH], radius)):
+                # not even a path that only clears the robot's own radius (A* keeps a margin of
+                # one more px) leads within reach of the marker: G shows it cannot be reached
+                return 0.0, 0.0, ACT_UNREACHABLE, path_x, path_y
             if not ok:
                 ist[S.PLANS] += 1
                 ist[S.DIRECT] = 1

@@ -28,6 +28,7 @@ from .knowledge import (
     accuracy,
     disk_offsets,
     new_knowledge,
+    unknown_block_counts,
 )
 from .lidar import beam_angles, scan
 from .markers import (
@@ -85,7 +86,7 @@ def _end_target(ist, end):
 @njit
 def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx, my, mborn, mid, px, py, pth, readings,
               end_x, end_y, beam_free, rel_angles, ist, fst, prm, path_x, path_y, obs_x, obs_y, obs_d2,
-              gam_x, gam_y, blk_x, blk_y, reach_x, reach_y, tally, counts, max_poses):
+              gam_x, gam_y, blk_x, blk_y, reach_x, reach_y, tally, counts, unknown_blocks, block_size, max_poses):
     """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y).
 
     The scan updates G (``grid``, ``d2``); the controller plans on ``plan_grid``/``plan_d2``, which
@@ -133,7 +134,7 @@ def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx,
         pth[k] = ntheta
         fst[S.PATH_PX] += math.hypot(nx - x, ny - y)
         new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, prm[S.P_RANGE], readings, end_x,
-                             end_y, beam_free, obs_x, obs_y, obs_d2, tally, counts)
+                             end_y, beam_free, obs_x, obs_y, obs_d2, tally, counts, unknown_blocks, block_size)
         if ist[S.TARGET_ID] != -1 and math.hypot(fst[S.TX] - nx, fst[S.TY] - ny) <= prm[S.P_REACH]:
             _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
                          S.END_REACHED)
@@ -149,7 +150,7 @@ def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx,
             n2, dropped, count = remove_unhostable(
                 grid, d2, mx, my, mborn, mid, n2, near_count, gam_x, gam_y, blocked, blk_x, blk_y,
                 ist[S.TARGET_ID], nx, ny, prm[S.P_RANGE] + prm[S.P_REACH] + prm[S.P_OBSTACLE] + 3.0,
-                reach_x, reach_y, (radius + 1.0) * (radius + 1.0))
+                reach_x, reach_y, radius * radius)
             ist[S.PRUNED] += count
             if dropped:
                 ist[S.PRUNED] -= 1  # counted again as the target's end
@@ -300,6 +301,8 @@ class Explorer:
         rx, ry, rd2 = disk_offsets(cfg.reach_px)
         nearest_first = np.argsort(rd2, kind="stable")
         self._reach_off = (rx[nearest_first], ry[nearest_first])
+        #: side (px) of the squares whose unknown cells ``unknown_blocks`` counts: a third of mS
+        self.block_size = max(1, int(math.ceil(cfg.max_range / 3.0)))
         self._params = np.zeros(S.N_PARAM, dtype=np.float64)
         p = self._params
         p[S.P_RANGE] = cfg.max_range
@@ -372,6 +375,7 @@ class Explorer:
         self.counts = np.zeros(3, dtype=np.int64)  # known cells, known-free observable, reachable
         self._accuracy = 100.0
         self.grid, self.d2 = new_knowledge(self.world.shape)
+        self.unknown_blocks = unknown_block_counts(self.world.shape, self.block_size)
         self.near_count = np.zeros(self.world.shape, dtype=np.int16)
         self.blocked = np.zeros(self.world.shape, dtype=np.uint8)
         self.marker_list = MarkerList(max(256, 2 * cfg.n_beams))
@@ -392,6 +396,7 @@ class Explorer:
         self.path_x = np.empty(0)
         self.path_y = np.empty(0)
         self.completion_markers = 0
+        self._last_target_xy: tuple[float, float] | None = None
         self._done = False
         self._started = True
         self.last_event = self.advance(10 * int(math.ceil(2 * math.pi / cfg.turn_rate)) + 10)
@@ -431,7 +436,7 @@ class Explorer:
                 m.x, m.y, m.born, m.id, self.px, self.py, self.pth, self.readings, self.end_x,
                 self.end_y, self.beam_free, self.rel_angles, self.ist, self.fst, self._params,
                 self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, *self._reach_off, self._tally,
-                self.counts, chunk)
+                self.counts, self.unknown_blocks, self.block_size, chunk)
             remaining -= int(self.ist[S.K]) - k0
             if self.pose_hook is not None and int(self.ist[S.K]) != k0 and self.poses % self.pose_hook[0] == 0:
                 self.pose_hook[1](self)
@@ -528,6 +533,7 @@ class Explorer:
         if ist[S.TARGET_ID] != -1:  # another target was alive: the core allows a switch, the env never asks for one
             ist[S.POSES_SWITCHED] += ist[S.TARGET_POSES]
         ist[S.TARGET_POSES] = 0
+        self._last_target_xy = (float(x), float(y))
         ist[S.TARGET_ID] = target_id
         ist[S.TARGET_BORN] = born
         fst[S.TX] = x
@@ -577,6 +583,11 @@ class Explorer:
     @property
     def target_xy(self) -> tuple[float, float] | None:
         return (float(self.fst[S.TX]), float(self.fst[S.TY])) if self.target_id != -1 else None
+
+    @property
+    def previous_target_xy(self) -> tuple[float, float] | None:
+        """Where the most recent target (or goal) was, alive or ended; None before the first."""
+        return self._last_target_xy
 
     @property
     def position(self) -> tuple[float, float]:

@@ -17,7 +17,7 @@ FREE = np.uint8(255)
 OCCUPIED = np.uint8(0)
 D2_FAR = np.int32(1 << 30)  # no known obstacle within the painted radius
 
-__all__ = ["UNKNOWN", "FREE", "OCCUPIED", "D2_FAR", "new_knowledge", "disk_offsets",
+__all__ = ["UNKNOWN", "FREE", "OCCUPIED", "D2_FAR", "new_knowledge", "unknown_block_counts", "disk_offsets",
            "completeness", "accuracy"]
 
 
@@ -26,6 +26,15 @@ def new_knowledge(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     grid = np.full(shape, UNKNOWN, dtype=np.uint8)
     d2 = np.full(shape, D2_FAR, dtype=np.int32)
     return grid, d2
+
+
+def unknown_block_counts(shape: tuple[int, int], block_size: int) -> np.ndarray:
+    """Cells per ``block_size`` square of a map all unknown: the start of the counts the LiDAR
+    kernel lowers as cells become known (edge blocks are smaller)."""
+    h, w = shape
+    rows = np.minimum(block_size, h - np.arange(0, h, block_size))
+    cols = np.minimum(block_size, w - np.arange(0, w, block_size))
+    return np.outer(rows, cols).astype(np.int32)
 
 
 def disk_offsets(radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -95,14 +95,16 @@ def cast_ray(truth, x, y, angle, max_range):
 
 @njit
 def scan(truth, grid, d2, x, y, theta, rel_angles, max_range, readings, end_x, end_y, beam_free,
-         off_x, off_y, off_d2, tally, counts):
+         off_x, off_y, off_d2, tally, counts, unknown_blocks, block_size):
     """One scan from pose (x, y, theta), fused with the update of G and of the clearance raster.
 
     Fills ``readings`` (px), ``end_x``/``end_y`` (end cells) and ``beam_free`` (out of range);
     returns the number of obstacle cells seen for the first time. The walk runs on flat indices
     and skips the bounds test for beams whose whole segment lies inside the map (measured: 1.4x).
     Coverage is counted as it grows: ``counts[0]`` known cells, ``counts[1]`` and ``counts[2]``
-    free cells newly known where ``tally`` has bit 1 (observable) and bit 2 (reachable) set.
+    free cells newly known where ``tally`` has bit 1 (observable) and bit 2 (reachable) set;
+    ``unknown_blocks`` counts the unknown cells of each ``block_size`` square (the observation's
+    unknown-space feature reads it in O(1) per marker).
     """
     h, w = truth.shape
     truth_flat = truth.ravel()
@@ -131,10 +133,12 @@ def scan(truth, grid, d2, x, y, theta, rel_angles, max_range, readings, end_x, e
                     paint_obstacle_d2(d2, cx, cy, off_x, off_y, off_d2)
                     new_obstacles += 1
                     counts[0] += 1
+                    unknown_blocks[cy // block_size, cx // block_size] -= 1
                 break
             if grid_flat[idx] != FREE:  # unknown: a truth-free cell is never marked occupied
                 grid_flat[idx] = FREE
                 counts[0] += 1
+                unknown_blocks[cy // block_size, cx // block_size] -= 1
                 bits = tally_flat[idx]
                 if bits & 1:
                     counts[1] += 1

@@ -128,8 +128,8 @@ def remove_known(grid, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, targ
 def can_host(grid, d2, x, y, off_x, off_y, block_r2):
     """Could the robot ever stand within reach of cell (x, y)? True when some cell of the reach
     disk (``off_x``, ``off_y``, nearest first, so that an open spot answers at once) is not a
-    known obstacle and has known clearance above A*'s margin. Known cells never change and the
-    clearance raster only falls, so a False is final."""
+    known obstacle and has known clearance above ``block_r2`` (the robot's radius, squared).
+    Known cells never change and the clearance raster only falls, so a False is final."""
     h, w = grid.shape
     for i in range(off_x.shape[0]):
         xx = x + off_x[i]

@@ -1,35 +1,52 @@
 """Observation builders: what a marker selector sees (in the manner of HighwayEnv's
 ``KinematicObservation``: fixed rows, a presence flag, features scaled to [-1, 1]).
 
-Kept apart from the env so that variants (more features, an egocentric map) can be swapped in.
+Kept apart from the env so that variants can be swapped in by one keyword (``observation=``):
+
+- ``"v2"`` (``MarkerObservation``, the default): features in the robot's units, poses and sensor
+  ranges, never fractions of the map, so that what is learned on one map size and preset carries
+  to another (SPEC §14). Slots hold the K markers the robot reaches soonest.
+- ``"v1"`` (``MarkerListObservation``): the first build's features (x and y divided by the map
+  diagonal); kept because the shipped model was trained on it.
+- ``"none"`` (``NoObservation``): a constant, for agents that never read the observation
+  (the scripted rules read ``marker_view()``); they then pay nothing for building one.
 """
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from gymnasium import spaces
 
+from ._jit import njit
 from .knowledge import UNKNOWN
+from .selection import TURN_WEIGHT
 
-__all__ = ["MarkerListObservation", "MARKER_FEATURES", "BASE_FEATURES", "EXTRA_FEATURES", "ROBOT_FEATURES"]
+__all__ = ["OBSERVATIONS", "make_observation", "MarkerObservation", "MarkerListObservation", "NoObservation",
+           "V2_FEATURES", "V2_EXTRAS", "V2_ROBOT", "BASE_FEATURES", "EXTRA_FEATURES", "ROBOT_FEATURES"]
 
+OBSERVATIONS = ("v2", "v1", "none")
+
+# --- v1 (the shipped model's) -------------------------------------------------------------------
 BASE_FEATURES = ("presence", "x_robot", "y_robot", "distance", "distance_local", "age", "free_access")
 EXTRA_FEATURES = ("unknown_around", "path_distance")
-MARKER_FEATURES = BASE_FEATURES + EXTRA_FEATURES
 ROBOT_FEATURES = ("x", "y", "cos_theta", "sin_theta", "known", "markers_alive", "budget_used")
 AGE_SCALE_TURNS = 20  # age is divided by the poses of this many full turns in place
 
 
 class MarkerListObservation:
-    """The K nearest markers (ties by id) as rows of features, a mask and robot state.
+    """Observation ``"v1"``: the K nearest markers (ties by id) as rows of features, a mask and
+    robot state; positions divided by the map diagonal.
 
     The rows always hold ``BASE_FEATURES``; ``extra`` adds any of ``EXTRA_FEATURES``:
     ``unknown_around``, the unknown share of G in a square of side 2 gamma around the marker (how
     much a visit may reveal), and ``path_distance``, the robot's path length to it over the cells
     A* may use (divided by the diagonal; 1 when unreachable), which costs a distance field per step.
     """
+
+    name = "v1"
 
     def __init__(self, max_markers: int, extra: tuple[str, ...] = ()):
         unknown = sorted(set(extra) - set(EXTRA_FEATURES))
@@ -48,6 +65,10 @@ class MarkerListObservation:
             "mask": spaces.Box(0.0, 1.0, shape=(k,), dtype=np.float32),
             "robot": spaces.Box(-1.0, 1.0, shape=(len(ROBOT_FEATURES),), dtype=np.float32),
         })
+
+    def slots(self, explorer) -> np.ndarray:
+        """Marker ids per slot, as of the last observation."""
+        return self.slot_ids
 
     def observe(self, explorer, max_episode_poses: int) -> dict[str, np.ndarray]:
         k = self.max_markers
@@ -126,3 +147,298 @@ def _path_distance(explorer, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         if np.isfinite(best):
             out[i] = min(diag, best + reach)
     return out
+
+
+# --- v2: the robot's units ------------------------------------------------------------------------
+V2_FEATURES = ("presence", "drive", "turn", "cos_bearing", "sin_bearing", "free_access", "unknown_near",
+               "markers_near", "cluster_size", "age", "angle_to_previous")
+V2_EXTRAS = ("path_distance",)
+V2_ROBOT = ("cos_theta", "sin_theta", "observable_known", "markers_alive", "budget_used", "half_turn")
+DRIVE_RANGES = 8.0  # drive and path distance: sensor ranges, divided by this (clipped at 1)
+AGE_RANGES = 40.0  # age: poses per sensor range driven, divided by this (clipped at 1)
+NEAR_SCALE = 16.0  # markers within mS of a marker, divided by this (clipped at 1)
+CLUSTER_SCALE = 32.0  # markers in a marker's cluster, divided by this (clipped at 1)
+CLUSTER_LINK_GAMMAS = 1.5  # two markers closer than this many gamma belong to one cluster
+UNKNOWN_BLOCKS = 3  # unknown_near counts the blocks (of side ~mS/3) within this many of the marker's
+PATH_REUSE_PX = 2.0  # the path distance field is reused while the robot has moved less than this
+
+
+@njit
+def _unknown_near(blocks, block_size, xs, ys, reach):
+    """Share of unknown cells in the blocks within ``reach`` blocks of each point's block."""
+    bh, bw = blocks.shape
+    out = np.empty(xs.shape[0])
+    for i in range(xs.shape[0]):
+        bx = int(xs[i]) // block_size
+        by = int(ys[i]) // block_size
+        unknown = 0
+        blocks_in = 0
+        for yy in range(max(0, by - reach), min(bh, by + reach + 1)):
+            for xx in range(max(0, bx - reach), min(bw, bx + reach + 1)):
+                unknown += blocks[yy, xx]
+                blocks_in += 1
+        out[i] = unknown / max(1, blocks_in * block_size * block_size)
+    return out
+
+
+@njit
+def _near_counts(xs, ys, all_x, all_y, radius):
+    """How many other markers lie within ``radius`` of each of the points (a marker itself excluded)."""
+    r2 = radius * radius
+    out = np.zeros(xs.shape[0])
+    for i in range(xs.shape[0]):
+        c = 0
+        for j in range(all_x.shape[0]):
+            dx = all_x[j] - xs[i]
+            dy = all_y[j] - ys[i]
+            if dx * dx + dy * dy <= r2:
+                c += 1
+        out[i] = c - 1
+    return out
+
+
+@njit
+def _cluster_sizes(all_x, all_y, link, which):
+    """Size of the cluster (markers chained by links shorter than ``link``) of the markers at
+    indices ``which``. A breadth-first search from each, over a grid hash of cell ``link``."""
+    n = all_x.shape[0]
+    cell_x = np.floor(all_x / link).astype(np.int64)
+    cell_y = np.floor(all_y / link).astype(np.int64)
+    key = cell_y * 1_000_003 + cell_x
+    order = np.argsort(key)
+    sorted_key = key[order]
+    label = np.full(n, -1, dtype=np.int64)
+    size = np.zeros(n, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    l2 = link * link
+    out = np.empty(which.shape[0])
+    for w in range(which.shape[0]):
+        s = which[w]
+        if label[s] < 0:
+            label[s] = s
+            head = 0
+            tail = 1
+            queue[0] = s
+            while head < tail:
+                cur = queue[head]
+                head += 1
+                for dy in range(-1, 2):
+                    for dx in range(-1, 2):
+                        k = (cell_y[cur] + dy) * 1_000_003 + cell_x[cur] + dx
+                        j = np.searchsorted(sorted_key, k)
+                        while j < n and sorted_key[j] == k:
+                            m = order[j]
+                            j += 1
+                            if label[m] >= 0:
+                                continue
+                            ddx = all_x[m] - all_x[cur]
+                            ddy = all_y[m] - all_y[cur]
+                            if ddx * ddx + ddy * ddy < l2:
+                                label[m] = s
+                                queue[tail] = m
+                                tail += 1
+            size[s] = tail
+        out[w] = size[label[s]]
+    return out
+
+
+class MarkerObservation:
+    """Observation ``"v2"``: the K markers with the lowest time to reach (driving plus
+    ``TURN_WEIGHT`` x turning poses, ties by id) as rows of features in the robot's units, a mask,
+    and robot state. Every value lies in [-1, 1]; empty slots are all zero. T below is the poses
+    to drive one sensor range at top speed (mS / speed), the time unit that makes presets alike.
+
+    Per marker (``V2_FEATURES``, then the extras asked for):
+
+    | feature | what | unit and scale |
+    |---|---|---|
+    | presence | 1 for a marker | - |
+    | drive | straight-line driving time | T / 8 (distance / mS / 8), clipped at 1 |
+    | turn | poses to turn in place to face it | T, clipped at 1 |
+    | cos_bearing, sin_bearing | its bearing from the heading | - |
+    | free_access | 1 with free access (SPEC §6), else 0 | - |
+    | unknown_near | share of unknown cells around it | blocks of side mS/3 within 3 blocks: a square of ~2.3 mS |
+    | markers_near | other markers within mS of it | count / 16, clipped at 1 |
+    | cluster_size | markers chained to it by links under 1.5 gamma | count / 32, clipped at 1 |
+    | age | poses since it was placed | T / 40, clipped at 1 |
+    | angle_to_previous | angle at the robot between it and the previous target | / pi; -1 with no previous target |
+    | path_distance (extra) | path length over A*'s passable cells of G | T / 8 (path / mS / 8); 1 when unreachable or beyond 8 mS |
+
+    Robot (``V2_ROBOT``): cos and sin of the heading; the known share of the observable free
+    space (the completeness of SPEC §9), markers alive / K and the episode's pose budget used, each
+    scaled to [-1, 1]; the poses of a half turn in place in T (clipped at 1), which tells presets
+    apart by how dear turning is.
+
+    ``path_distance`` costs a bounded distance field (radius 8 mS), reused while the robot has
+    moved less than ``PATH_REUSE_PX``; the rest costs well under 1 ms per decision on map3
+    (``python -m mars_gym.bench --decisions``).
+    """
+
+    name = "v2"
+
+    def __init__(self, max_markers: int, extra: tuple[str, ...] = ()):
+        unknown = sorted(set(extra) - set(V2_EXTRAS))
+        if unknown:
+            raise ValueError(f"unknown marker feature(s) {unknown} for observation 'v2'; known extras: "
+                             f"{list(V2_EXTRAS)}")
+        self.max_markers = int(max_markers)
+        self.extra = tuple(f for f in V2_EXTRAS if f in extra)
+        self.features = V2_FEATURES + self.extra
+        self.n_features = len(self.features)
+        self.slot_ids = np.empty(0, dtype=np.int64)
+        self._field = None  # (x, y, field) of the last path distance field
+
+    def space(self) -> spaces.Dict:
+        k, f = self.max_markers, self.n_features
+        return spaces.Dict({
+            "markers": spaces.Box(-1.0, 1.0, shape=(k * f,), dtype=np.float32),
+            "mask": spaces.Box(0.0, 1.0, shape=(k,), dtype=np.float32),
+            "robot": spaces.Box(-1.0, 1.0, shape=(len(V2_ROBOT),), dtype=np.float32),
+        })
+
+    def slots(self, explorer) -> np.ndarray:
+        return self.slot_ids
+
+    def observe(self, explorer, max_episode_poses: int, timings: dict | None = None) -> dict[str, np.ndarray]:
+        """The observation now; ``timings``, when given, accumulates seconds per feature (the bench)."""
+        clock = _Clock(timings)
+        k = self.max_markers
+        cfg = explorer.config
+        view = explorer.markers()
+        n_all = len(view)
+        order = np.lexsort((view.ids, view.time_to_reach(TURN_WEIGHT)))[:k]
+        self.slot_ids = view.ids[order]
+        clock.lap("slots")
+        n = order.shape[0]
+        rows = np.zeros((k, self.n_features), dtype=np.float64)
+        range_poses = cfg.max_range / cfg.speed_px  # T
+        if n:
+            xs, ys = view.x[order], view.y[order]
+            bearing = view.bearing[order]
+            rows[:n, 0] = 1.0
+            rows[:n, 1] = view.distance[order] / cfg.max_range / DRIVE_RANGES
+            rows[:n, 2] = view.turn_poses[order] / range_poses
+            rows[:n, 3] = np.cos(bearing)
+            rows[:n, 4] = np.sin(bearing)
+            clock.lap("drive, turn, bearing")
+            rows[:n, 5] = view.free_access_of(order)
+            clock.lap("free_access")
+            rows[:n, 6] = _unknown_near(explorer.unknown_blocks, explorer.block_size, xs, ys, UNKNOWN_BLOCKS)
+            clock.lap("unknown_near")
+            rows[:n, 7] = _near_counts(xs, ys, view.x, view.y, cfg.max_range) / NEAR_SCALE
+            clock.lap("markers_near")
+            rows[:n, 8] = _cluster_sizes(view.x, view.y, CLUSTER_LINK_GAMMAS * cfg.gamma_px, order) / CLUSTER_SCALE
+            clock.lap("cluster_size")
+            rows[:n, 9] = view.age[order] / range_poses / AGE_RANGES
+            previous = explorer.previous_target_xy
+            if previous is None:
+                rows[:n, 10] = -1.0
+            else:
+                x, y = explorer.position
+                to_prev = math.atan2(previous[1] - y, previous[0] - x)
+                diff = np.arctan2(ys - y, xs - x) - to_prev
+                rows[:n, 10] = np.abs(np.arctan2(np.sin(diff), np.cos(diff))) / math.pi
+            clock.lap("age, angle_to_previous")
+            if "path_distance" in self.extra:
+                rows[:n, 11] = self._path_distance(explorer, xs, ys) / cfg.max_range / DRIVE_RANGES
+                clock.lap("path_distance")
+        mask = np.zeros(k, dtype=np.float32)
+        mask[:n] = 1.0
+        m = explorer.metrics(exact=False)
+        theta = explorer.pose[2]
+        robot = np.array([
+            math.cos(theta),
+            math.sin(theta),
+            2.0 * m["completeness"] / 100.0 - 1.0,
+            2.0 * min(1.0, n_all / k) - 1.0,
+            2.0 * min(1.0, explorer.poses / max_episode_poses) - 1.0,
+            min(1.0, math.pi / cfg.turn_rate / range_poses),
+        ])
+        clock.lap("robot")
+        return {
+            "markers": np.clip(rows.ravel(), -1.0, 1.0).astype(np.float32),
+            "mask": mask,
+            "robot": np.clip(robot, -1.0, 1.0).astype(np.float32),
+        }
+
+    def _path_distance(self, explorer, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Path length (px) to each point, the bound (8 mS) where unreachable or farther. The field
+        is bounded and reused while the robot has moved less than PATH_REUSE_PX (G may have grown
+        meanwhile: a slightly stale field, for a thousandfold less work)."""
+        from .planning import geodesic_distance, passable_mask
+
+        cfg = explorer.config
+        x, y = explorer.position
+        bound = DRIVE_RANGES * cfg.max_range
+        cached = self._field
+        if cached is None or cached[3] is not explorer.grid or math.hypot(cached[0] - x, cached[1] - y) >= PATH_REUSE_PX:
+            passable = passable_mask(explorer.grid, explorer.d2, x, y, cfg.radius)
+            field = geodesic_distance(passable, int(x), int(y), bound)
+            self._field = cached = (x, y, field, explorer.grid)
+        return _window_min(cached[2], xs, ys, int(math.ceil(cfg.reach_px)), bound)
+
+
+@njit
+def _window_min(field, xs, ys, reach, bound):
+    """A marker borders unknown space: the nearest passable cell within the reach radius stands
+    for it (its distance plus the reach), capped at ``bound``."""
+    h, w = field.shape
+    out = np.empty(xs.shape[0])
+    for i in range(xs.shape[0]):
+        mx = int(xs[i])
+        my = int(ys[i])
+        best = np.inf
+        for yy in range(max(0, my - reach), min(h, my + reach + 1)):
+            for xx in range(max(0, mx - reach), min(w, mx + reach + 1)):
+                if field[yy, xx] < best:
+                    best = field[yy, xx]
+        out[i] = min(bound, best + reach)
+    return out
+
+
+class _Clock:
+    """Accumulates the seconds between laps under their names (nothing when ``timings`` is None)."""
+
+    def __init__(self, timings: dict | None):
+        self.timings = timings
+        self.t = time.perf_counter() if timings is not None else 0.0
+
+    def lap(self, name: str) -> None:
+        if self.timings is not None:
+            now = time.perf_counter()
+            self.timings[name] = self.timings.get(name, 0.0) + now - self.t
+            self.t = now
+
+
+class NoObservation:
+    """Observation ``"none"``: one constant zero, for agents that never read it. Slot actions
+    still work: ``slots`` orders the markers as ``"v2"`` does, when a slot is asked for."""
+
+    name = "none"
+
+    def __init__(self, max_markers: int, extra: tuple[str, ...] = ()):
+        if extra:
+            raise ValueError(f"observation 'none' takes no marker features, got {list(extra)}")
+        self.max_markers = int(max_markers)
+        self.features = ()
+        self._zero = {"none": np.zeros(1, dtype=np.float32)}
+
+    def space(self) -> spaces.Dict:
+        return spaces.Dict({"none": spaces.Box(0.0, 0.0, shape=(1,), dtype=np.float32)})
+
+    def slots(self, explorer) -> np.ndarray:
+        view = explorer.markers()
+        return view.ids[np.lexsort((view.ids, view.time_to_reach(TURN_WEIGHT)))[: self.max_markers]]
+
+    def observe(self, explorer, max_episode_poses: int) -> dict[str, np.ndarray]:
+        return {"none": self._zero["none"].copy()}
+
+
+def make_observation(name: str, max_markers: int, extra: tuple[str, ...] = ()):
+    """The observation builder called ``name`` (one of ``OBSERVATIONS``)."""
+    builders = {"v2": MarkerObservation, "v1": MarkerListObservation, "none": NoObservation}
+    if name not in builders:
+        raise ValueError(f"unknown observation {name!r}; known: {list(OBSERVATIONS)}")
+    if isinstance(extra, str):
+        raise ValueError(f"marker_features must be a sequence of names, got the string {extra!r}")
+    return builders[name](max_markers, tuple(extra))

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 import mars_gym
+import mars_gym.observation
+import mars_gym.selection
 import mars_gym.state
 from mars_gym import Explorer
 from mars_gym.envs import MarsExploreEnv
@@ -110,7 +112,7 @@ def test_episode_terminates_on_an_empty_marker_list_and_return_tracks_poses():
     assert total == pytest.approx(-(info["poses"] - env.reset_poses) / env.reward_scale)
     env2 = make_env()
     _, total2, info2 = rollout(env2, 0)
-    assert total2 <= -(info2["poses"] - env2.reset_poses) / env2.reward_scale
+    assert total2 <= -(info2["poses"] - env2.reset_poses) / env2.reward_scale + 1e-9  # summed step rewards
 
 
 def test_msp_through_the_env_equals_msp_through_the_core():
@@ -162,16 +164,33 @@ def test_step_after_the_end_raises():
 def test_observation_layout_and_masks():
     env = make_env(max_markers=8)
     obs, info = env.reset(seed=2)
-    assert obs["markers"].shape == (8 * 7,) and obs["markers"].dtype == np.float32
-    rows = obs["markers"].reshape(8, 7)
+    f = len(mars_gym.observation.V2_FEATURES)
+    assert obs["markers"].shape == (8 * f,) and obs["markers"].dtype == np.float32
+    rows = obs["markers"].reshape(8, f)
     n = int(obs["mask"].sum())
     assert n == min(8, info["markers_alive"])
     assert np.array_equal(rows[:, 0], obs["mask"])  # presence flag
-    assert np.all(np.diff(rows[:n, 3]) >= 0)  # nearest first
+    # slots in order of time to reach: driving (8 x drive, in T) plus TURN_WEIGHT x turning poses (T)
+    ttr = 8 * rows[:n, 1] + mars_gym.selection.TURN_WEIGHT * rows[:n, 2]
+    assert np.all(np.diff(ttr) >= -1e-5)
     assert np.array_equal(env.action_masks(), obs["mask"] > 0)
     for key in ("poses", "completeness", "accuracy", "path_px", "markers_created", "markers_abandoned",
                 "markers_alive"):
         assert key in info
+
+
+def test_v1_observation_stays_selectable():
+    env = make_env(max_markers=8, observation="v1")
+    obs, _ = env.reset(seed=2)
+    rows = obs["markers"].reshape(8, 7)
+    n = int(obs["mask"].sum())
+    assert np.all(np.diff(rows[:n, 3]) >= 0)  # nearest first, distances over the diagonal
+    with pytest.raises(ValueError, match="unknown observation"):
+        make_env(observation="v3")
+    with pytest.raises(ValueError, match="unknown marker feature"):
+        make_env(marker_features=("unknown_around",))  # a v1 extra, not one of v2's
+    with pytest.raises(ValueError, match="string"):
+        make_env(observation="v1", marker_features="unknown_around")
 
 
 def test_pickling_keeps_the_episode():
@@ -187,7 +206,7 @@ def test_pickling_keeps_the_episode():
 def test_sync_vector_env():
     envs = gym.vector.SyncVectorEnv([lambda: make_env() for _ in range(2)])
     obs, info = envs.reset(seed=[1, 2])
-    assert obs["markers"].shape == (2, 32 * 7)
+    assert obs["markers"].shape == (2, 32 * len(mars_gym.observation.V2_FEATURES))
     obs, reward, terminated, truncated, info = envs.step(np.array([0, 0]))
     assert reward.shape == (2,) and np.all(reward < 0)
     envs.close()
@@ -204,7 +223,7 @@ def test_sb3_subproc_vec_env_with_spawn():
     try:
         venv.seed(5)
         obs = venv.reset()
-        assert obs["markers"].shape == (2, 32 * 7)
+        assert obs["markers"].shape == (2, 32 * len(mars_gym.observation.V2_FEATURES))
         obs, reward, done, infos = venv.step(np.array([0, 1]))
         assert reward.shape == (2,) and all("poses" in i for i in infos)
         masks = venv.env_method("action_masks")
@@ -236,23 +255,36 @@ def test_bad_env_arguments_are_named():
         make_env(robot={"lidar_color": 3})
 
 
-def test_insisting_on_an_unreachable_marker_still_ends_in_abandonment():
-    # a marker beyond a wall with a tiny pose budget per step: choosing it again and again must
-    # not reset its replans, so it is abandoned and the episode ends
-    env = make_env(step_pose_budget=50, coverage_penalty=False)
+def test_a_target_pursued_past_the_pose_cap_is_abandoned_and_blocked():
+    env = make_env(target_pose_cap=50, coverage_penalty=False, prune_unreachable=False)
     env.reset(seed=0)
     base = env.unwrapped
-    ex = base.explorer
     view = base.marker_view()
-    target = int(view.ids[np.argmax(view.distance)])
-    ex.set_target(target)
-    plans_before = ex.ist[mars_gym.state.PLANS]
-    for _ in range(2000):
-        if target not in base.marker_view().ids:
-            break
-        _, _, terminated, truncated, info = base.step_marker(target)
-        assert ex.ist[mars_gym.state.PLANS] >= plans_before
-        plans_before = ex.ist[mars_gym.state.PLANS]
+    far = int(np.argmax(view.distance))
+    target, tx, ty = int(view.ids[far]), int(view.x[far]), int(view.y[far])
+    assert view.distance[far] > 50 * base.config.speed_px + base.config.reach_px  # cannot be reached in 50
+    _, _, terminated, truncated, info = base.step_marker(target)
+    assert info["step_poses"] == 50 and info["target_end"] == mars_gym.state.END_ABANDONED
+    m = base.metrics()
+    assert m["targets_capped"] == 1 and m["markers_abandoned"] == 1 and m["poses_abandoned"] == 50
+    assert target not in base.marker_view().ids
+    assert base.explorer.blocked[ty, tx] == 1  # no new marker on its spot
+    with pytest.raises(ValueError, match="target_pose_cap"):
+        make_env(target_pose_cap=0)
+
+
+def test_every_step_runs_its_target_to_its_end():
+    # Algorithm 1's commitment: a step returns only when its target ended (or the episode did)
+    env = make_env(coverage_penalty=False)
+    env.reset(seed=3)
+    base = env.unwrapped
+    ends = set()
+    for _ in range(400):
+        _, _, terminated, truncated, info = env.step(0)
         if terminated or truncated:
             break
-    assert target not in base.marker_view().ids
+        assert base.explorer.target_id == -1
+        ends.add(info["target_end"])
+    assert ends <= {mars_gym.state.END_REACHED, mars_gym.state.END_REMOVED, mars_gym.state.END_ABANDONED,
+                    mars_gym.state.END_PRUNED}
+    assert mars_gym.state.END_REMOVED in ends

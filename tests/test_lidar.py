@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, disk_offsets, new_knowledge
+from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, disk_offsets, new_knowledge, unknown_block_counts
 from mars_gym.lidar import beam_angles, cast_ray, scan
 
 
@@ -17,9 +17,15 @@ def _scan(truth, x, y, theta, angles, max_range):
     off = disk_offsets(3.0)
     tally = np.full(truth.shape, 3, np.uint8)
     counts = np.zeros(3, np.int64)
+    blocks = unknown_block_counts(truth.shape, 4)
     new = scan(truth, grid, d2, x, y, theta, np.asarray(angles, float), float(max_range), readings, ex, ey,
-               bf, *off, tally, counts)
+               bf, *off, tally, counts, blocks, 4)
     assert counts[0] == np.count_nonzero(grid != UNKNOWN)
+    # the per-block unknown counts follow G exactly
+    h, w = truth.shape
+    padded = np.zeros((-(-h // 4) * 4, -(-w // 4) * 4), bool)
+    padded[:h, :w] = grid == UNKNOWN
+    assert np.array_equal(blocks, padded.reshape(padded.shape[0] // 4, 4, -1, 4).sum(axis=(1, 3)))
     assert counts[1] == counts[2] == np.count_nonzero(grid == FREE)
     return grid, d2, readings, ex, ey, bf, new
 

@@ -9,6 +9,7 @@ env:
   preset: map3
   robot: {m2p: 20}          # 4x the map3 speed (0.4 px and 0.2 rad per pose): 4x fewer poses per decision
   max_markers: 16
+  observation: v1           # the shipped model's; v2 (the robot's units) waits for the learned-selector issue
   marker_features: []       # the ablation (docs/ppo.md): unknown_around made the selector worse
   completion_check: true    # SPEC §13: train with the shadow-effect check on
   reward_scale: 1000.0

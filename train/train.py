@@ -38,6 +38,7 @@ def env_kwargs(cfg: dict, seeds: list[int]) -> dict:
         "preset": e["preset"],
         "robot": dict(e.get("robot") or {}),
         "max_markers": int(e["max_markers"]),
+        "observation": str(e.get("observation", "v2")),
         "marker_features": tuple(e.get("marker_features", ())),
         "completion_check": bool(e.get("completion_check", True)),
         "reward_scale": float(e.get("reward_scale", 1000.0)),
@@ -174,7 +175,8 @@ def export(run: Path, cfg: dict, target: Path) -> None:
     shutil.copyfile(source, tmp)
     os.replace(tmp, target)
     e = cfg["env"]
-    meta = {"max_markers": int(e["max_markers"]), "marker_features": list(e.get("marker_features", ())),
+    meta = {"max_markers": int(e["max_markers"]), "observation": str(e.get("observation", "v2")),
+            "marker_features": list(e.get("marker_features", ())),
             "trained_on": {k: e[k] for k in ("families", "size", "style", "train_seeds", "preset")},
             "source": str(source)}
     meta_path = target.with_suffix(".json")

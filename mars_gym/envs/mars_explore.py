@@ -13,7 +13,7 @@ from gymnasium import spaces
 
 from ..config import RobotConfig, preset, preset_names
 from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView
-from ..observation import MarkerListObservation
+from ..observation import make_observation
 from ..render import HumanViewer, render_frame, write_final_map
 from ..world import World, load_map
 
@@ -112,6 +112,7 @@ class MarsExploreEnv(gym.Env):
         coverage_penalty: bool = True,
         plan_on: str = "knowledge",
         end_on_empty: bool = True,
+        observation: str = "v2",
         marker_features: tuple[str, ...] = (),
         render_mode: str | None = None,
     ):
@@ -141,7 +142,7 @@ class MarsExploreEnv(gym.Env):
         self.target_pose_cap_arg = None if target_pose_cap is None else int(target_pose_cap)
         self.prune_unreachable = PRUNE_DEFAULT if prune_unreachable is None else bool(prune_unreachable)
         self._episode_budget_arg = None if max_episode_poses is None else int(max_episode_poses)
-        self.observer = MarkerListObservation(max_markers, tuple(marker_features))
+        self.observer = make_observation(observation, max_markers, marker_features)
         self.observation_space = self.observer.space()
         self.action_space = spaces.Discrete(max_markers)
         self.explorer: Explorer | None = None
@@ -207,7 +208,7 @@ class MarsExploreEnv(gym.Env):
         valid = isinstance(action, (int, np.integer)) and not isinstance(action, bool)
         if not valid or not self.action_space.contains(int(action)):
             raise ValueError(f"action must be an integer in [0, {self.max_markers}), got {action!r}")
-        slots = self.observer.slot_ids
+        slots = self.observer.slots(self.explorer)
         action = int(action)
         invalid = action >= len(slots)
         marker_id = None
@@ -295,11 +296,11 @@ class MarsExploreEnv(gym.Env):
         }
 
     def action_masks(self) -> np.ndarray:
-        """Occupied slots; with none (a finished episode) slot 0, so that one action stays valid."""
-        mask = self._obs["mask"] > 0.5 if self.explorer is not None else np.zeros(self.max_markers, bool)
-        if not mask.any():
-            mask = mask.copy()
-            mask[0] = True
+        """Occupied slots (the first min(K, markers alive)); with none (a finished episode) slot 0,
+        so that one action stays valid."""
+        mask = np.zeros(self.max_markers, dtype=bool)
+        n = self.explorer.n_markers if self.explorer is not None else 0
+        mask[: max(1, min(self.max_markers, n))] = True
         return mask
 
     def marker_view(self) -> MarkerView:
