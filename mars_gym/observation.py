@@ -262,7 +262,7 @@ class MarkerObservation:
     | cluster_size | markers chained to it by links under 1.5 gamma | count / 32, clipped at 1 |
     | age | poses since it was placed | T / 40, clipped at 1 |
     | angle_to_previous | angle at the robot between it and the previous target | / pi; -1 with no previous target |
-    | path_distance (extra) | path length over A*'s passable cells of G | T / 8 (path / mS / 8); 1 when unreachable or beyond 8 mS |
+    | path_distance (extra) | path over A*'s passable cells of G | T / 8; 1 if unreachable or beyond 8 mS |
 
     Robot (``V2_ROBOT``): cos and sin of the heading; the known share of the observable free
     space (the completeness of SPEC §9), markers alive / K and the episode's pose budget used, each
@@ -371,7 +371,8 @@ class MarkerObservation:
         x, y = explorer.position
         bound = DRIVE_RANGES * cfg.max_range
         cached = self._field
-        if cached is None or cached[3] is not explorer.grid or math.hypot(cached[0] - x, cached[1] - y) >= PATH_REUSE_PX:
+        moved = math.inf if cached is None else math.hypot(cached[0] - x, cached[1] - y)
+        if cached is None or cached[3] is not explorer.grid or moved >= PATH_REUSE_PX:
             passable = passable_mask(explorer.grid, explorer.d2, x, y, cfg.radius)
             field = geodesic_distance(passable, int(x), int(y), bound)
             self._field = cached = (x, y, field, explorer.grid)

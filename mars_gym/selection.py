@@ -92,7 +92,8 @@ TURN_WEIGHT = 3.0  # ttr's default weight of turning poses against driving poses
 
 
 def select_index(rule: str, born: np.ndarray, ids: np.ndarray, dist: np.ndarray, free: np.ndarray,
-                 rng: np.random.Generator, rho: int = 3, mu: float = 2.0, time_to_reach: np.ndarray | None = None) -> int:
+                 rng: np.random.Generator, rho: int = 3, mu: float = 2.0,
+                 time_to_reach: np.ndarray | None = None) -> int:
     """Index into the marker list chosen by ``rule`` (SPEC §6); the list must not be empty.
 
     ``born``, ``ids``, ``dist`` (robot to marker) and ``free`` (free access) are per marker;
