@@ -25,7 +25,7 @@ import numpy as np
 
 from . import state as S
 from ._jit import njit
-from .planning import astar, pathfind_a5
+from .planning import astar, could_reach, pathfind_a5
 from .robot import obstacle_within
 from .selection import free_access
 
@@ -90,15 +90,6 @@ def _plan(ist, fst, prm, grid, d2, x, y, px, py):
                        r * r, mod * mod, SOFT_COST)
     ist[S.PATH_ENDS_AT_TARGET] = 1
     return wx, wy, ok
-
-
-@njit
-def _reachable_at_all(grid, d2, x, y, tx, ty, reach, radius):
-    """Is there a path over known-free cells that clear the robot's radius, to within reach of
-    (tx, ty)? A* without its margin: what the robot could drive, as far as G shows."""
-    r2 = radius * radius
-    wx, wy, ok = astar(grid, d2, x, y, tx, ty, reach, r2, r2, r2, 0.0)
-    return ok
 
 
 @njit
@@ -180,9 +171,9 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
             fst[S.BEST_DIST] = np.inf
             ist[S.STALL] = 0
             if (not ok and prm[S.P_PRUNE] != 0 and ist[S.TARGET_ID] >= 0 and ist[S.PATH_ENDS_AT_TARGET] != 0
-                    and not _reachable_at_all(grid, d2, x, y, fst[S.TX], fst[S.TY], prm[S.P_REACH], radius)):
-                # not even a path that only clears the robot's own radius (A* keeps a margin of
-                # one more px) leads within reach of the marker: G shows it cannot be reached
+                    and not could_reach(grid, d2, x, y, fst[S.TX], fst[S.TY], prm[S.P_REACH], radius)):
+                # no path at all, not even through unknown cells with only the robot's radius
+                # clear, leads within reach of the marker: G shows it can never be reached
                 return 0.0, 0.0, ACT_UNREACHABLE, path_x, path_y
             if not ok:
                 ist[S.PLANS] += 1

@@ -12,10 +12,10 @@ import math
 import numpy as np
 
 from ._jit import njit
-from .knowledge import FREE
+from .knowledge import FREE, OCCUPIED
 from .selection import segment_clear
 
-__all__ = ["pathfind_a5", "astar", "reachable_cells", "geodesic_distance", "passable_mask"]
+__all__ = ["pathfind_a5", "astar", "could_reach", "reachable_cells", "geodesic_distance", "passable_mask"]
 
 
 @njit
@@ -187,6 +187,69 @@ def astar(grid, d2, x0, y0, tx, ty, goal_radius, block_r2, start_r2, soft_r2, so
         i = j + 1
     wx, wy = _to_arrays(out_x, out_y)
     return wx, wy, True
+
+
+@njit
+def _open(grid, d2, x, y, r2):
+    """Could the robot's centre ever be on cell (x, y)? Not a known obstacle, and no known
+    obstacle nearer than its radius (unknown cells count as open: they may be free)."""
+    return grid[y, x] != OCCUPIED and d2[y, x] >= r2
+
+
+@njit
+def could_reach(grid, d2, x0, y0, tx, ty, goal_radius, radius):
+    """Is there any path, over cells that G does not rule out (``_open``: unknown ones
+    included), from the robot at (x0, y0) to within ``goal_radius`` of (tx, ty)?
+
+    The search runs from the target's side towards the robot (A*, 8-connected, no corner
+    cutting): a target walled in by known obstacles is settled after its small enclosure, and
+    the answer is final, since known cells never change and clearance only falls."""
+    h, w = grid.shape
+    r2 = radius * radius
+    rx = int(math.floor(x0))
+    ry = int(math.floor(y0))
+    g = np.full(h * w, np.inf, dtype=np.float32)
+    closed = np.zeros(h * w, dtype=np.bool_)
+    heap = [(0.0, 0)]
+    heap.pop()
+    gr = int(math.ceil(goal_radius))
+    cx0 = int(math.floor(tx))
+    cy0 = int(math.floor(ty))
+    for yy in range(max(0, cy0 - gr), min(h, cy0 + gr + 1)):
+        for xx in range(max(0, cx0 - gr), min(w, cx0 + gr + 1)):
+            ddx = xx + 0.5 - tx
+            ddy = yy + 0.5 - ty
+            if ddx * ddx + ddy * ddy <= goal_radius * goal_radius and _open(grid, d2, xx, yy, r2):
+                c = yy * w + xx
+                g[c] = 0.0
+                heapq.heappush(heap, (math.hypot(xx - rx, yy - ry), c))
+    while len(heap) > 0:
+        _, cur = heapq.heappop(heap)
+        if closed[cur]:
+            continue
+        closed[cur] = True
+        cx = cur % w
+        cy = cur // w
+        if abs(cx - rx) <= 1 and abs(cy - ry) <= 1:
+            return True
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                if dx == 0 and dy == 0:
+                    continue
+                nx = cx + dx
+                ny = cy + dy
+                if nx < 0 or ny < 0 or nx >= w or ny >= h:
+                    continue
+                nxt = ny * w + nx
+                if closed[nxt] or not _open(grid, d2, nx, ny, r2):
+                    continue
+                if dx != 0 and dy != 0 and not (_open(grid, d2, cx + dx, cy, r2) and _open(grid, d2, cx, cy + dy, r2)):
+                    continue
+                ng = g[cur] + (1.4142135 if dx != 0 and dy != 0 else 1.0)
+                if ng < g[nxt]:
+                    g[nxt] = ng
+                    heapq.heappush(heap, (ng + math.hypot(nx - rx, ny - ry), nxt))
+    return False
 
 
 @njit

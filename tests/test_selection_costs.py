@@ -260,3 +260,38 @@ def test_scripted_agents_ask_for_no_observation():
     obs, *_ = env.step(0)  # slot actions still work: slot 0 is the soonest reached
     assert env.observation_space.contains(obs)
 
+
+
+def test_could_reach_is_false_only_where_known_walls_close_every_way():
+    from mars_gym.planning import could_reach
+
+    grid, d2 = new_knowledge((60, 60))
+    grid[:, :20] = FREE  # the robot's side, known free
+    off = disk_offsets(6.0)
+
+    def wall(cells):
+        for x, y in cells:
+            grid[y, x] = OCCUPIED
+            paint_obstacle_d2(d2, x, y, *off)
+
+    # a box of known walls on the unknown side, 16 x 16 inside: what lies in it is walled in
+    box = [(x, y) for x in range(35, 53) for y in (35, 52)] + [(x, y) for y in range(35, 53) for x in (35, 52)]
+    wall(box)
+    assert not could_reach(grid, d2, 10.5, 10.5, 44.0, 44.0, 4.0, 2.0)
+    # through unknown space (no known wall in the way) a marker outside the box may be reachable
+    assert could_reach(grid, d2, 10.5, 10.5, 30.0, 50.0, 4.0, 2.0)
+
+
+def test_could_reach_passes_a_gap_the_robot_fits_and_no_narrower_one():
+    from mars_gym.planning import could_reach
+
+    grid, d2 = new_knowledge((60, 60))
+    grid[:30, :] = FREE  # the robot's side
+    off = disk_offsets(6.0)
+    for x in range(60):  # a known wall across the map with a 3 px gap at x = 40..42
+        if not 40 <= x <= 42:
+            grid[30, x] = OCCUPIED
+            paint_obstacle_d2(d2, x, 30, *off)
+    # the gap's middle cell has clearance 2: open to a robot of radius 2, closed to radius 3
+    assert could_reach(grid, d2, 10.5, 10.5, 10.0, 45.0, 4.0, 2.0)
+    assert not could_reach(grid, d2, 10.5, 10.5, 10.0, 45.0, 4.0, 3.0)

@@ -33,23 +33,31 @@ class MarsExploreEnv(gym.Env):
 
     ## Action Space
     ``Discrete(max_markers)``: the slot of the marker to drive to, in the observation's slot order
-    (nearest first). ``action_masks()`` marks the occupied slots (MaskablePPO reads it). A slot that
-    holds no marker is not an error: the nearest marker (slot 0) is taken instead and
-    ``info["invalid_action"]`` is True. An action outside the space raises ``ValueError``.
-    Scripted policies may choose any marker of the full list with ``step_marker(marker_id)``, the
-    list being ``marker_view()``.
+    (``"v2"``: soonest reached first; ``"v1"``: nearest first). ``action_masks()`` marks the
+    occupied slots (MaskablePPO reads it). A slot that holds no marker is not an error: slot 0 is
+    taken instead and ``info["invalid_action"]`` is True. An action outside the space raises
+    ``ValueError``. Scripted policies may choose any marker of the full list with
+    ``step_marker(marker_id)``, the list being ``marker_view()``.
 
     ## Observation Space
-    A ``Dict`` of 1-D float32 Boxes, all within [-1, 1] (see ``mars_gym.observation``):
-    - ``markers``: ``max_markers x F`` features, flattened row by row. Slot i holds the i-th nearest
-      marker (Euclidean distance, ties by id); per slot: presence, x and y in the robot's frame
-      (divided by the map diagonal), distance / diagonal, distance / mS (clipped), age / age scale
-      (clipped), free access (SPEC §6), then the extras asked for in ``marker_features``
-      (``unknown_around``, ``path_distance``). F = 7 + extras. Empty slots are all zero.
-    - ``mask``: ``max_markers`` values, 1 where a slot holds a marker.
-    - ``robot``: x and y (scaled to [-1, 1] over the map), cos and sin of the heading, the known
-      share of the map, markers alive / max_markers (clipped) and the episode's pose budget used,
-      the last three scaled to [-1, 1].
+    Chosen by ``observation`` (see ``mars_gym.observation``); every value lies in [-1, 1].
+    - ``"v2"`` (default), in the robot's units (SPEC §14): a ``Dict`` of ``markers``
+      (``max_markers x F`` rows, flattened; the K markers with the lowest time to reach), ``mask``
+      (1 where a slot holds a marker) and ``robot``. T is the poses to drive one sensor range.
+      Per marker: presence; drive (straight-line distance, T / 8); turn (poses to turn in place to
+      face it, T); cos and sin of its bearing; free access (SPEC §6); unknown_near (unknown share of
+      the ~2.3 mS square around it); markers_near (others within mS, / 16); cluster_size (markers
+      chained by links under 1.5 gamma, / 32); age (T / 40); angle_to_previous (angle at the robot
+      between it and the previous target, / pi; -1 before the first target); and, in
+      ``marker_features``, ``path_distance`` (over A*'s passable cells, T / 8; 1 when unreachable
+      or beyond 8 mS). Robot: cos and sin of the heading, the known share of the observable free
+      space, markers alive / K, the pose budget used, the poses of a half turn (T). F = 11 + extras.
+    - ``"v1"``: the first build's features, kept for the shipped model: per slot presence, x and
+      y in the robot's frame and the distance (divided by the map diagonal), distance / mS, age,
+      free access, extras ``unknown_around`` and ``path_distance``; robot x, y, heading, known
+      share of the map, markers alive, budget used.
+    - ``"none"``: ``{"none": [0]}``, for agents that never read it (the scripted rules): they
+      then pay nothing for building one; slot actions still work.
 
     ## Rewards
     ``-(poses simulated in the step) / reward_scale``, so that the return tracks the paper's NP
@@ -68,8 +76,11 @@ class MarsExploreEnv(gym.Env):
     ## Episode End
     Terminated when the marker list is empty after the initial rotation (the map is complete by
     the paper's criterion; with ``completion_check`` only once no reachable frontier is left).
-    Truncated when ``max_episode_poses`` poses have been simulated. Each step simulates until the
-    target is reached, removed (A4) or abandoned, or ``step_pose_budget`` poses have passed.
+    Truncated when ``max_episode_poses`` poses have been simulated. Each step keeps its target
+    until the target ends, as Algorithm 1 does (it asks for a target only when there is none):
+    ``info["target_end"]`` says how (``state.END_REACHED`` 1, ``END_REMOVED`` 2 by A4,
+    ``END_ABANDONED`` 3 after replans, paths or the pose cap, ``END_PRUNED`` 4 by the pruning
+    rule). A target pursued for ``target_pose_cap`` poses is abandoned and its spot blocked.
 
     ## Arguments
     - ``map``: a built-in name (``map1``, ``map2``, ``map3``), a path to a PNG or ROS YAML, a grey
@@ -82,8 +93,13 @@ class MarsExploreEnv(gym.Env):
     - ``completion_check``: place markers on reachable frontier cells before declaring the map
       complete (the shadow-effect check). Default False, the paper's behaviour.
     - ``max_markers``: K, the number of marker slots. Default 32.
-    - ``marker_features``: extra per-marker features, see ``mars_gym.observation``. Default none.
-    - ``step_pose_budget``: poses per step at most; default 20 mS / speed.
+    - ``observation``: ``"v2"`` (default), ``"v1"`` or ``"none"``, see above.
+    - ``marker_features``: extra per-marker features of the observation. Default none.
+    - ``target_pose_cap``: poses one target may take before it is abandoned; default the poses to
+      drive 4 x (H + W) at top speed (sized from measured runs: docs/selection.md).
+    - ``prune_unreachable``: drop a marker once G shows that the robot can never reach it (no
+      cell within reach can hold the robot, or no path through cells not known to be blocked);
+      beyond the paper. Default False, the paper's behaviour (docs/selection.md has the figures).
     - ``max_episode_poses``: truncation; default 200 (H + W) / speed (5 M poses on map3).
     - ``reward_scale``: poses per unit of reward. Default 1000.
     - ``coverage_penalty``: charge uncovered space at the end. Default True.
