@@ -54,6 +54,24 @@ def test_tiny_sweep_writes_every_file_and_resumes(maps_dir, tmp_path):
         assert len(list(csv.DictReader(fh))) == 8
 
 
+def test_planner_and_pruning_are_recorded_with_each_run(maps_dir, tmp_path):
+    out = tmp_path / "planners"
+    args = ["--maps", str(maps_dir / "rooms.png"), "--preset", "map3", "--agents", "ttr", "frontier", "--seeds", "1",
+            "--planner", "a5", "astar", "--prune", "on", "--out", str(out)]
+    run = _run(args)
+    assert run.returncode == 0, run.stderr[-2000:]
+    with (out / "runs.csv").open() as fh:
+        rows = {r["agent"]: r for r in csv.DictReader(fh)}
+    # a MARS agent runs under each planner; frontier plans its own way (A* to point goals), once
+    assert set(rows) == {"ttr", "ttr@astar", "frontier"}
+    assert (rows["ttr"]["planner"], rows["ttr@astar"]["planner"], rows["frontier"]["planner"]) == ("a5", "astar",
+                                                                                                   "astar")
+    assert {r["prune"] for r in rows.values()} == {"1"}
+    assert rows["ttr"]["settings"] == rows["ttr@astar"]["settings"]  # the label tells the planners apart
+    assert "ttr@astar" in (out / "summary.md").read_text()
+    assert _run([*args[:-4], "--prune", "maybe", "--out", str(out)]).returncode != 0
+
+
 @pytest.mark.parametrize("args, message", [
     (["--maps", "/no/such/maps"], "no such file or folder"),
     (["--agents", "msp", "teleport"], "unknown agent 'teleport'"),
@@ -82,3 +100,31 @@ def test_agent_bench_times_act_and_step_apart(maps_dir):
         assert r["decisions"] == 4 and r["poses"] > 0 and r["act_s"] >= 0 and r["step_s"] > 0
     bad = subprocess.run(bench + ["--agents", "teleport"], capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "unknown agent 'teleport'" in bad.stderr
+
+
+def test_compare_reports_the_paired_geometric_mean_and_its_interval(tmp_path):
+    rows = []
+    for m, ratio in (("dungeon_a", 0.5), ("dungeon_b", 0.5), ("houseexpo_c", 2.0)):
+        for seed in range(3):
+            base = 1000 * (seed + 1)
+            for agent, poses in (("msp", base), ("ttr", base * ratio)):
+                rows.append({"map": m, "agent": agent, "seed": seed, "poses": poses, "completeness": 99.5,
+                             "truncated": "False"})
+    rows.append({"map": "houseexpo_c", "agent": "ttr", "seed": 9, "poses": 1, "completeness": 1,
+                 "truncated": "True"})  # unpaired: the baseline never ran seed 9, so it is left out
+    path = tmp_path / "runs.csv"
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    out = subprocess.run([sys.executable, str(ROOT / "eval" / "compare.py"), str(path), "--agent", "ttr",
+                          "--baseline", "msp", "--group", "dungeon_", "houseexpo_", "--boot", "500"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = {line.split(" | ")[0].strip("| "): line.split(" | ") for line in out.stdout.splitlines()[2:]}
+    assert lines["dungeon_"][3] == "0.500" and lines["dungeon_"][4] == "0.500-0.500" and lines["dungeon_"][5] == "100 %"
+    assert lines["houseexpo_"][3] == "2.000"
+    assert lines["all"][3] == f"{(0.5 * 0.5 * 2.0) ** (1 / 3):.3f}" and lines["all"][5] == "67 %"
+    lo, hi = (float(v) for v in lines["all"][4].split("-"))
+    assert lo < 0.63 < hi  # resampling the maps moves the mean: the interval is not a point
+    assert lines["all"][-1].startswith("0, 0")  # the unpaired truncated run is not counted
