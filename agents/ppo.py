@@ -23,8 +23,15 @@ class PPOAgent(Agent):
 
     uses_slots = True
 
-    def __init__(self, model_path: str | Path = DEFAULT_MODEL, deterministic: bool = True, seed: int | None = None):
+    def __init__(self, model_path: str | Path = DEFAULT_MODEL, deterministic: bool = True, seed: int | None = None,
+                 torch_threads: int | None = 1):
         super().__init__(seed)
+        if torch_threads is not None:
+            # one small MLP per decision: with more threads than free cores (an eval pool of two
+            # workers on two cores) torch's threads contend, 0.3 ms per decision became 18 ms
+            import torch
+
+            torch.set_num_threads(int(torch_threads))
         self.model_path = Path(model_path)
         if not self.model_path.is_file():
             raise ValueError(f"ppo: no model at {self.model_path}; train one with: python train/train.py "
