@@ -131,10 +131,12 @@ def figure7(rows: list[dict], agents_order: list[str], path: Path) -> Path | Non
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     width = 0.8 / max(1, len(present))
     x = np.arange(len(maps))
+    cmap = plt.get_cmap("tab10" if len(present) <= 10 else "tab20")  # one colour per agent
     for i, a in enumerate(present):
         for ax, key in zip(axes, ("poses", "tt_s")):
             stats = [_stat([float(r[key]) for r in groups[(m, a)]]) if (m, a) in groups else (np.nan, 0) for m in maps]
-            ax.bar(x + i * width, [s[0] for s in stats], width, yerr=[s[1] for s in stats], label=a, capsize=2)
+            ax.bar(x + i * width, [s[0] for s in stats], width, yerr=[s[1] for s in stats], label=a, capsize=2,
+                   color=cmap(i % cmap.N))
     for ax, title in zip(axes, ("(a) number of poses", "(b) total simulation time (s)")):
         ax.set_xticks(x + width * (len(present) - 1) / 2)
         ax.set_xticklabels(maps)
