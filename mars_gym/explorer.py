@@ -150,7 +150,7 @@ def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx,
             n2, dropped, count = remove_unhostable(
                 grid, d2, mx, my, mborn, mid, n2, near_count, gam_x, gam_y, blocked, blk_x, blk_y,
                 ist[S.TARGET_ID], nx, ny, prm[S.P_RANGE] + prm[S.P_REACH] + prm[S.P_OBSTACLE] + 3.0,
-                reach_x, reach_y, radius * radius)
+                reach_x, reach_y, radius * radius - 0.5)  # d2 is integral: clearance >= radius
             ist[S.PRUNED] += count
             if dropped:
                 ist[S.PRUNED] -= 1  # counted again as the target's end

@@ -107,7 +107,7 @@ def test_pruning_drops_a_marker_in_a_streak_and_keeps_one_in_the_room():
     reach = disk_offsets(4.0)
     order = np.argsort(reach[2], kind="stable")
     rx, ry = reach[0][order], reach[1][order]
-    r2 = 2.0 * 2.0  # the radius squared
+    r2 = 2.0 * 2.0 - 0.5  # as the explorer passes it: clearance at least the radius (2)
     assert not can_host(grid, d2, 60, 19, rx, ry, r2)  # deep in the streak: every cell too close to a wall
     assert can_host(grid, d2, 10, 10, rx, ry, r2)  # in the room
     # the unknown cells at the streak's end still count: one more px of unknown, far from walls, hosts
