@@ -98,20 +98,13 @@ def remove_at(i, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y):
 
 
 @njit
-def remove_known(grid, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id, x, y, reach):
-    """A4: drop every marker whose cell and 8 neighbours are all known.
-
-    Only markers within ``reach`` of (x, y) are tested: the last scan changed no cell farther
-    away, so the others cannot have changed (pass a huge ``reach`` to test all).
-    Returns (new n, whether the marker with id ``target_id`` was among them).
-    """
+def _compact(keep, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id):
+    """Keep the markers where ``keep`` is True, in order; the others leave the rasters.
+    Returns (new n, whether the marker with id ``target_id`` left)."""
     kept = 0
-    target_removed = False
-    reach2 = reach * reach
+    target_left = False
     for i in range(n):
-        ddx = mx[i] + 0.5 - x
-        ddy = my[i] + 0.5 - y
-        if ddx * ddx + ddy * ddy > reach2 or unknown_around(grid, mx[i], my[i]):
+        if keep[i]:
             mx[kept] = mx[i]
             my[kept] = my[i]
             mborn[kept] = mborn[i]
@@ -120,8 +113,31 @@ def remove_known(grid, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, targ
         else:
             paint_count(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
             if mid[i] == target_id:
-                target_removed = True
-    return kept, target_removed
+                target_left = True
+    return kept, target_left
+
+
+@njit
+def _near(mx, my, i, x, y, reach2):
+    ddx = mx[i] + 0.5 - x
+    ddy = my[i] + 0.5 - y
+    return ddx * ddx + ddy * ddy <= reach2
+
+
+@njit
+def remove_known(grid, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id, x, y, reach):
+    """A4: drop every marker whose cell and 8 neighbours are all known.
+
+    Only markers within ``reach`` of (x, y) are tested: the last scan changed no cell farther
+    away, so the others cannot have changed (pass a huge ``reach`` to test all).
+    Returns (new n, whether the marker with id ``target_id`` was among them).
+    """
+    keep = np.ones(n, dtype=np.bool_)
+    reach2 = reach * reach
+    for i in range(n):
+        if _near(mx, my, i, x, y, reach2) and not unknown_around(grid, mx[i], my[i]):
+            keep[i] = False
+    return _compact(keep, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id)
 
 
 @njit
@@ -145,23 +161,13 @@ def remove_unhostable(grid, d2, mx, my, mborn, mid, n, near_count, gamma_x, gamm
     """The pruning rule's local test: drop the markers within ``within`` of (x, y) that no robot
     pose could reach (``can_host`` is False), and block their spots as abandonment does.
     Returns (new n, whether the marker with id ``target_id`` was among them, how many)."""
-    kept = 0
-    target_dropped = False
+    keep = np.ones(n, dtype=np.bool_)
     within2 = within * within
     for i in range(n):
-        ddx = mx[i] + 0.5 - x
-        ddy = my[i] + 0.5 - y
-        if ddx * ddx + ddy * ddy > within2 or can_host(grid, d2, mx[i], my[i], off_x, off_y, block_r2):
-            mx[kept] = mx[i]
-            my[kept] = my[i]
-            mborn[kept] = mborn[i]
-            mid[kept] = mid[i]
-            kept += 1
-        else:
-            paint_count(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
+        if _near(mx, my, i, x, y, within2) and not can_host(grid, d2, mx[i], my[i], off_x, off_y, block_r2):
+            keep[i] = False
             paint_blocked(blocked, mx[i], my[i], blk_x, blk_y)
-            if mid[i] == target_id:
-                target_dropped = True
+    kept, target_dropped = _compact(keep, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id)
     return kept, target_dropped, n - kept
 
 
