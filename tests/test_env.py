@@ -131,19 +131,21 @@ def test_msp_through_the_env_equals_msp_through_the_core():
     assert np.array_equal(ex.trajectory, env.unwrapped.explorer.trajectory)
 
 
-def test_empty_slot_falls_back_to_the_nearest_marker_and_flags_it():
+def test_empty_slot_falls_back_to_slot_0_and_flags_it():
     env = make_env(max_markers=64)
     obs, _ = env.reset(seed=0)
     mask = env.action_masks()
     empty = int(np.flatnonzero(~mask)[0])
-    nearest = int(env.observer.slot_ids[0])
+    view = env.unwrapped.marker_view()
+    first = int(np.flatnonzero(view.ids == int(env.observer.slot_ids[0]))[0])
     _, _, _, _, info = env.step(empty)
     assert info["invalid_action"] is True
+    # the empty slot fell back to slot 0's marker: that is where the robot was sent
+    assert env.unwrapped.explorer.previous_target_xy == (view.x[first], view.y[first])
     env2 = make_env(max_markers=64)
     env2.reset(seed=0)
     _, _, _, _, info2 = env2.step(0)
     assert info2["invalid_action"] is False and info2["poses"] == info["poses"]
-    assert nearest >= 0
 
 
 @pytest.mark.parametrize("action", [-1, 32, 2.5, "a", None, True])

@@ -96,22 +96,37 @@ def test_set_target_rejects_unknown_ids(small_map):
         ex.set_target(12345)
 
 
+def _room_grid(n=4, size=40, door=14, wall=3):
+    """n x n rooms of ``size`` px joined by doors: with a range of 120 px few beams ever reach the
+    limit, so the marker list empties early (SPEC §5's known limit)."""
+    side = n * (size + wall) + wall
+    g = np.zeros((side, side), np.uint8)
+    for i in range(n):
+        for j in range(n):
+            y, x = wall + i * (size + wall), wall + j * (size + wall)
+            g[y : y + size, x : x + size] = 255
+            c = size // 2 - door // 2
+            if j < n - 1:
+                g[y + c : y + c + door, x + size : x + size + wall] = 255
+            if i < n - 1:
+                g[y + size : y + size + wall, x + c : x + c + door] = 255
+    return g
+
+
 def test_completion_check_finds_what_the_marker_list_missed():
-    # A long room smaller than mS in width, with a side pocket: markers alone may stop early;
-    # with the check the explorer must reach (nearly) every observable cell.
-    g = np.zeros((60, 200), np.uint8)
-    g[5:55, 5:195] = 255
-    for x in range(30, 190, 30):
-        g[5:40, x : x + 3] = 0  # a comb of walls: bays seen only from their mouths
-    base = Explorer(g, "map3")
-    base.reset(start=(15.5, 48.5, 0.0))
+    # rooms smaller than mS: markers alone stop early; with the check the explorer must reach
+    # (nearly) every observable cell, through markers it placed on the frontier itself
+    g = _room_grid()
+    robot = preset("map3", max_range=120)
+    base = Explorer(g, robot)
+    base.reset(start=(20.5, 20.5, 0.0))
     plain = base.run(msp(), max_poses=1_000_000)
-    checked_ex = Explorer(g, "map3", completion_check=True)
-    checked_ex.reset(start=(15.5, 48.5, 0.0))
+    checked_ex = Explorer(g, robot, completion_check=True)
+    checked_ex.reset(start=(20.5, 20.5, 0.0))
     checked = checked_ex.run(msp(), max_poses=1_000_000)
+    assert plain["done"] and plain["completeness"] < 99.0  # the list emptied early
     assert checked["done"] and checked["completeness"] >= 99.0
-    assert checked["completeness"] >= plain["completeness"]
-    assert checked["completion_markers"] >= 0
+    assert checked["completion_markers"] > 0
 
 
 def test_knowledge_values_are_the_papers():

@@ -13,10 +13,10 @@ from mars_gym.selection import select
 
 
 def _external_maps() -> Path:
-    """The shared external maps: $MARS_GYM_EXTERNAL_MAPS, ../shared beside the clone, or /work/shared."""
+    """The external test maps, which the repository does not hold: $MARS_GYM_EXTERNAL_MAPS, or the
+    project's shared folder beside the clone (../shared/maps-external)."""
     for candidate in (os.environ.get("MARS_GYM_EXTERNAL_MAPS"),
-                      Path(__file__).resolve().parents[2] / "shared" / "maps-external",
-                      "/work/shared/maps-external"):
+                      Path(__file__).resolve().parents[2] / "shared" / "maps-external"):
         if candidate and Path(candidate).is_dir():
             return Path(candidate)
     return Path("/nonexistent")

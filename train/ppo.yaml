@@ -1,5 +1,5 @@
 # MaskablePPO marker selector: hyperparameters and the training environment.
-# Maps are generated (mars_gym.mapgen); map1-3 and ../shared/maps-external are never trained on.
+# Maps are generated (mars_gym.mapgen); map1-3 and the external test maps are never trained on.
 env:
   families: [office, bsp, warehouse, cave]
   size: [200, 300]          # height, width (px)
