@@ -14,7 +14,8 @@ evasion turns towards the freer side until the way ahead is clear, then drives o
 aims again, so that it cannot alternate "turn away" and "turn back" in place (SPEC §7's deadlock).
 A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with A*; after
 ``max_plans`` such replans the target is abandoned. With the pruning rule on (``prune_unreachable``,
-beyond the paper) a marker for which A* finds no path on G is dropped at once instead.
+beyond the paper) a marker for which A* finds no path, and not even a search through unknown
+cells finds one (``planning.could_reach``), is dropped at once instead.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ __all__ = ["choose_wheel_speeds", "front_blocked", "ACT_MOVE", "ACT_ABANDON", "A
 ACT_MOVE = 0
 ACT_ABANDON = 1
 ACT_REACHED = 2
-ACT_UNREACHABLE = 3  # the pruning rule: A* finds no path on G from a pose with room to move
+ACT_UNREACHABLE = 3  # the pruning rule: no way at all leads within reach of the target (could_reach)
 SOFT_COST = 2.0  # A*: extra cost per step on cells closer than mOd to a known obstacle
 # paths planned for one target, of any outcome, before it is abandoned: x max_plans. No target
 # needed more than 3 in an MSP run on map2 or an A3 run on map1; a cycling one needs them without end

@@ -137,16 +137,7 @@ def _path_distance(explorer, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     x, y = explorer.position
     passable = passable_mask(explorer.grid, explorer.d2, x, y, cfg.radius)
     field = geodesic_distance(passable, int(x), int(y))
-    h, w = field.shape
-    diag = math.hypot(h, w)
-    reach = int(math.ceil(cfg.reach_px))
-    out = np.full(xs.shape[0], diag)
-    for i, (mx, my) in enumerate(zip(xs.astype(int), ys.astype(int))):
-        window = field[max(0, my - reach) : my + reach + 1, max(0, mx - reach) : mx + reach + 1]
-        best = window.min() if window.size else np.inf
-        if np.isfinite(best):
-            out[i] = min(diag, best + reach)
-    return out
+    return _window_min(field, xs, ys, int(math.ceil(cfg.reach_px)), math.hypot(*field.shape))
 
 
 # --- v2: the robot's units ------------------------------------------------------------------------
@@ -164,20 +155,22 @@ PATH_REUSE_PX = 2.0  # the path distance field is reused while the robot has mov
 
 
 @njit
-def _unknown_near(blocks, block_size, xs, ys, reach):
-    """Share of unknown cells in the blocks within ``reach`` blocks of each point's block."""
+def _unknown_near(blocks, block_size, height, width, xs, ys, reach):
+    """Share of unknown cells in the blocks within ``reach`` blocks of each point's block (edge
+    blocks hold fewer cells: the share is of the cells the window really covers)."""
     bh, bw = blocks.shape
     out = np.empty(xs.shape[0])
     for i in range(xs.shape[0]):
         bx = int(xs[i]) // block_size
         by = int(ys[i]) // block_size
+        y0, y1 = max(0, by - reach), min(bh, by + reach + 1)
+        x0, x1 = max(0, bx - reach), min(bw, bx + reach + 1)
         unknown = 0
-        blocks_in = 0
-        for yy in range(max(0, by - reach), min(bh, by + reach + 1)):
-            for xx in range(max(0, bx - reach), min(bw, bx + reach + 1)):
+        for yy in range(y0, y1):
+            for xx in range(x0, x1):
                 unknown += blocks[yy, xx]
-                blocks_in += 1
-        out[i] = unknown / max(1, blocks_in * block_size * block_size)
+        cells = (min(height, y1 * block_size) - y0 * block_size) * (min(width, x1 * block_size) - x0 * block_size)
+        out[i] = unknown / max(1, cells)
     return out
 
 
@@ -323,7 +316,8 @@ class MarkerObservation:
             clock.lap("drive, turn, bearing")
             rows[:n, 5] = view.free_access_of(order)
             clock.lap("free_access")
-            rows[:n, 6] = _unknown_near(explorer.unknown_blocks, explorer.block_size, xs, ys, UNKNOWN_BLOCKS)
+            h, w = explorer.grid.shape
+            rows[:n, 6] = _unknown_near(explorer.unknown_blocks, explorer.block_size, h, w, xs, ys, UNKNOWN_BLOCKS)
             clock.lap("unknown_near")
             rows[:n, 7] = _near_counts(xs, ys, view.x, view.y, cfg.max_range) / NEAR_SCALE
             clock.lap("markers_near")

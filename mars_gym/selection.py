@@ -149,22 +149,16 @@ def select(rule: str, view, rng: np.random.Generator, rho: int = 3, mu: float = 
     n = len(view)
     if n == 0:
         raise ValueError("select: the marker list is empty")
-    if rule == "ttr":
-        time_to_reach = view.time_to_reach(turn_weight)
-        found = _first_free(view, np.lexsort((np.arange(n), time_to_reach)))
-        if found >= 0:
-            return int(view.ids[found])
-        i = select_index(rule, view.born, view.ids, view.distance, view.free_access, rng, rho, mu, time_to_reach)
-        return int(view.ids[i])
-    if rule in ("proximity", "age", "balanced"):
-        by_distance = np.lexsort((np.arange(n), view.distance))
-        closest = _first_free(view, by_distance) if rule != "age" else -1
-        oldest = _first_free(view, np.lexsort((view.ids, view.born))) if rule != "proximity" else -1
-        found = closest if rule == "proximity" else oldest
+    time_to_reach = view.time_to_reach(turn_weight) if rule == "ttr" else None
+    if rule in ("proximity", "ttr", "age", "balanced"):
+        cost = view.distance if time_to_reach is None else time_to_reach  # what "closest" means
+        closest = _first_free(view, np.lexsort((np.arange(n), cost))) if rule != "age" else -1
+        oldest = _first_free(view, np.lexsort((view.ids, view.born))) if rule in ("age", "balanced") else -1
+        found = closest if rule in ("proximity", "ttr") else oldest
         if found >= 0:
             if rule == "balanced":
                 found = closest if view.distance[oldest] > mu * view.distance[closest] else oldest
             return int(view.ids[found])
         # no marker has free access: A3 lines 3-7, as in select_index
-    i = select_index(rule, view.born, view.ids, view.distance, view.free_access, rng, rho, mu)
+    i = select_index(rule, view.born, view.ids, view.distance, view.free_access, rng, rho, mu, time_to_reach)
     return int(view.ids[i])

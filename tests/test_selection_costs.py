@@ -184,8 +184,6 @@ def _direct_features(env, obs):
         ys0, ys1 = max(0, (by - 3) * bs), min(ex.grid.shape[0], (by + 4) * bs)
         xs0, xs1 = max(0, (bx - 3) * bs), min(ex.grid.shape[1], (bx + 4) * bs)
         window = ex.grid[ys0:ys1, xs0:xs1]
-        n_blocks = (min(by + 4, -(-ex.grid.shape[0] // bs)) - max(0, by - 3)) * (
-            min(bx + 4, -(-ex.grid.shape[1] // bs)) - max(0, bx - 3))
         near = np.hypot(view.x - mx, view.y - my) <= cfg.max_range
         # cluster: markers chained by links under 1.5 gamma (a flood over all pairs)
         link = CLUSTER_LINK_GAMMAS * cfg.gamma_px
@@ -204,7 +202,7 @@ def _direct_features(env, obs):
             a = math.atan2(my - y, mx - x) - math.atan2(prev[1] - y, prev[0] - x)
             angle = abs(math.atan2(math.sin(a), math.cos(a))) / math.pi
         rows[s] = [1.0, dist / cfg.max_range / 8, abs(b) / cfg.turn_rate / range_poses, math.cos(b), math.sin(b),
-                   float(view.free_access[i]), np.count_nonzero(window == UNKNOWN) / (n_blocks * bs * bs),
+                   float(view.free_access[i]), np.count_nonzero(window == UNKNOWN) / window.size,
                    (near.sum() - 1) / 16, len(member) / 32, view.age[i] / range_poses / 40, angle]
     robot = [math.cos(theta), math.sin(theta), 2 * ex.metrics(exact=False)["completeness"] / 100 - 1,
              2 * min(1, len(view) / k) - 1, 2 * min(1, ex.poses / env.max_episode_poses) - 1,
