@@ -42,4 +42,8 @@ class MarsAgent(Agent):
         self.name = {"tournament": "mst", "proximity": "msp", "age": "msa", "balanced": "a3"}.get(rule, rule)
 
     def act(self, env, obs, info):
-        return select(self.rule, env.unwrapped.marker_view(), self.rng, self.rho, self.mu, self.turn_weight)
+        view = env.unwrapped.marker_view()
+        if len(view) == 0:
+            # the initial rotation saw the whole map: Algorithm 1 ends at once, with nothing to pick
+            return None
+        return select(self.rule, view, self.rng, self.rho, self.mu, self.turn_weight)

@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .config import parse_overrides, preset_names
+from .config import default_preset_name, parse_overrides
 from .world import MapError, load_map
 
 
@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> dict:
     if args.every < 1:
         raise ValueError(f"--every must be >= 1, got {args.every}")
     world = load_map(args.map)
-    name = args.preset or (world.name if world.name in preset_names() else "map1")
+    name = args.preset or default_preset_name(world.builtin_name)
     agent = agents.make(args.agent, seed=args.seed)
     video = VideoRecorder(args.video) if args.video else None  # bad names fail before the run
     viewer = HumanViewer(f"mars_gym: {world.name} / {args.agent}") if args.show else None
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("run", help="run one episode, print its metrics, write its final map",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--map", default="map1", help="built-in name (map1, map2, map3) or PNG / ROS YAML path")
-    p.add_argument("--preset", default=None, help="robot preset (default: the map's name, else map1)")
+    p.add_argument("--preset", default=None, help="robot preset (default: a built-in map's own, else map2)")
     p.add_argument("--agent", default="msp", help="an agent of agents.make: msp, mst, msa, a3, random, frontier, ...")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides, e.g. max_range=70")

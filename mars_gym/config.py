@@ -3,15 +3,27 @@
 Lengths are in pixels, speeds in m/s (the paper's units) and converted with ``m2p``; one pose
 lasts ``dt`` seconds. Values marked *default* in SPEC are ours, not the paper's: they are named
 fields so that a run can change them.
+
+Table 3's initial wheel speed (vL = vR = 0.01 m/s) is not a field: the simulated robot drives at
+vM or turns in place from its first pose, so nothing would read it. The selection rules' own
+parameters (the tournament size rho, A3's mu, ttr's turn weight) belong to the agents, not here.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 
-__all__ = ["RobotConfig", "PRESETS", "preset", "preset_names", "parse_overrides"]
+__all__ = ["RobotConfig", "PRESETS", "DEFAULT_PRESET", "preset", "preset_names", "default_preset_name",
+           "parse_overrides", "parse_value"]
+
+#: the preset of every map that is not one of the built-in map1-3 (see ``default_preset_name``)
+DEFAULT_PRESET = "map2"
+#: parameters of the selection rules, which the agents hold (``agents.make("mst", rho=5)``); the
+#: robot has none of them, and a robot override of one is refused with a pointer to the agent
+AGENT_PARAMETERS = ("rho", "mu", "turn_weight")
 
 
 @dataclass(frozen=True)
@@ -25,7 +37,6 @@ class RobotConfig:
     radius: float  # robot disk radius (px), *default*
     scan_deg: float = 180.0  # sR, field of view (deg)
     n_beams: int = 181  # nM
-    v_initial: float = 0.01  # vL = vR of Table 3 (m/s), the wheels' speed at start
     v_max: float = 0.02  # vM (m/s): cruise speed and in-place rotation speed
     dt: float = 1.0  # seconds per pose, *default*
     wheel_base: float = 0.0  # L (px); 0 means 2 x radius
@@ -36,22 +47,32 @@ class RobotConfig:
     turn_in_place_deg: float = 30.0  # heading error above which the robot turns in place
     max_plans: int = 3  # replans per target before it is abandoned, and 3x as many paths (SPEC §7)
     stall_poses: int = 0  # poses without progress before replanning; 0 means derived
-    rho: int = 3  # tournament size *default*
-    mu: float = 2.0  # A3 balance parameter *default*
 
     def __post_init__(self):
+        # numpy scalars are welcome (they come from arrays and sweeps); they are stored as Python
+        # numbers, so that the config prints, compares and hashes as plain values
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "name" or isinstance(value, bool):
+                continue
+            if isinstance(value, numbers.Integral) and f.type in ("int", int):
+                object.__setattr__(self, f.name, int(value))
+            elif isinstance(value, numbers.Real) and f.type in ("float", float):
+                object.__setattr__(self, f.name, float(value))
         for field in ("max_range", "obstacle_dist", "m2p", "radius", "scan_deg", "v_max", "dt"):
             value = getattr(self, field)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not (isinstance(value, float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"preset {self.name!r}: {field} must be a positive number, got {value!r}")
-        for field in ("v_initial", "wheel_base", "gamma", "reach_radius", "stall_poses", "mu"):
+        for field in ("wheel_base", "gamma", "reach_radius", "turn_in_place_deg", "obstacle_cone_deg"):
             value = getattr(self, field)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"preset {self.name!r}: {field} must be >= 0, got {value!r}")
-        for field in ("n_beams", "search_step", "max_plans", "rho"):
+            if not (isinstance(value, float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"preset {self.name!r}: {field} must be a number >= 0, got {value!r}")
+        for field in ("n_beams", "search_step", "max_plans"):
             value = getattr(self, field)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"preset {self.name!r}: {field} must be an integer >= 1, got {value!r}")
+        if not isinstance(self.stall_poses, int) or isinstance(self.stall_poses, bool) or self.stall_poses < 0:
+            raise ValueError(f"preset {self.name!r}: stall_poses must be an integer >= 0, got {self.stall_poses!r}")
         if self.scan_deg > 360:
             raise ValueError(f"preset {self.name!r}: scan_deg must be <= 360, got {self.scan_deg!r}")
         if self.radius >= self.obstacle_dist:
@@ -93,12 +114,13 @@ class RobotConfig:
         """A copy with some fields changed; unknown names are an error that lists the known ones."""
         known = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(overrides) - known)
+        agent_side = [k for k in unknown if k in AGENT_PARAMETERS]
+        if agent_side:
+            raise ValueError(f"{agent_side} belong to the agent, not the robot: give them to the agent, "
+                             f"e.g. agents.make('mst', rho=5) or eval.py --agents mst:rho=5")
         if unknown:
             raise ValueError(f"unknown preset parameter(s) {unknown}; known: {sorted(known)}")
         return dataclasses.replace(self, **overrides)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 PRESETS: dict[str, RobotConfig] = {
@@ -123,19 +145,32 @@ def preset(name: str | RobotConfig = "map1", **overrides) -> RobotConfig:
     return base.replace(**overrides) if overrides else base
 
 
-def parse_overrides(items: list[str]) -> dict:
+def default_preset_name(builtin_name: str | None) -> str:
+    """The one rule that gives a map its robot: a built-in map (recognised by its pixels, whatever
+    its file is called: ``World.builtin_name``) takes its own preset of Table 3; every other map
+    takes ``DEFAULT_PRESET`` (map2, the middle robot: 70 px range, 4 px radius), which suits maps
+    of a few hundred pixels a side. The env, the run CLI and eval.py all use it."""
+    return builtin_name if builtin_name in PRESETS else DEFAULT_PRESET
+
+
+def parse_value(text: str) -> int | float | str:
+    """A command-line value as an int, else a float, else the string itself."""
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            continue
+    return text
+
+
+def parse_overrides(items: list[str], option: str = "--set") -> dict:
     """``["max_range=70", "radius=3"]`` from a command line as a dict of numbers (or strings)."""
     out: dict = {}
     for item in items:
-        if "=" not in item:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        key, value = item.split("=", 1)
-        for cast in (int, float):
-            try:
-                out[key] = cast(value)
-                break
-            except ValueError:
-                continue
-        else:
-            out[key] = value
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{option} expects KEY=VALUE, got {item!r}")
+        if key in out:
+            raise ValueError(f"{option}: {key!r} given twice")
+        out[key] = parse_value(value)
     return out

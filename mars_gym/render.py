@@ -11,7 +11,7 @@ import numpy as np
 
 from .files import write_atomic
 
-__all__ = ["render_frame", "write_png", "write_final_map", "HumanViewer", "VideoRecorder"]
+__all__ = ["render_frame", "encode_png", "write_png", "write_final_map", "HumanViewer", "VideoRecorder"]
 
 MARKER = (220, 30, 30)
 PATH = (40, 90, 230)
@@ -54,14 +54,18 @@ def render_frame(explorer, scale: float = 1.0, path: bool = True) -> np.ndarray:
     return rgb
 
 
-def write_png(path: str | os.PathLike, rgb: np.ndarray) -> Path:
-    """Write an RGB (H, W, 3) or grey (H, W) image atomically (a temporary file renamed into place)."""
-    path = Path(path)
+def encode_png(rgb: np.ndarray) -> bytes:
+    """An RGB (H, W, 3) or grey (H, W) image as PNG bytes."""
     image = rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
     ok, data = cv2.imencode(".png", image)
     if not ok:
-        raise OSError(f"could not encode PNG for {path}")
-    return write_atomic(path, data.tobytes())
+        raise OSError(f"could not encode a PNG of shape {rgb.shape}")
+    return data.tobytes()
+
+
+def write_png(path: str | os.PathLike, rgb: np.ndarray) -> Path:
+    """Write an RGB (H, W, 3) or grey (H, W) image atomically (a temporary file renamed into place)."""
+    return write_atomic(path, encode_png(rgb))
 
 
 def write_final_map(explorer, path: str | os.PathLike, scale: float = 1.0) -> Path:

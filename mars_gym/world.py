@@ -6,6 +6,7 @@ y the row. Outside the image counts as obstacle.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from dataclasses import dataclass, field
@@ -192,10 +193,19 @@ class World:
         return self._edt
 
     def digest(self) -> str:
-        """A short hash of the grid, for caches."""
-        h = hashlib.sha1(np.packbits(self.free).tobytes())
-        h.update(str(self.free.shape).encode())
-        return h.hexdigest()[:16]
+        """A hash of the grid's contents (not its file's name or path): eval.py keys its runs by it,
+        so two files of one name are two maps, and an edited map is a new one."""
+        if "digest" not in self._cache:
+            h = hashlib.sha1(np.packbits(self.free).tobytes())
+            h.update(str(self.free.shape).encode())
+            self._cache["digest"] = h.hexdigest()[:16]
+        return self._cache["digest"]
+
+    @property
+    def builtin_name(self) -> str | None:
+        """The built-in map (map1, map2, map3) whose pixels this grid has, whatever its file is
+        called; None for any other map."""
+        return _builtin_digests().get(self.digest())
 
     def components(self) -> np.ndarray:
         """4-connected labels of free space (0 = obstacle)."""
@@ -213,6 +223,11 @@ class World:
     def drivable(self, radius: float) -> np.ndarray:
         """Cells where the robot's centre may stand: no obstacle centre within ``radius``."""
         return self.edt > radius
+
+
+@functools.cache
+def _builtin_digests() -> dict[str, str]:
+    return {World.from_file(MAPS_DIR / f"{name}.png").digest(): name for name in builtin_map_names()}
 
 
 def load_map(map_name_or_path: str | os.PathLike | np.ndarray | World) -> World:

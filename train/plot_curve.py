@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "eval"))
-from report import write_atomic  # noqa: E402
+from mars_gym.files import write_atomic
 
 
 def main(argv=None) -> int:

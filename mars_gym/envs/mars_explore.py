@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..config import RobotConfig, preset, preset_names
+from ..config import RobotConfig, default_preset_name, preset
 from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView
 from ..observation import make_observation
 from ..render import HumanViewer, render_frame, write_final_map
@@ -87,7 +87,9 @@ class MarsExploreEnv(gym.Env):
       array, a ``World``, a sequence of these (one drawn per reset) or a callable
       ``f(np_random) -> World``. Default ``"map1"``.
     - ``preset``: robot preset of Table 3 (``map1``, ``map2``, ``map3``) or a ``RobotConfig``;
-      default: the map's own name when it is a preset name, else ``map1``.
+      default: a built-in map's own preset (known by its pixels, whatever the file is called),
+      ``map2`` for every other map and for a callable (``config.default_preset_name``); the maps
+      of a sequence must agree, else give ``preset``.
     - ``robot``: dict of preset overrides (e.g. ``{"max_range": 70}``).
     - ``planner``: ``"a5"`` (the paper's pose-list search, A* where it fails) or ``"astar"``.
     - ``completion_check``: place markers on reachable frontier cells before declaring the map
@@ -152,8 +154,7 @@ class MarsExploreEnv(gym.Env):
         self._map_source = map
         self._worlds = self._load_maps(map)
         if preset is None:
-            first = map if isinstance(map, str) else None
-            preset = first if first in preset_names() else "map1"
+            preset = _default_preset(self._worlds)
         self.config = _make_config(preset, robot or {})
         self.target_pose_cap_arg = None if target_pose_cap is None else int(target_pose_cap)
         self.prune_unreachable = PRUNE_DEFAULT if prune_unreachable is None else bool(prune_unreachable)
@@ -345,6 +346,15 @@ class MarsExploreEnv(gym.Env):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+
+def _default_preset(worlds) -> str:
+    if callable(worlds):
+        return default_preset_name(None)
+    names = {default_preset_name(w.builtin_name) for w in worlds}
+    if len(names) > 1:
+        raise ValueError(f"map: the maps call for different robot presets {sorted(names)}; pass preset=")
+    return names.pop()
 
 
 def _make_config(preset_name: str | RobotConfig, overrides: dict) -> RobotConfig:

@@ -12,10 +12,12 @@ import numpy as np
 
 from mars_gym.files import write_atomic
 
-COLUMNS = ["map", "preset", "agent", "seed", "settings", "planner", "prune", "poses", "completeness",
-           "completeness_reachable", "accuracy", "path_px", "markers_created", "markers_abandoned", "targets_capped",
-           "markers_pruned", "poses_abandoned", "poses_pruned", "decisions", "pt_s", "nt_s", "tt_s", "terminated",
-           "truncated"]
+from .stats import paired_poses, ratio_summary
+
+COLUMNS = ["map", "map_digest", "map_set", "preset", "agent", "agent_params", "seed", "settings", "planner",
+           "prune", "poses", "completeness", "completeness_reachable", "accuracy", "path_px", "markers_created",
+           "markers_abandoned", "targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned", "decisions",
+           "pt_s", "nt_s", "tt_s", "terminated", "truncated", "error"]
 
 # SPEC §11: the paper's figures (10 runs each), NP mean and std, and MC where below 100 %.
 PAPER_NP = {
@@ -36,7 +38,8 @@ def read_runs(path: Path) -> list[dict]:
     with path.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
     if rows and set(COLUMNS) - set(rows[0]):
-        raise ValueError(f"{path}: not a runs.csv of this eval (missing columns {sorted(set(COLUMNS) - set(rows[0]))})")
+        raise ValueError(f"{path}: not a runs.csv of this version of eval.py (missing columns "
+                         f"{sorted(set(COLUMNS) - set(rows[0]))}); give a new --out")
     return rows
 
 
@@ -65,7 +68,52 @@ def _fmt(mean, std, digits=0):
     return f"{mean:,.{digits}f} ± {std:,.{digits}f}"
 
 
-def summary_markdown(rows: list[dict], agents_order: list[str]) -> str:
+def display_rows(rows: list[dict]) -> list[dict]:
+    """The rows that finished (no error), with a map label that tells maps of one name apart: a
+    label that names two contents (two files of one name, or a map edited between sweeps) gets
+    the start of each one's digest."""
+    ok = [r for r in rows if not r.get("error")]
+    digests = defaultdict(set)
+    for r in ok:
+        digests[r["map"]].add(r["map_digest"])
+    return [{**r, "map": f"{r['map']} ({r['map_digest'][:6]})"} if len(digests[r["map"]]) > 1 else r for r in ok]
+
+
+def uncertainty_markdown(rows: list[dict], agents_order: list[str], reference: str) -> list[str]:
+    """Per map set and agent: poses against ``reference``, paired, with a 95 % interval."""
+    lines = [f"## How sure: poses against {reference}", "",
+             f"Per map, the agent's mean poses over the start seeds both ran divided by {reference}'s;",
+             "over maps, the geometric mean of these ratios, with a 95 % interval from a bootstrap that",
+             "resamples the maps, then the seeds within each map (scipy.stats.bootstrap). Win rate: the",
+             f"share of paired episodes with fewer poses than {reference}. Worst: the highest per-map ratio.", ""]
+    if not any(r["agent"] == reference for r in rows):
+        return lines + [f"No run of {reference!r} here: nothing to compare with (--reference NAME).", ""]
+    lines += [f"| map set | agent | maps | paired episodes | NP / {reference} | 95 % CI | win rate | worst |",
+              "|---|---|---|---|---|---|---|---|"]
+    sets = list(dict.fromkeys(r["map_set"] for r in rows))
+    one_seed = False
+    for map_set in sets + (["all"] if len(sets) > 1 else []):
+        sub = rows if map_set == "all" else [r for r in rows if r["map_set"] == map_set]
+        for agent in agents_order:
+            if agent == reference:
+                continue
+            pairs = paired_poses(sub, agent, reference)
+            if not pairs:
+                continue
+            r = ratio_summary(pairs)
+            one_seed |= r.ci95 is None
+            ci = f"{r.ci95[0]:.3f}-{r.ci95[1]:.3f}" if r.ci95 else "n/a (one seed)"
+            lines.append(f"| {map_set} | {agent} | {r.maps} | {r.episodes} | {r.geomean:.3f} | {ci} | "
+                         f"{100 * r.win_rate:.0f} % | {r.worst:.2f} ({r.worst_map}) |")
+    if one_seed:
+        lines += ["", "n/a: with one seed per map the interval cannot be computed (no spread within a map "
+                  "to resample); run more seeds (--seeds)."]
+    return lines + [""]
+
+
+def summary_markdown(rows: list[dict], agents_order: list[str], reference: str = "msp") -> str:
+    rows = display_rows(rows)
+    agents_order = list(dict.fromkeys([*agents_order, *(r["agent"] for r in rows)]))
     groups = _groups(rows)
     maps = list(dict.fromkeys(r["map"] for r in rows))
     agents_present = [a for a in agents_order if any((m, a) in groups for m in maps)]
@@ -113,6 +161,7 @@ def summary_markdown(rows: list[dict], agents_order: list[str]) -> str:
             cells = [f"{(means[row] - means[c]) / means[row] * 100:+.1f}" if c != row else "-" for c in present]
             lines.append(f"| {row} | " + " | ".join(cells) + " |")
         lines.append("")
+    lines += uncertainty_markdown(rows, agents_order, reference)
     return "\n".join(lines) + "\n"
 
 
@@ -125,6 +174,7 @@ def figure7(rows: list[dict], agents_order: list[str], path: Path) -> Path | Non
         import matplotlib.pyplot as plt
     except ImportError:
         return None
+    rows = display_rows(rows)
     groups = _groups(rows)
     maps = list(dict.fromkeys(r["map"] for r in rows))
     present = [a for a in agents_order if any((m, a) in groups for m in maps)]

@@ -1,0 +1,91 @@
+"""Where a sweep's runs execute: a local process pool (the default) or Ray tasks.
+
+Both take the same tasks and hand every finished row to ``on_row`` as it comes, so runs.csv,
+resume and the progress bar are the same whichever runs them. A run that raises comes back as a
+row with its error (``sweep.run_task``); only a worker that dies outright ends the sweep.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+
+from mars_gym.world import World
+
+from .sweep import run_task
+
+__all__ = ["BACKENDS", "run_pool", "run_ray"]
+
+BACKENDS = ("pool", "ray")
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _worker_init() -> None:
+    """In each pool worker: leave Ctrl-C to the sweep (which stops the pool itself), and die with
+    the sweep's process, even when it is killed with SIGKILL and cannot clean up."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        if os.getppid() == 1:  # the parent died before prctl took hold
+            os._exit(1)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in list(getattr(pool, "_processes", {}).values()):  # the runs in flight end now, not later
+        proc.terminate()
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        proc.join(timeout=5)
+
+
+def run_pool(tasks: list[dict], jobs: int, on_row: Callable[[dict, dict], None]) -> None:
+    """Run ``tasks`` on ``jobs`` worker processes, longest first as given."""
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_init)
+    try:
+        pending = {pool.submit(run_task, t): t for t in tasks}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                on_row(pending.pop(fut), fut.result())
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def run_ray(tasks: list[dict], worlds: dict[str, World], on_row: Callable[[dict, dict], None],
+            address: str | None = None, jobs: int | None = None) -> None:
+    """Run ``tasks`` as Ray tasks: on the cluster at ``address``, or on a local Ray of ``jobs`` CPUs.
+
+    Each map goes to the object store once (no shared file system needed); every node needs
+    mars_gym installed, the same version as here."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise RuntimeError("--backend ray needs Ray: pip install 'mars_gym[ray]'") from exc
+    started = not ray.is_initialized()
+    if started:
+        kwargs = {"address": address} if address else {"num_cpus": jobs}
+        ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        refs = {digest: ray.put(world) for digest, world in worlds.items()}
+        pending = {remote.remote(t, refs[t["map_digest"]]): t for t in tasks}
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    on_row(pending.pop(ref), ray.get(ref))
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+    finally:
+        if started:
+            ray.shutdown()

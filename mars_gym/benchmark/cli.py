@@ -1,0 +1,244 @@
+"""Reproduce the paper's comparison (Tables 4-6, Figures 6-7) for every agent, in one command.
+
+    python eval/eval.py [--maps NAME|PATH|DIR ...] [--agents NAME[:KEY=VALUE,...] ...] [--seeds N]
+                        [--preset P] [--set KEY=VALUE ...] [--planner a5|astar ...] [--prune on|off]
+                        [--reference NAME] [--jobs J] [--backend pool|ray [--address ADDR]]
+                        [--out DIR] [--quick]
+
+Defaults: maps map1, map2 and map3; each map's robot by the one rule of
+``config.default_preset_name`` (a built-in map its own preset, every other map map2); every agent
+(ppo when a model is present); 10 seeds, as in the paper; the paper's A5 planner; the env's
+pruning rule default. Agents take parameters (``mst:rho=5``), recorded with the run.
+
+Everything is checked before any run starts. Each finished run is appended to ``runs.csv``
+(rewritten atomically), keyed by the map's contents, so an interrupted sweep resumes where it
+stopped. A run that raises is recorded with its error and the others go on; the sweep then lists
+the failures and exits with status 1. Ctrl-C stops it cleanly (the finished runs are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import agents
+from mars_gym.config import default_preset_name, parse_overrides, preset_names
+from mars_gym.config import preset as make_preset
+from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
+from mars_gym.files import write_atomic
+from mars_gym.world import MapError, World
+
+from .backends import BACKENDS, run_pool, run_ray
+from .report import figure7, read_runs, summary_markdown, write_runs
+from .sweep import expand_maps, parse_agent, run_key
+
+__all__ = ["main"]
+
+DEFAULT_MAPS = ["map1", "map2", "map3"]
+MARS_AGENTS = ("mst", "msp", "msa", "a3", "random", "ttr", "ppo")  # they choose markers: cc and planner apply
+DEFAULT_PLANNER = "a5"
+DEFAULT_REFERENCE = "msp"
+QUICK_SEEDS = 1
+EXIT_BAD_ARGUMENTS, EXIT_FAILED_RUNS, EXIT_INTERRUPTED = 2, 1, 130
+
+
+def expected_poses(world: World, cfg) -> float:
+    """A rough size of a run, to start the longest first: the free area over the area one pose
+    sweeps (range x step). Only the order of the runs depends on it."""
+    return float(world.free.sum()) / (cfg.max_range * cfg.speed_px)
+
+
+def settings_key(preset: str, overrides: dict, prune: bool) -> str:
+    text = json.dumps({"preset": preset, "set": overrides, "prune": prune}, sort_keys=True)
+    return hashlib.sha1(text.encode()).hexdigest()[:10]
+
+
+def _file_name(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_.+@=" else "_" for c in text)
+
+
+def _check_writable(out: Path) -> None:
+    """Fail now, not after the runs, when ``out`` cannot take the results."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--out {str(out)!r}: cannot write there ({exc.strerror or exc})") from exc
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="eval.py", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--maps", nargs="+", default=DEFAULT_MAPS, help="built-in names, files or folders")
+    parser.add_argument("--agents", nargs="+", default=None, metavar="NAME[:KEY=VALUE,...]",
+                        help=f"default: all ({', '.join(agents.names())}); parameters e.g. mst:rho=5")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default 10; 1 with --quick)")
+    parser.add_argument("--preset", default=None,
+                        help="robot preset for every map (default: a built-in map's own, every other map2)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="robot preset overrides")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="workers of the pool / local Ray")
+    parser.add_argument("--backend", choices=BACKENDS, default="pool",
+                        help="pool: local processes (default); ray: Ray tasks (pip install 'mars_gym[ray]')")
+    parser.add_argument("--address", default=None, help="with --backend ray: an existing cluster (else a local Ray)")
+    parser.add_argument("--out", default="results")
+    parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seed per map and agent")
+    parser.add_argument("--completion-check", action="store_true",
+                        help="also run the MARS agents with the shadow-effect check (labelled NAME+cc)")
+    parser.add_argument("--planner", nargs="+", choices=PLANNERS, default=[DEFAULT_PLANNER],
+                        help="path finder(s) of the MARS agents (default a5, the paper's; one run each, "
+                             "labelled NAME@astar for A*)")
+    parser.add_argument("--prune", choices=("on", "off"), default="on" if PRUNE_DEFAULT else "off",
+                        help="drop markers that G shows the robot cannot reach (default: the env's, "
+                             f"{'on' if PRUNE_DEFAULT else 'off'}; off is the paper's behaviour)")
+    parser.add_argument("--reference", default=DEFAULT_REFERENCE,
+                        help=f"the agent the others are compared with in summary.md (default {DEFAULT_REFERENCE})")
+    return parser
+
+
+def build_tasks(args) -> tuple[list[dict], dict[str, World], list[str]]:
+    """Every run of the sweep, checked: maps load, the robot fits each, agents take their parameters."""
+    maps = expand_maps(args.maps)
+    overrides = parse_overrides(args.set)
+    if args.preset is not None and args.preset not in preset_names():
+        raise ValueError(f"--preset {args.preset!r}: unknown; known: {preset_names()}")
+    specs = [parse_agent(text) for text in (args.agents or agents.names())]
+    if any(s.name == "ppo" for s in specs):
+        from agents.ppo import DEFAULT_MODEL
+
+        if not DEFAULT_MODEL.is_file():
+            if args.agents:
+                raise ValueError(f"--agents ppo: no model at {DEFAULT_MODEL}; train one with: python train/train.py")
+            print(f"skipping ppo: no model at {DEFAULT_MODEL} (train one with: python train/train.py)")
+            specs = [s for s in specs if s.name != "ppo"]
+    seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else 10)
+    if seeds < 1 or args.jobs < 1:
+        raise ValueError("--seeds and --jobs must be >= 1")
+    if args.address and args.backend != "ray":
+        raise ValueError("--address needs --backend ray")
+    if len(set(s.label for s in specs)) < len(specs):
+        raise ValueError(f"--agents: an agent is given twice ({[s.label for s in specs]})")
+    tasks, labels = [], []
+    prune = args.prune == "on"
+    for entry in maps:
+        name = args.preset or default_preset_name(entry.world.builtin_name)
+        cfg = make_preset(name, **overrides)  # bad keys or values fail here
+        Explorer(entry.world, cfg).start_candidates()  # a map no robot fits fails here, naming both
+        cost = expected_poses(entry.world, cfg)
+        key = settings_key(name, overrides, prune)
+        for spec in specs:
+            variants = [("", {})]
+            if args.completion_check and spec.name in MARS_AGENTS:
+                variants.append(("+cc", {"completion_check": True}))
+            if spec.name in MARS_AGENTS:  # the others plan their own way (A* to point goals)
+                variants = [(sfx + ("" if planner == DEFAULT_PLANNER else f"@{planner}"), {**env, "planner": planner})
+                            for planner in dict.fromkeys(args.planner) for sfx, env in variants]
+            for suffix, env in variants:
+                label = spec.label + suffix
+                labels.append(label)
+                for seed in range(seeds):
+                    tasks.append({"map": entry.label, "map_digest": entry.digest, "map_set": entry.map_set,
+                                  "path": entry.source, "preset": name, "agent": label, "agent_name": spec.name,
+                                  "params": spec.params, "agent_params": spec.params_json,
+                                  "env": {**env, "prune_unreachable": prune}, "seed": seed, "settings": key,
+                                  "overrides": overrides, "cost": cost})
+    labels = list(dict.fromkeys(labels))
+    if args.reference != DEFAULT_REFERENCE and args.reference not in labels:
+        raise ValueError(f"--reference {args.reference!r}: not an agent of this sweep ({labels})")
+    worlds = {e.digest: e.world for e in maps}
+    return tasks, worlds, labels
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    out = Path(args.out)
+    runs_path = out / "runs.csv"
+    try:  # --- everything is checked before any run starts
+        tasks, worlds, labels = build_tasks(args)
+        rows = read_runs(runs_path)
+        _check_writable(out)
+    except (MapError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGUMENTS
+
+    # runs.csv lists this sweep's runs in the order of --maps, agents and seeds, whatever order
+    # they finish in; rows of other sweeps in the same folder follow, as they were
+    rank = {run_key(t): i for i, t in enumerate(tasks)}
+
+    def sweep_order(r):
+        return rank.get(run_key(r), len(rank))
+
+    rows.sort(key=sweep_order)
+    done = {run_key(r) for r in rows if not r.get("error")}
+    rows = [r for r in rows if not (r.get("error") and run_key(r) in rank)]  # failed runs of this sweep rerun
+    todo = [t for t in tasks if run_key(t) not in done]
+    # longest first (a stable sort keeps the agents' order within a map): with a pool, a long
+    # run started last leaves the other workers idle at the end
+    todo.sort(key=lambda t: -t["cost"])
+    for t in todo:
+        if t["seed"] == 0:
+            t["image"] = True
+    print(f"{len(tasks)} runs: {len(tasks) - len(todo)} already in {runs_path}, {len(todo)} to do, "
+          f"{args.jobs if args.backend == 'pool' or not args.address else 'cluster'} jobs ({args.backend})")
+    t0 = time.perf_counter()
+    try:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="run", dynamic_ncols=True) if todo else None
+    except ImportError:
+        bar = None
+    failures: list[dict] = []
+
+    def on_row(task: dict, row: dict) -> None:
+        image = row.pop("image_png", None)
+        if image is not None:
+            write_atomic(out / "maps" / f"{_file_name(task['map'])}_{_file_name(task['agent'])}.png", image)
+        rows.append(row)
+        rows.sort(key=sweep_order)
+        write_runs(runs_path, rows)
+        if row["error"]:
+            failures.append(row)
+        text = (f"{task['map']} {task['agent']} s{task['seed']}: "
+                + (f"FAILED: {row['error']}" if row["error"] else f"{row['poses']} poses"))
+        if bar:
+            if row["error"]:
+                bar.write(text)
+            bar.set_postfix_str(text[:80])
+            bar.update()
+        else:
+            print(text + ("" if row["error"] else f", {float(row['completeness']):.2f} %"))
+
+    try:
+        if todo and args.backend == "pool":
+            run_pool(todo, args.jobs, on_row)
+        elif todo:
+            run_ray(todo, worlds, on_row, address=args.address, jobs=args.jobs)
+    except KeyboardInterrupt:
+        if bar:
+            bar.close()
+        finished = sum(1 for r in rows if run_key(r) in rank and not r.get("error"))
+        print(f"\ninterrupted: {finished} of {len(tasks)} runs are saved in {runs_path}; "
+              "run the same command again to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGUMENTS
+    if bar:
+        bar.close()
+    summary = summary_markdown(rows, labels, reference=args.reference)
+    write_atomic(out / "summary.md", summary)
+    fig = figure7(rows, list(dict.fromkeys([*labels, *(r["agent"] for r in rows)])), out / "figure7.png")
+    print(f"done in {time.perf_counter() - t0:.0f} s: {runs_path}, {out / 'summary.md'}"
+          + (f", {fig}" if fig else " (no matplotlib: no figure)") + f", {out / 'maps'}/")
+    if failures:
+        print(f"{len(failures)} run(s) failed (their errors are in runs.csv, column error; a rerun retries them):",
+              file=sys.stderr)
+        for r in failures:
+            print(f"  {r['map']} {r['agent']} seed {r['seed']}: {r['error']}", file=sys.stderr)
+        return EXIT_FAILED_RUNS
+    return 0

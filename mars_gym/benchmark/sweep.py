@@ -1,0 +1,163 @@
+"""The runs of a sweep: which maps, agents and seeds, how each run is keyed, and one run's work.
+
+A map is known by its contents (``World.digest``), not its file name: two files called
+``map.png`` in two folders are two maps (labelled by their folders), and an edited map is a new
+one that is run again. An agent is a registry name with optional parameters
+(``mst:rho=5,mu=2``); the parameters are part of its label and recorded with each run.
+"""
+
+from __future__ import annotations
+
+import json
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import agents
+from mars_gym.config import parse_value
+from mars_gym.world import MapError, World, builtin_map_names
+
+__all__ = ["MapEntry", "AgentSpec", "expand_maps", "parse_agent", "run_key", "run_task", "BUILTIN_SET"]
+
+BUILTIN_SET = "built-in"
+FILES_SET = "files"
+
+
+@dataclass
+class MapEntry:
+    label: str  # readable and unique within the sweep
+    source: str  # a built-in name or a path
+    map_set: str  # the --maps argument it came from (a folder's name, "built-in" or "files")
+    world: World = field(repr=False)
+
+    @property
+    def digest(self) -> str:
+        return self.world.digest()
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    name: str
+    params: dict
+
+    @property
+    def label(self) -> str:
+        if not self.params:
+            return self.name
+        return self.name + ":" + ",".join(f"{k}={v}" for k, v in sorted(self.params.items()))
+
+    @property
+    def params_json(self) -> str:
+        return json.dumps(self.params, sort_keys=True) if self.params else ""
+
+
+def parse_agent(text: str) -> AgentSpec:
+    """``mst`` or ``mst:rho=5,mu=2``: a registry name and its parameters, checked by making it."""
+    name, _, rest = text.partition(":")
+    params: dict = {}
+    for item in filter(None, rest.split(",")):
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--agents {text!r}: parameters are KEY=VALUE, separated by commas")
+        if key == "seed":
+            raise ValueError(f"--agents {text!r}: the seed comes from --seeds")
+        params[key] = parse_value(value)
+    if name not in agents.names():
+        raise ValueError(f"--agents: unknown agent {name!r}; known agents: {agents.names()}")
+    agents.make(name, seed=0, **params)  # a bad parameter fails here, naming the agent
+    return AgentSpec(name, params)
+
+
+def expand_maps(specs: list[str]) -> list[MapEntry]:
+    """Every map of ``--maps`` (built-in names, files, folders of .png / .yaml), loaded once.
+
+    Labels are file stems, made unique by their folders where stems collide; the same contents
+    given twice are one map."""
+    found: list[tuple[str, Path | str, str]] = []  # (stem, source, map set)
+    for spec in specs:
+        p = Path(spec)
+        if spec in builtin_map_names():
+            found.append((spec, spec, BUILTIN_SET))
+        elif p.is_dir():
+            files = sorted([*p.glob("*.png"), *p.glob("*.pgm"), *p.glob("*.yaml"), *p.glob("*.yml")])
+            # a map_server image beside its YAML is one map, read through the YAML
+            yaml_images = set()
+            for f in files:
+                if f.suffix in (".yaml", ".yml"):
+                    yaml_images |= {f.with_suffix(s) for s in (".pgm", ".png")}
+            files = [f for f in files if f not in yaml_images]
+            if not files:
+                raise MapError(f"--maps {spec!r}: the folder holds no .png, .pgm or .yaml map")
+            found += [(f.stem, f, p.resolve().name or spec) for f in files]
+        elif p.is_file():
+            found.append((p.stem, p, FILES_SET))
+        else:
+            raise MapError(f"--maps {spec!r}: no such file or folder, and not a built-in map ({builtin_map_names()})")
+    entries: list[MapEntry] = []
+    seen: dict[str, MapEntry] = {}
+    for stem, source, map_set in found:
+        world = World.from_file(source)  # unreadable maps fail here
+        if world.digest() in seen:
+            continue  # the same map twice (a path and its built-in name, a copy): run once
+        entry = MapEntry(stem, str(source), map_set, world)
+        seen[world.digest()] = entry
+        entries.append(entry)
+    stems = [e.label for e in entries]
+    for e in entries:
+        if stems.count(e.label) > 1:
+            e.label = _distinct_label(Path(e.source), [Path(o.source) for o in entries if o.label == e.label])
+    return entries
+
+
+def _distinct_label(path: Path, clashing: list[Path]) -> str:
+    """The shortest tail of the path (folders/stem) that no other clashing path shares."""
+    parts = path.resolve().with_suffix("").parts
+    for n in range(2, len(parts) + 1):
+        tail = parts[-n:]
+        if all(Path(o).resolve().with_suffix("").parts[-n:] != tail for o in clashing if o != path):
+            return "/".join(tail)
+    return "/".join(parts)
+
+
+def run_key(row: dict) -> tuple:
+    """What makes two runs the same run: the map's contents, robot, agent (with its parameters,
+    completion check and planner), seed and settings."""
+    return row["map_digest"], row["preset"], row["agent"], str(row["seed"]), row["settings"]
+
+
+def run_task(task: dict, world: World | None = None) -> dict:
+    """One run, in a worker: its runs.csv row. A run that raises gives a row with ``error`` set
+    (and no results), so that the sweep records it and goes on."""
+    row = {k: task[k] for k in ("map", "map_digest", "map_set", "preset", "agent", "agent_params", "seed",
+                                "settings")}
+    try:
+        row.update(_run(task, world))
+        row["error"] = ""
+    except Exception as exc:  # noqa: BLE001 - every failure of a run is recorded, not raised
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        row["error"] = f"{type(exc).__name__}: {exc} ({Path(last.filename).name}:{last.lineno})"
+    return row
+
+
+def _run(task: dict, world: World | None) -> dict:
+    from mars_gym.envs import MarsExploreEnv
+    from mars_gym.render import encode_png, render_frame
+
+    agent = agents.make(task["agent_name"], seed=task["seed"], **task["params"])
+    options = dict(agent.env_options)
+    options.update(task["env"])
+    world = world if world is not None else World.from_file(task["path"])
+    if world.digest() != task["map_digest"]:
+        raise MapError(f"map {task['path']!r} changed on disk since the sweep started")
+    env = MarsExploreEnv(map=world, preset=task["preset"], robot=task["overrides"], **options)
+    result = agents.run_episode(agent, env, seed=task["seed"])
+    out = {"planner": env.planner, "prune": int(env.prune_unreachable)}
+    if task.get("image"):
+        # the final map comes back as PNG bytes, for the sweep to write: a worker on another
+        # machine of a cluster could not write into the sweep's folder
+        out["image_png"] = encode_png(render_frame(env.unwrapped.explorer, scale=0.5))
+    metrics = env.unwrapped.metrics()
+    out.update({k: metrics[k] for k in ("targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned")})
+    out.update(result)
+    env.close()
+    return out
