@@ -3,6 +3,8 @@ time-to-reach rule ttr."""
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from mars_gym.selection import RULES, TURN_WEIGHT, select
@@ -29,13 +31,14 @@ class MarsAgent(Agent):
         super().__init__(seed)
         if rule not in RULES:
             raise ValueError(f"unknown selection rule {rule!r}; known: {list(RULES)}")
-        if not (np.isfinite(turn_weight) and float(turn_weight) >= 0):
+        if isinstance(turn_weight, bool) or not isinstance(turn_weight, numbers.Real) or not (
+                np.isfinite(turn_weight) and turn_weight >= 0):
             raise ValueError(f"turn_weight must be a number >= 0, got {turn_weight!r}")
         self.turn_weight = float(turn_weight)
-        if int(rho) < 1:
-            raise ValueError(f"rho must be >= 1, got {rho!r}")
-        if float(mu) <= 0:
-            raise ValueError(f"mu must be > 0, got {mu!r}")
+        if isinstance(rho, bool) or not isinstance(rho, numbers.Integral) or rho < 1:
+            raise ValueError(f"rho must be an integer >= 1, got {rho!r}")
+        if isinstance(mu, bool) or not isinstance(mu, numbers.Real) or not mu > 0:
+            raise ValueError(f"mu must be a number > 0, got {mu!r}")
         self.rule = rule
         self.rho = int(rho)
         self.mu = float(mu)

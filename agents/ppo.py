@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mars_gym.observation import feature_names
+
 from .base import Agent
 
 __all__ = ["PPOAgent", "DEFAULT_MODEL"]
@@ -40,7 +42,7 @@ class PPOAgent(Agent):
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         self.env_options = {"max_markers": int(meta.get("max_markers", 32)),
                             "observation": str(meta.get("observation", "v1")),  # models before v2 read v1
-                            "marker_features": tuple(meta.get("marker_features", ()))}
+                            "marker_features": feature_names(meta.get("marker_features") or ())}
         from sb3_contrib import MaskablePPO
 
         self.model = MaskablePPO.load(self.model_path, device="cpu")

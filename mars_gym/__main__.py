@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from .config import default_preset_name, parse_overrides
+from .trajectory import LOG_SUFFIXES
 from .world import MapError, load_map
 
 
@@ -29,6 +30,9 @@ def run(args: argparse.Namespace) -> dict:
 
     if args.every < 1:
         raise ValueError(f"--every must be >= 1, got {args.every}")
+    if args.log and Path(args.log).suffix not in LOG_SUFFIXES:
+        raise ValueError(f"--log {args.log!r}: the trajectory record is written as {' or '.join(LOG_SUFFIXES)}; "
+                         "name the file so")
     world = load_map(args.map)
     name = args.preset or default_preset_name(world.builtin_name)
     agent = agents.make(args.agent, seed=args.seed)
@@ -76,7 +80,9 @@ def run(args: argparse.Namespace) -> dict:
     if recorder is not None:
         print(f"trajectory log: {recorder.write(args.log)} ({len(recorder.rows)} poses)")
     if args.ros_map:
-        pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or 0.05)
+        # the input map's origin and resolution carry over, so that G lies where the input did
+        pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or 0.05,
+                                 origin=tuple(world.meta.get("origin", (0.0, 0.0, 0.0))))
         print(f"ROS map: {pgm} + {yml}")
     env.close()
     return metrics

@@ -24,8 +24,8 @@ from ._jit import njit
 from .knowledge import UNKNOWN
 from .selection import TURN_WEIGHT
 
-__all__ = ["OBSERVATIONS", "make_observation", "MarkerObservation", "MarkerListObservation", "NoObservation",
-           "V2_FEATURES", "V2_EXTRAS", "V2_ROBOT", "BASE_FEATURES", "EXTRA_FEATURES", "ROBOT_FEATURES"]
+__all__ = ["OBSERVATIONS", "make_observation", "feature_names", "MarkerObservation", "MarkerListObservation",
+           "NoObservation", "V2_FEATURES", "V2_EXTRAS", "V2_ROBOT", "BASE_FEATURES", "EXTRA_FEATURES", "ROBOT_FEATURES"]
 
 OBSERVATIONS = ("v2", "v1", "none")
 
@@ -429,11 +429,21 @@ class NoObservation:
         return {"none": self._zero["none"].copy()}
 
 
-def make_observation(name: str, max_markers: int, extra: tuple[str, ...] = ()):
+def feature_names(extra) -> tuple[str, ...]:
+    """Extra per-marker feature names as a tuple: one name alone (``"path_distance"``) is one
+    feature, not a sequence of letters."""
+    if isinstance(extra, str):
+        return (extra,)
+    names = tuple(extra)
+    bad = [n for n in names if not isinstance(n, str)]
+    if bad:
+        raise ValueError(f"marker_features: names must be strings, got {bad!r}")
+    return names
+
+
+def make_observation(name: str, max_markers: int, extra: tuple[str, ...] | str = ()):
     """The observation builder called ``name`` (one of ``OBSERVATIONS``)."""
     builders = {"v2": MarkerObservation, "v1": MarkerListObservation, "none": NoObservation}
     if name not in builders:
         raise ValueError(f"unknown observation {name!r}; known: {list(OBSERVATIONS)}")
-    if isinstance(extra, str):
-        raise ValueError(f"marker_features must be a sequence of names, got the string {extra!r}")
-    return builders[name](max_markers, tuple(extra))
+    return builders[name](max_markers, feature_names(extra))

@@ -14,7 +14,9 @@ import numpy as np
 from ._jit import njit
 from .knowledge import FREE
 
-__all__ = ["TrajectoryRecorder", "load_log"]
+__all__ = ["TrajectoryRecorder", "load_log", "LOG_SUFFIXES"]
+
+LOG_SUFFIXES = (".parquet", ".csv")
 
 
 @njit
@@ -59,8 +61,10 @@ class TrajectoryRecorder:
         return df
 
     def write(self, path: str | os.PathLike) -> Path:
-        """Parquet for ``.parquet`` (needs pyarrow), else CSV; written atomically."""
+        """Parquet for ``.parquet`` (needs pyarrow), CSV for ``.csv``; written atomically."""
         path = Path(path)
+        if path.suffix not in LOG_SUFFIXES:
+            raise ValueError(f"trajectory log {str(path)!r}: name it .parquet or .csv, the formats it is written in")
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
         df = self.frame()

@@ -18,10 +18,12 @@ import numpy as np
 from ._jit import njit
 from .lidar import dda_next, dda_start
 
-__all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "MapError"]
+__all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "free_cells", "MapError"]
 
 MAPS_DIR = Path(__file__).resolve().parent.parent / "maps"
 FREE_THRESHOLD = 128  # SPEC §1: a grey value >= 128 is free
+#: map_server's trinary image (map_saver's output): free 254, occupied 0, unknown 205
+ROS_FREE, ROS_OCCUPIED, ROS_UNKNOWN = 254, 0, 205
 
 
 class MapError(ValueError):
@@ -71,12 +73,41 @@ def _to_gray8(image: np.ndarray, path: str) -> np.ndarray:
     raise MapError(f"map {path!r}: unsupported image shape {image.shape}")
 
 
+def free_cells(gray: np.ndarray) -> np.ndarray:
+    """Free cells of a grey image: >= 128 (SPEC §1). An image that is map_server's trinary form
+    (only 0, 205 and 254 or 255, as map_saver writes PGMs and their PNG copies) is read as
+    map_server reads it: 205 is unknown, and unknown is not free (as in a ROS YAML)."""
+    gray = np.asarray(gray)
+    values = set(np.flatnonzero(np.bincount(gray.ravel(), minlength=256)).tolist()) if gray.dtype == np.uint8 \
+        else set(np.unique(gray).tolist())
+    if ROS_UNKNOWN in values and values <= {ROS_OCCUPIED, ROS_UNKNOWN, ROS_FREE, 255}:
+        return gray > ROS_UNKNOWN
+    return gray >= FREE_THRESHOLD
+
+
 def _read_image(path: Path) -> np.ndarray:
     data = np.fromfile(str(path), dtype=np.uint8)
     image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
         raise MapError(f"map {str(path)!r}: not a readable image (PNG, PGM, ...)")
     return _to_gray8(image, str(path))
+
+
+def _as_flag(value) -> int:
+    """map_server's negate: 0 or 1 (YAML's booleans too; the strings yes/no/true/false)."""
+    if isinstance(value, str):
+        value = {"0": 0, "1": 1, "yes": 1, "no": 0, "true": 1, "false": 0}[value.strip().lower()]
+    if isinstance(value, bool) or value in (0, 1):
+        return int(value)
+    raise ValueError(value)
+
+
+def _yaml_field(meta: dict, key: str, default, path: Path, cast):
+    value = meta.get(key, default)
+    try:
+        return cast(value)
+    except (ValueError, TypeError, KeyError):
+        raise MapError(f"map {str(path)!r}: {key}: {value!r} is not a valid value") from None
 
 
 def _load_ros_yaml(path: Path) -> tuple[np.ndarray, dict]:
@@ -99,17 +130,22 @@ def _load_ros_yaml(path: Path) -> tuple[np.ndarray, dict]:
     if not image_path.is_file():
         raise MapError(f"map {str(path)!r}: its image {str(image_path)!r} does not exist")
     gray = _read_image(image_path)
-    negate = int(meta.get("negate", 0))
-    free_thresh = float(meta.get("free_thresh", 0.196))
-    occupied_thresh = float(meta.get("occupied_thresh", 0.65))
+    negate = _yaml_field(meta, "negate", 0, path, lambda v: _as_flag(v))
+    free_thresh = _yaml_field(meta, "free_thresh", 0.196, path, float)
+    occupied_thresh = _yaml_field(meta, "occupied_thresh", 0.65, path, float)
+    resolution = _yaml_field(meta, "resolution", 0.0, path, float)
+    origin = _yaml_field(meta, "origin", [0.0, 0.0, 0.0], path, lambda v: [float(x) for x in v])
     if not 0.0 <= free_thresh <= occupied_thresh <= 1.0:
         raise MapError(
             f"map {str(path)!r}: thresholds must satisfy 0 <= free_thresh <= occupied_thresh <= 1,"
             f" got {free_thresh}, {occupied_thresh}"
         )
+    if resolution < 0 or len(origin) != 3:
+        raise MapError(f"map {str(path)!r}: resolution must be >= 0 and origin [x, y, yaw], "
+                       f"got {resolution!r} and {origin!r}")
     mode = str(meta.get("mode", "trinary"))
     if mode not in ("trinary", "scale", "raw"):
-        raise MapError(f"map {str(path)!r}: unknown mode {mode!r}")
+        raise MapError(f"map {str(path)!r}: unknown mode {mode!r} (trinary, scale or raw)")
     value = gray.astype(np.float64)
     if mode == "raw":
         free = value == 0  # raw mode: the value is the occupancy (0 free .. 100 occupied)
@@ -117,8 +153,8 @@ def _load_ros_yaml(path: Path) -> tuple[np.ndarray, dict]:
         p = value / 255.0 if negate else (255.0 - value) / 255.0
         free = p < free_thresh
     info = {
-        "resolution": float(meta.get("resolution", 0.0)) or None,
-        "origin": list(meta.get("origin", [0.0, 0.0, 0.0])),
+        "resolution": resolution or None,
+        "origin": origin,
         "negate": negate,
         "free_thresh": free_thresh,
         "occupied_thresh": occupied_thresh,
@@ -156,15 +192,15 @@ class World:
             free, meta = _load_ros_yaml(path)
             resolution = meta["resolution"]
         else:
-            free = _read_image(path) >= FREE_THRESHOLD
+            free = free_cells(_read_image(path))
         if not free.any():
             raise MapError(f"map {str(path)!r}: has no free space")
         return cls(free=free, name=path.stem, source=str(path), resolution=resolution, meta=meta)
 
     @classmethod
     def from_image(cls, gray: np.ndarray, name: str = "array") -> World:
-        """From a grey image (uint8): >= 128 free."""
-        return cls(free=np.asarray(gray) >= FREE_THRESHOLD, name=name)
+        """From a grey image (uint8): >= 128 free; a map_server image's unknown grey is not."""
+        return cls(free=free_cells(np.asarray(gray)), name=name)
 
     @property
     def shape(self) -> tuple[int, int]:

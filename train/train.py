@@ -28,6 +28,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from mars_gym.mapgen import MapSampler  # noqa: E402
+from mars_gym.observation import feature_names  # noqa: E402
 
 
 def env_kwargs(cfg: dict, seeds: list[int]) -> dict:
@@ -39,10 +40,57 @@ def env_kwargs(cfg: dict, seeds: list[int]) -> dict:
         "robot": dict(e.get("robot") or {}),
         "max_markers": int(e["max_markers"]),
         "observation": str(e.get("observation", "v2")),
-        "marker_features": tuple(e.get("marker_features", ())),
+        "marker_features": e.get("marker_features") or (),
         "completion_check": bool(e.get("completion_check", True)),
         "reward_scale": float(e.get("reward_scale", 1000.0)),
     }
+
+
+DEFAULT_CONFIG = HERE / "ppo.yaml"
+
+
+def merge_config(base: dict, override: dict, where: str = "") -> dict:
+    """``override`` over ``base``, key by key into nested tables; a key ``base`` lacks is a typo."""
+    out = dict(base)
+    for key, value in override.items():
+        name = f"{where}{key}"
+        if key not in base:
+            raise ValueError(f"unknown key {name!r}; known: {sorted(base)}")
+        free_form = name in ("ppo", "env.robot", "ppo.policy_kwargs")  # passed on as they are
+        if isinstance(base[key], dict) and isinstance(value, dict) and not free_form:
+            out[key] = merge_config(base[key], value, f"{name}.")
+        else:
+            out[key] = value
+    return out
+
+
+def load_config(path: Path) -> dict:
+    """A training config: the keys it gives over the defaults of train/ppo.yaml, checked before
+    anything is made, so that a partial config runs and a bad one fails naming file and key."""
+    if not path.is_file():
+        raise ValueError(f"no config file {path}")
+    try:
+        given = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({exc})") from exc
+    if not isinstance(given, dict):
+        raise ValueError(f"{path}: a config is a mapping of keys, got {type(given).__name__}")
+    defaults = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    try:
+        cfg = merge_config(defaults, given)
+        for key in ("total_timesteps", "n_envs", "eval_freq", "n_eval_episodes", "checkpoint_freq"):
+            if not isinstance(cfg[key], int) or isinstance(cfg[key], bool) or cfg[key] < 1:
+                raise ValueError(f"{key!r} must be an integer >= 1, got {cfg[key]!r}")
+        for key in ("train_seeds", "eval_seeds", "size"):
+            value = cfg["env"][key]
+            if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, int) for v in value)):
+                raise ValueError(f"'env.{key}' must be a list of two integers, got {value!r}")
+        from mars_gym.envs import MarsExploreEnv
+
+        MarsExploreEnv(**env_kwargs(cfg, cfg["env"]["train_seeds"]))  # families, preset, robot, observation
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    return cfg
 
 
 def make_env_fn(kwargs: dict, rank: int, seed: int):
@@ -176,7 +224,7 @@ def export(run: Path, cfg: dict, target: Path) -> None:
     os.replace(tmp, target)
     e = cfg["env"]
     meta = {"max_markers": int(e["max_markers"]), "observation": str(e.get("observation", "v2")),
-            "marker_features": list(e.get("marker_features", ())),
+            "marker_features": list(feature_names(e.get("marker_features") or ())),
             "trained_on": {k: e[k] for k in ("families", "size", "style", "train_seeds", "preset")},
             "source": str(source)}
     meta_path = target.with_suffix(".json")
@@ -187,7 +235,8 @@ def export(run: Path, cfg: dict, target: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", default=str(HERE / "ppo.yaml"))
+    parser.add_argument("--config", default=str(DEFAULT_CONFIG),
+                        help="YAML; the keys it gives replace those of train/ppo.yaml")
     parser.add_argument("--run", default="runs/ppo", help="run folder")
     parser.add_argument("--timesteps", type=int, default=None, help="override total_timesteps")
     parser.add_argument("--n-envs", type=int, default=None)
@@ -196,11 +245,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
 
-    config_path = Path(args.config)
-    if not config_path.is_file():
-        print(f"error: no config file {config_path}", file=sys.stderr)
+    try:
+        cfg = load_config(Path(args.config))
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    cfg = yaml.safe_load(config_path.read_text())
     if args.timesteps is not None:
         cfg["total_timesteps"] = int(args.timesteps)
     if args.n_envs is not None:

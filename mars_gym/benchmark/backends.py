@@ -19,9 +19,15 @@ from mars_gym.world import World
 
 from .sweep import run_task
 
-__all__ = ["BACKENDS", "run_pool", "run_ray"]
+__all__ = ["BACKENDS", "run_here", "run_pool", "run_ray"]
 
 BACKENDS = ("pool", "ray")
+
+
+def run_here(tasks: list[dict], on_row: Callable[[dict, dict], None]) -> None:
+    """Run ``tasks`` one after another in this process (``--jobs 0``: for a debugger or profiler)."""
+    for t in tasks:
+        on_row(t, run_task(t))
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
@@ -37,10 +43,13 @@ def _worker_init() -> None:
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in list(getattr(pool, "_processes", {}).values()):  # the runs in flight end now, not later
+    # the runs in flight end now, not when they are done; shutdown() forgets the workers, so they
+    # are taken first (the executor has no public handle on them before Python 3.14)
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in workers:
         proc.terminate()
-    for proc in list(getattr(pool, "_processes", {}).values()):
+    pool.shutdown(wait=True, cancel_futures=True)
+    for proc in workers:
         proc.join(timeout=5)
 
 

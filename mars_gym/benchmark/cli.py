@@ -34,7 +34,7 @@ from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
 from mars_gym.files import write_atomic
 from mars_gym.world import MapError, World
 
-from .backends import BACKENDS, run_pool, run_ray
+from .backends import BACKENDS, run_here, run_pool, run_ray
 from .report import figure7, read_runs, summary_markdown, write_runs
 from .sweep import expand_maps, parse_agent, run_key
 
@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--preset", default=None,
                         help="robot preset for every map (default: a built-in map's own, every other map2)")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="robot preset overrides")
-    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="workers of the pool / local Ray")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="workers of the pool / local Ray; 0: every run in this process, one after another "
+                             "(for a debugger)")
     parser.add_argument("--backend", choices=BACKENDS, default="pool",
                         help="pool: local processes (default); ray: Ray tasks (pip install 'mars_gym[ray]')")
     parser.add_argument("--address", default=None, help="with --backend ray: an existing cluster (else a local Ray)")
@@ -117,8 +118,8 @@ def build_tasks(args) -> tuple[list[dict], dict[str, World], list[str]]:
             print(f"skipping ppo: no model at {DEFAULT_MODEL} (train one with: python train/train.py)")
             specs = [s for s in specs if s.name != "ppo"]
     seeds = args.seeds if args.seeds is not None else (QUICK_SEEDS if args.quick else 10)
-    if seeds < 1 or args.jobs < 1:
-        raise ValueError("--seeds and --jobs must be >= 1")
+    if seeds < 1 or args.jobs < 0 or (args.jobs == 0 and args.backend != "pool"):
+        raise ValueError("--seeds must be >= 1 and --jobs >= 1 (0: in this process, pool backend only)")
     if args.address and args.backend != "ray":
         raise ValueError("--address needs --backend ray")
     if len(set(s.label for s in specs)) < len(specs):
@@ -156,6 +157,17 @@ def build_tasks(args) -> tuple[list[dict], dict[str, World], list[str]]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        return _sweep(args)
+    except KeyboardInterrupt:  # Ctrl-C, wherever it comes: the runs that finished are in runs.csv
+        runs_path = Path(args.out) / "runs.csv"
+        done = len(read_runs(runs_path)) if runs_path.is_file() else 0
+        print(f"\ninterrupted: {done} runs are saved in {runs_path}; run the same command again to resume",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _sweep(args) -> int:
     out = Path(args.out)
     runs_path = out / "runs.csv"
     try:  # --- everything is checked before any run starts
@@ -214,17 +226,16 @@ def main(argv: list[str] | None = None) -> int:
             print(text + ("" if row["error"] else f", {float(row['completeness']):.2f} %"))
 
     try:
-        if todo and args.backend == "pool":
+        if todo and args.backend == "pool" and args.jobs == 0:
+            run_here(todo, on_row)
+        elif todo and args.backend == "pool":
             run_pool(todo, args.jobs, on_row)
         elif todo:
             run_ray(todo, worlds, on_row, address=args.address, jobs=args.jobs)
     except KeyboardInterrupt:
         if bar:
             bar.close()
-        finished = sum(1 for r in rows if run_key(r) in rank and not r.get("error"))
-        print(f"\ninterrupted: {finished} of {len(tasks)} runs are saved in {runs_path}; "
-              "run the same command again to resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        raise
     except RuntimeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGUMENTS

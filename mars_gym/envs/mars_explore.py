@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -136,10 +137,12 @@ class MarsExploreEnv(gym.Env):
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if not isinstance(max_markers, int) or max_markers < 1:
+        # numpy scalars are as good as Python numbers here (they come from arrays and sweeps)
+        if isinstance(max_markers, bool) or not isinstance(max_markers, numbers.Integral) or max_markers < 1:
             raise ValueError(f"max_markers must be an integer >= 1, got {max_markers!r}")
-        if not (isinstance(reward_scale, (int, float)) and reward_scale > 0):
-            raise ValueError(f"reward_scale must be > 0, got {reward_scale!r}")
+        max_markers = int(max_markers)
+        if isinstance(reward_scale, bool) or not isinstance(reward_scale, numbers.Real) or not reward_scale > 0:
+            raise ValueError(f"reward_scale must be a number > 0, got {reward_scale!r}")
         for name, value in (("target_pose_cap", target_pose_cap), ("max_episode_poses", max_episode_poses)):
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
                 raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
