@@ -243,6 +243,23 @@ class World:
         called; None for any other map."""
         return _builtin_digests().get(self.digest())
 
+    @property
+    def thin_free(self) -> np.ndarray:
+        """Free cells that no 3 x 3 square of free cells holds: slits and streaks 1-2 px wide.
+
+        On SLAM maps these are mostly laser fans, streaks of free between streaks of obstacle left
+        by the mapping robot's laser, each seen only from the few poses lined up with it; no robot
+        enters them. They are not observable free space (``observable_mask``), for every agent
+        alike. Drawn and generated maps have none (map1-3 and the generator's maps: 0 cells)."""
+        if "thin_free" not in self._cache:
+            square = np.ones((3, 3), np.uint8)
+            # outside counts as obstacle: a free border row is held only by squares inside
+            padded = np.pad(self.free.astype(np.uint8), 1, constant_values=0)
+            opened = cv2.morphologyEx(padded, cv2.MORPH_OPEN, square, borderType=cv2.BORDER_CONSTANT,
+                                      borderValue=0)[1:-1, 1:-1].astype(bool)
+            self._cache["thin_free"] = self.free & ~opened
+        return self._cache["thin_free"]
+
     def components(self) -> np.ndarray:
         """4-connected labels of free space (0 = obstacle)."""
         _, labels = cv2.connectedComponents(self.free.astype(np.uint8), connectivity=4)
@@ -317,9 +334,10 @@ def _observable_kernel(free, reachable, drivable, max_range, n_dirs):
 
 def observable_mask(world: World, radius: float, max_range: float, x: float, y: float) -> np.ndarray:
     """Reachable free cells that a 360 deg LiDAR of range ``max_range`` sees from a cell the robot
-    (radius ``radius``) can drive to from (x, y). Cached per world, radius, range and component.
-
-    Visibility is tested from the seen cell's side, by rays in ~1 px steps at the range limit.
+    (radius ``radius``) can drive to from (x, y), leaving out ``World.thin_free`` (laser fans and
+    slits: no robot enters them and almost no pose sees them). Cached per world, radius, range
+    and component. Visibility is tested from the seen cell's side, by rays in ~1 px steps at the
+    range limit. This is the denominator of completeness (SPEC §9), the same for every agent.
     """
     reachable = world.reachable_from(x, y)
     drivable = world.drivable(radius) & reachable
@@ -332,6 +350,7 @@ def observable_mask(world: World, radius: float, max_range: float, x: float, y: 
     if key not in cache:
         drive = labels == label
         n_dirs = int(min(2048, max(64, np.ceil(2 * np.pi * max_range))))
-        cache[key] = _observable_kernel(world.truth_u8, reachable.view(np.uint8), drive.view(np.uint8),
+        candidates = reachable & ~world.thin_free
+        cache[key] = _observable_kernel(world.truth_u8, candidates.view(np.uint8), drive.view(np.uint8),
                                         float(max_range), n_dirs)
     return cache[key]

@@ -70,13 +70,49 @@ def test_builtin_names_resolve():
 def test_observable_space_leaves_out_what_no_robot_can_see():
     g = np.zeros((40, 80), np.uint8)
     g[5:35, 5:40] = 255  # a room
-    g[19, 40:75] = 255  # a one-pixel streak out of it, bent so that no beam runs along it
-    g[19:30, 74] = 255
+    g[18:21, 40:75] = 255  # a slit 3 px wide out of it, bent so that no beam runs along it
+    g[18:30, 72:75] = 255
     w = World.from_image(g)
     obs = observable_mask(w, radius=2.0, max_range=30.0, x=20.5, y=20.5)
     reach = w.reachable_from(20.5, 20.5)
-    assert obs[10, 10] and obs[19, 45]  # in the room; the streak's mouth is seen from the room
-    assert reach[28, 74] and not obs[28, 74]  # the bent end of the streak: reachable, never seen
+    assert obs[10, 10] and obs[19, 45]  # in the room; the slit's mouth is seen from the room
+    assert reach[28, 73] and not obs[28, 73]  # the bent end of the slit: reachable, never seen
     assert obs.sum() < reach.sum()
     # cached per map and preset
     assert observable_mask(w, 2.0, 30.0, 20.5, 20.5) is obs
+
+
+def fan_map() -> np.ndarray:
+    """A room beside a block of obstacle cut by a fan of 1 px free streaks, as a mapping robot's
+    laser leaves them on SLAM maps, and by one slit 3 px wide."""
+    g = np.zeros((120, 200), np.uint8)
+    g[10:110, 10:120] = 255
+    for deg in range(-30, 31, 6):
+        t = np.radians(deg)
+        cv2.line(g, (119, 60), (int(119 + 70 * np.cos(t)), int(60 + 70 * np.sin(t))), 255, 1, lineType=4)
+    g[20:23, 119:160] = 255
+    return g
+
+
+def test_a_laser_fan_is_not_observable_space_for_any_agent():
+    import agents
+    from mars_gym.envs import MarsExploreEnv
+
+    w = World.from_image(fan_map(), name="fan")
+    fan = w.thin_free
+    assert fan[60, 135:185].all() and fan.sum() > 500  # the streaks, and nothing else:
+    assert not fan[10:110, 10:119].any() and not fan[20:23, 121:160].any()  # not the room, not the slit
+    assert World.from_file("map1").thin_free.sum() == 0  # drawn maps have none
+    reach = w.reachable_from(60.5, 60.5)
+    obs = observable_mask(w, radius=4.0, max_range=70.0, x=60.5, y=60.5)
+    assert reach[fan].all() and not obs[fan].any()  # reachable by a flood, but not counted
+    assert obs[21, 121:160].all()  # the slit is: a robot lined up with it sees it
+    # the streaks are seen only from the few poses lined up with them: counted, they would hold
+    # every agent below 100 % with nothing left to explore; left out, msp completes the map
+    agent = agents.make("msp", seed=0)
+    env = MarsExploreEnv(map=w, preset="map2", **agent.env_options)
+    m = agents.run_episode(agent, env, seed=0)
+    known = env.unwrapped.knowledge_view() == 255
+    assert m["terminated"] and m["completeness"] == 100.0
+    with_fan = obs | fan
+    assert 100.0 * (known & with_fan).sum() / with_fan.sum() < 99.0

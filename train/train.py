@@ -49,15 +49,19 @@ def env_kwargs(cfg: dict, seeds: list[int]) -> dict:
 DEFAULT_CONFIG = HERE / "ppo.yaml"
 
 
+#: tables whose keys go on to another library or the robot as they are: any key is allowed
+OPEN_TABLES = ("ppo", "ppo.policy_kwargs", "env.robot")
+
+
 def merge_config(base: dict, override: dict, where: str = "") -> dict:
-    """``override`` over ``base``, key by key into nested tables; a key ``base`` lacks is a typo."""
+    """``override`` over ``base``, key by key into nested tables; outside ``OPEN_TABLES``, a key
+    that ``base`` lacks is a typo."""
     out = dict(base)
     for key, value in override.items():
         name = f"{where}{key}"
-        if key not in base:
+        if key not in base and where.rstrip(".") not in OPEN_TABLES:
             raise ValueError(f"unknown key {name!r}; known: {sorted(base)}")
-        free_form = name in ("ppo", "env.robot", "ppo.policy_kwargs")  # passed on as they are
-        if isinstance(base[key], dict) and isinstance(value, dict) and not free_form:
+        if isinstance(base.get(key), dict) and isinstance(value, dict):
             out[key] = merge_config(base[key], value, f"{name}.")
         else:
             out[key] = value

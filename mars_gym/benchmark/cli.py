@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--preset", default=None,
                         help="robot preset for every map (default: a built-in map's own, every other map2)")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="robot preset overrides")
-    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="workers of the pool / local Ray; 0: every run in this process, one after another "
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                        help="workers of the pool / local Ray; 0: every run in this process, one after another "
                              "(for a debugger)")
     parser.add_argument("--backend", choices=BACKENDS, default="pool",
                         help="pool: local processes (default); ray: Ray tasks (pip install 'mars_gym[ray]')")
