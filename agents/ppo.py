@@ -49,10 +49,26 @@ class PPOAgent(Agent):
         self.deterministic = bool(deterministic)
         self.name = "ppo"
 
+    def _greedy(self, obs, masks: np.ndarray) -> int:
+        """The most likely unmasked slot, from the policy's logits directly (what
+        ``predict(deterministic=True)`` returns, without its per-call checks and copies: a decision
+        in a sweep costs the network's forward pass, about 0.1 ms, not SB3's overhead)."""
+        import torch
+
+        policy = self.model.policy
+        with torch.no_grad():
+            tensors = {k: torch.as_tensor(np.asarray(v, dtype=np.float32)).unsqueeze(0) for k, v in obs.items()}
+            latent = policy.mlp_extractor.forward_actor(policy.extract_features(tensors, policy.pi_features_extractor))
+            logits = policy.action_net(latent)[0].numpy()
+        return int(np.argmax(np.where(masks, logits, -np.inf)))
+
     def act(self, env, obs, info):
         masks = np.asarray(env.unwrapped.action_masks(), dtype=bool)
-        action, _ = self.model.predict(obs, action_masks=masks, deterministic=self.deterministic)
-        action = int(np.asarray(action).reshape(()))
+        if self.deterministic:
+            action = self._greedy(obs, masks)
+        else:
+            action, _ = self.model.predict(obs, action_masks=masks, deterministic=False)
+            action = int(np.asarray(action).reshape(()))
         if not masks[action]:  # cannot happen with masks applied; a guard, not a fallback
             raise RuntimeError(f"ppo picked masked slot {action}")
         return action
