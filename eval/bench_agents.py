@@ -19,7 +19,9 @@ sys.path.insert(0, str(HERE.parent))
 
 import agents  # noqa: E402
 from agents.base import apply_choice  # noqa: E402
+from mars_gym.config import default_preset_name  # noqa: E402
 from mars_gym.envs import MarsExploreEnv  # noqa: E402
+from mars_gym.world import load_map  # noqa: E402
 
 
 def _episode(name: str, map_name: str, preset: str, decisions: int, seed: int) -> dict:
@@ -46,13 +48,13 @@ def _episode(name: str, map_name: str, preset: str, decisions: int, seed: int) -
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--map", default="map3")
-    parser.add_argument("--preset", default=None, help="default: the map's own (built-in maps), else map2")
+    parser.add_argument("--preset", default=None, help="default: a built-in map's own, else map2")
     parser.add_argument("--agents", nargs="+", default=["msp", "frontier", "frontier-cost"])
     parser.add_argument("--decisions", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
-    preset = args.preset or (args.map if args.map in ("map1", "map2", "map3") else "map2")
+    preset = args.preset or default_preset_name(load_map(args.map).builtin_name)
     for name in args.agents:
         if name not in agents.names():
             print(f"error: --agents: unknown agent {name!r}; known agents: {agents.names()}", file=sys.stderr)

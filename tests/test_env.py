@@ -191,8 +191,8 @@ def test_v1_observation_stays_selectable():
         make_env(observation="v3")
     with pytest.raises(ValueError, match="unknown marker feature"):
         make_env(marker_features=("unknown_around",))  # a v1 extra, not one of v2's
-    with pytest.raises(ValueError, match="string"):
-        make_env(observation="v1", marker_features="unknown_around")
+    one = make_env(observation="v1", marker_features="unknown_around")  # one name, not its letters
+    assert one.observation_space == make_env(observation="v1", marker_features=("unknown_around",)).observation_space
 
 
 def test_pickling_keeps_the_episode():

@@ -43,8 +43,13 @@ def test_tiny_sweep_writes_every_file_and_resumes(maps_dir, tmp_path):
     assert [(r["map"], r["agent"], r["seed"]) for r in rows] == [
         (m, a, s) for m in ("office", "rooms") for a in ("msp", "zigzag") for s in ("0", "1")]
     summary = (out / "summary.md").read_text()
-    for heading in ("Table 4", "Table 5", "Table 6"):
+    for heading in ("Table 4", "Table 5", "Table 6", "How sure: poses against msp"):
         assert heading in summary
+    # two seeds: the interval is computed; zigzag's row gives its ratio to msp over both maps
+    row = next(line for line in summary.splitlines() if line.startswith(f"| {maps_dir.name} | zigzag |"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    lo, hi = (float(v) for v in cells[5].split("-"))
+    assert cells[2:4] == ["2", "4"] and lo <= float(cells[4]) <= hi
     assert (out / "figure7.png").stat().st_size > 0
     assert sorted(p.name for p in (out / "maps").glob("*.png")) == [
         "office_msp.png", "office_zigzag.png", "rooms_msp.png", "rooms_zigzag.png"]

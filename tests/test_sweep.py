@@ -145,6 +145,8 @@ def test_a_map_seen_whole_by_the_first_rotation_ends_every_agent(tmp_path):
         assert r["error"] == "" and r["terminated"] == "True" and float(r["completeness"]) == 100.0
         # MARS agents: the rotation (and nothing after it) is the whole episode
         assert r["agent"] in ("zigzag", "aco", "frontier") or r["decisions"] == "0"
+    how_sure = (out / "summary.md").read_text().split("## How sure")[1]
+    assert "| files | ttr | 1 | 1 | 1.000 | n/a (one seed) |" in how_sure
 
 
 def test_a_map_no_robot_fits_and_an_unwritable_out_fail_before_any_run(tmp_path, capsys):

@@ -59,6 +59,17 @@ def settings_key(preset: str, overrides: dict, prune: bool) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
+def report_order(labels: list[str]) -> list[str]:
+    """Agent labels in the registry's order; an agent's variants (parameters, +cc, @astar) after it."""
+    names = agents.names()
+
+    def key(label: str):
+        base = label.split(":")[0].split("+")[0].split("@")[0]
+        return (names.index(base) if base in names else len(names), "@" in label, "+" in label, label)
+
+    return sorted(dict.fromkeys(labels), key=key)
+
+
 def _file_name(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_.+@=" else "_" for c in text)
 
@@ -242,9 +253,9 @@ def _sweep(args) -> int:
         return EXIT_BAD_ARGUMENTS
     if bar:
         bar.close()
-    summary = summary_markdown(rows, labels, reference=args.reference)
-    write_atomic(out / "summary.md", summary)
-    fig = figure7(rows, list(dict.fromkeys([*labels, *(r["agent"] for r in rows)])), out / "figure7.png")
+    order = report_order([*labels, *(r["agent"] for r in rows)])
+    write_atomic(out / "summary.md", summary_markdown(rows, order, reference=args.reference))
+    fig = figure7(rows, order, out / "figure7.png")
     print(f"done in {time.perf_counter() - t0:.0f} s: {runs_path}, {out / 'summary.md'}"
           + (f", {fig}" if fig else " (no matplotlib: no figure)") + f", {out / 'maps'}/")
     if failures:
