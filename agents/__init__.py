@@ -7,7 +7,7 @@
 | ttr | time to reach: fewest driving plus weighted turning poses (ours, beyond the paper) |
 | frontier, frontier-cost | Yamauchi frontier exploration; nearest, or explore_lite's cost |
 | zigzag, aco | the routes that know the map (SPEC §12) |
-| ppo | the learned selector (models/ppo_selector.zip) |
+| ppo | the learned selector (agents/models/ppo_selector.zip) |
 """
 
 from __future__ import annotations

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.resources
 import json
 from pathlib import Path
 
@@ -13,7 +14,8 @@ from .base import Agent
 
 __all__ = ["PPOAgent", "DEFAULT_MODEL"]
 
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "ppo_selector.zip"
+#: the shipped model, package data of ``agents`` (``importlib.resources``), beside its JSON
+DEFAULT_MODEL = Path(str(importlib.resources.files("agents") / "models" / "ppo_selector.zip"))
 
 
 class PPOAgent(Agent):
@@ -37,7 +39,7 @@ class PPOAgent(Agent):
         self.model_path = Path(model_path)
         if not self.model_path.is_file():
             raise ValueError(f"ppo: no model at {self.model_path}; train one with: python train/train.py "
-                             f"--export {DEFAULT_MODEL.relative_to(DEFAULT_MODEL.parents[1])}")
+                             f"--export agents/models/ppo_selector.zip")
         meta_path = self.model_path.with_suffix(".json")
         meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
         self.env_options = {"max_markers": int(meta.get("max_markers", 32)),

@@ -1,78 +1,11 @@
-"""Decision cost of the agents: ``python eval/bench_agents.py [--map M] [--agents A ...] [--decisions N]``.
+"""Decision cost of the agents: ``python eval/bench_agents.py [--map M] [--agents A ...]``.
 
-For each agent, one episode on ``--map`` (with its preset) runs for ``--decisions`` decisions; the
-process CPU time of the agent's ``act`` calls and of the env's steps are reported apart, so that an
-agent's own work (frontier search, selection rule, network) can be compared with the simulation
-it drives. Compilation is done first, on a short warm-up episode, and excluded.
+A thin entry point over ``mars_gym.benchmark.bench_agents``.
 """
 
-from __future__ import annotations
-
-import argparse
-import json
 import sys
-import time
-from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-
-import agents  # noqa: E402
-from agents.base import apply_choice  # noqa: E402
-from mars_gym.config import default_preset_name  # noqa: E402
-from mars_gym.envs import MarsExploreEnv  # noqa: E402
-from mars_gym.world import load_map  # noqa: E402
-
-
-def _episode(name: str, map_name: str, preset: str, decisions: int, seed: int) -> dict:
-    agent = agents.make(name, seed=seed)
-    env = MarsExploreEnv(map=map_name, preset=preset, **agent.env_options)
-    obs, info = env.reset(seed=seed)
-    t = time.process_time()
-    agent.reset(env, obs, info, seed=seed)
-    act_s, step_s, n = time.process_time() - t, 0.0, 0
-    done = False
-    while n < decisions and not done:
-        t = time.process_time()
-        choice = agent.act(env, obs, info)
-        act_s += time.process_time() - t
-        t = time.process_time()
-        obs, _, term, trunc, info = apply_choice(agent, env, choice)
-        step_s += time.process_time() - t
-        done = term or trunc
-        n += 1
-    return {"agent": name, "decisions": n, "poses": info["poses"], "act_s": act_s, "step_s": step_s,
-            "act_ms_per_decision": 1000.0 * act_s / max(1, n), "finished": bool(done)}
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--map", default="map3")
-    parser.add_argument("--preset", default=None, help="default: a built-in map's own, else map2")
-    parser.add_argument("--agents", nargs="+", default=["msp", "frontier", "frontier-cost"])
-    parser.add_argument("--decisions", type=int, default=1000)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    args = parser.parse_args(argv)
-    preset = args.preset or default_preset_name(load_map(args.map).builtin_name)
-    for name in args.agents:
-        if name not in agents.names():
-            print(f"error: --agents: unknown agent {name!r}; known agents: {agents.names()}", file=sys.stderr)
-            return 2
-    results = []
-    for name in args.agents:
-        _episode(name, args.map, preset, 3, args.seed)  # compiles the kernels this agent uses
-        results.append(_episode(name, args.map, preset, args.decisions, args.seed))
-    if args.json:
-        print(json.dumps({"map": args.map, "preset": preset, "results": results}))
-        return 0
-    print(f"{args.map} (preset {preset}), up to {args.decisions} decisions, CPU seconds")
-    print(f"{'agent':<14} {'decisions':>9} {'poses':>10} {'act s':>8} {'step s':>8} {'act ms/decision':>16}")
-    for r in results:
-        print(f"{r['agent']:<14} {r['decisions']:>9} {r['poses']:>10,} {r['act_s']:>8.2f} {r['step_s']:>8.2f} "
-              f"{r['act_ms_per_decision']:>16.2f}")
-    return 0
-
+from mars_gym.benchmark.bench_agents import main
 
 if __name__ == "__main__":
     sys.exit(main())

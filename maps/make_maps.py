@@ -23,10 +23,11 @@ HEIGHT, WIDTH = 900, 1600
 
 
 def main() -> None:
-    here = Path(__file__).resolve().parent
+    # the package's own copy, which every install ships (mars_gym/maps, package data)
+    out = Path(__file__).resolve().parents[1] / "mars_gym" / "maps"
     for name, (family, style, seed) in BUILT_IN.items():
         grid = generate(family, HEIGHT, WIDTH, seed=seed, style=style)
-        print(write_png(here / f"{name}.png", grid))
+        print(write_png(out / f"{name}.png", grid))
 
 
 if __name__ == "__main__":

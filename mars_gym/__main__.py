@@ -15,6 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from . import __version__
 from .config import default_preset_name, parse_overrides
 from .trajectory import LOG_SUFFIXES
 from .world import MapError, load_map
@@ -90,6 +91,7 @@ def run(args: argparse.Namespace) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mars_gym", description="Watch and record one MARS run.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run one episode, print its metrics, write its final map",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.resources
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,8 @@ from .lidar import dda_next, dda_start
 
 __all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "free_cells", "MapError"]
 
-MAPS_DIR = Path(__file__).resolve().parent.parent / "maps"
+#: the built-in map1-3, shipped inside the package (package data; ``maps/make_maps.py`` makes them)
+MAPS = importlib.resources.files("mars_gym") / "maps"
 FREE_THRESHOLD = 128  # SPEC §1: a grey value >= 128 is free
 #: map_server's trinary image (map_saver's output): free 254, occupied 0, unknown 205
 ROS_FREE, ROS_OCCUPIED, ROS_UNKNOWN = 254, 0, 205
@@ -31,17 +33,17 @@ class MapError(ValueError):
 
 
 def builtin_map_names() -> list[str]:
-    if not MAPS_DIR.is_dir():
+    if not MAPS.is_dir():
         return []
-    return sorted(p.stem for p in MAPS_DIR.glob("map*.png"))
+    names = (p.name for p in MAPS.iterdir())
+    return sorted(n[: -len(".png")] for n in names if n.startswith("map") and n.endswith(".png"))
 
 
 def resolve_map_path(map_name_or_path: str | os.PathLike) -> Path:
     """A built-in name (``map1``) or a path to a PNG or YAML file."""
     text = os.fspath(map_name_or_path)
-    candidate = MAPS_DIR / f"{text}.png"
-    if os.sep not in text and "." not in text and candidate.is_file():
-        return candidate
+    if text in builtin_map_names():
+        return Path(str(MAPS / f"{text}.png"))
     path = Path(text).expanduser()
     if not path.exists():
         raise MapError(
@@ -280,7 +282,7 @@ class World:
 
 @functools.cache
 def _builtin_digests() -> dict[str, str]:
-    return {World.from_file(MAPS_DIR / f"{name}.png").digest(): name for name in builtin_map_names()}
+    return {World.from_file(name).digest(): name for name in builtin_map_names()}
 
 
 def load_map(map_name_or_path: str | os.PathLike | np.ndarray | World) -> World:

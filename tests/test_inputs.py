@@ -83,11 +83,7 @@ def test_run_cli_refuses_a_log_it_would_misname_and_keeps_the_map_origin(tmp_pat
 
 
 def test_a_partial_training_config_runs_over_the_defaults_and_a_typo_fails_first(tmp_path):
-    sys.path.insert(0, str(ROOT / "train"))
-    try:
-        import train
-    finally:
-        sys.path.remove(str(ROOT / "train"))
+    from mars_gym.training import train
     partial = tmp_path / "partial.yaml"
     partial.write_text("total_timesteps: 64\nenv: {max_markers: 8}\nppo: {n_steps: 32}\n")
     cfg = train.load_config(partial)

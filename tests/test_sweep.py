@@ -116,7 +116,7 @@ def test_every_entry_point_gives_a_map_the_same_robot(tmp_path):
     import mars_gym  # noqa: F401
     from mars_gym.world import World
 
-    assert gym.make("MarsExplore-v0", map=str(ROOT / "maps" / "map3.png")).unwrapped.config.name == "map3"
+    assert gym.make("MarsExplore-v0", map=str(ROOT / "mars_gym" / "maps" / "map3.png")).unwrapped.config.name == "map3"
     assert gym.make("MarsExplore-v0", map="map2").unwrapped.config.name == "map2"
     map1 = World.from_file("map1").free.astype(np.uint8) * 255
     assert gym.make("MarsExplore-v0", map=map1).unwrapped.config.name == "map1"  # known by its pixels
@@ -125,7 +125,7 @@ def test_every_entry_point_gives_a_map_the_same_robot(tmp_path):
     write_png(copy, _room())
     assert gym.make("MarsExplore-v0", map=str(copy)).unwrapped.config.name == "map2"
     tasks, _, _ = cli.build_tasks(cli.build_parser().parse_args(
-        ["--maps", str(ROOT / "maps" / "map3.png"), str(copy), "--agents", "msp", "--seeds", "1"]))
+        ["--maps", str(ROOT / "mars_gym" / "maps" / "map3.png"), str(copy), "--agents", "msp", "--seeds", "1"]))
     assert {t["map"]: t["preset"] for t in tasks} == {"map3": "map3", "map1": "map2"}
     run = subprocess.run([sys.executable, "-m", "mars_gym", "run", "--map", str(copy), "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)

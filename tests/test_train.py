@@ -11,6 +11,7 @@ import yaml
 import agents
 from agents.ppo import PPOAgent
 from mars_gym.envs import MarsExploreEnv
+from mars_gym.training.train import DEFAULT_CONFIG
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -18,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("train")
-    cfg = yaml.safe_load((ROOT / "train" / "ppo.yaml").read_text())
+    cfg = yaml.safe_load(DEFAULT_CONFIG.read_text())
     cfg["env"].update(size=[100, 140], families=["office", "cave"], max_markers=8)
     cfg.update(total_timesteps=256, n_envs=1, eval_freq=128, n_eval_episodes=1, checkpoint_freq=128)
     cfg["ppo"].update(n_steps=128, batch_size=64, n_epochs=1)

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 import agents
+from mars_gym import __version__
 from mars_gym.config import default_preset_name, parse_overrides, preset_names
 from mars_gym.config import preset as make_preset
 from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
@@ -86,6 +87,7 @@ def _check_writable(out: Path) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="eval.py", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--maps", nargs="+", default=DEFAULT_MAPS, help="built-in names, files or folders")
     parser.add_argument("--agents", nargs="+", default=None, metavar="NAME[:KEY=VALUE,...]",
                         help=f"default: all ({', '.join(agents.names())}); parameters e.g. mst:rho=5")
