@@ -2,11 +2,11 @@
 
 | name | what |
 |---|---|
-| mst, msp, msa, a3 | MARS with tournament, proximity, age or A3's balanced rule (SPEC §6) |
+| mst, msp, msa, a3 | MARS with tournament, proximity, age or A3's balanced rule (design §6) |
 | random | a uniformly random free-access marker: the floor |
 | ttr | time to reach: fewest driving plus weighted turning poses (ours, beyond the paper) |
 | frontier, frontier-cost | Yamauchi frontier exploration; nearest, or explore_lite's cost |
-| zigzag, aco | the routes that know the map (SPEC §12) |
+| zigzag, aco | the routes that know the map (design §12) |
 | ppo | the learned selector (agents/models/ppo_selector.zip) |
 """
 

@@ -2,7 +2,7 @@
 
 An agent acts only from what the env gives it: the observation, info, the read-only marker view
 (``env.unwrapped.marker_view()``) and the read-only knowledge map (``knowledge_view()``); route
-agents, which know the map by definition (SPEC §12), also read the ground truth at reset.
+agents, which know the map by definition (design §12), also read the ground truth at reset.
 
 ``act`` returns one of:
 - an ``int``: the id of the next target marker (MARS agents; ``env.step_marker``);
@@ -32,7 +32,7 @@ class Agent:
     #: not pay for building one
     env_options: dict[str, Any] = {}
     #: True for agents that plan before they move (routes): their reset time is the PT column;
-    #: for online agents PT is 0 and everything they do counts as navigation time (SPEC §9)
+    #: for online agents PT is 0 and everything they do counts as navigation time (design §9)
     plans_ahead = False
 
     def __init__(self, seed: int | None = None):
@@ -61,7 +61,7 @@ def apply_choice(agent: Agent, env, choice):
 
 
 def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000, reset_options: dict | None = None) -> dict:
-    """One episode of ``agent`` on ``env`` from ``seed``; the metrics of SPEC §9 with PT, NT, TT.
+    """One episode of ``agent`` on ``env`` from ``seed``; the metrics of design §9 with PT, NT, TT.
 
     ``reset_options`` go to ``env.reset`` (e.g. a ``pose_hook`` that records every pose)."""
     base = env.unwrapped

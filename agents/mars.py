@@ -1,4 +1,4 @@
-"""The MARS selection rules as agents (Algorithm A3, SPEC §6): mst, msp, msa, a3, random, and our
+"""The MARS selection rules as agents (Algorithm A3, design §6): mst, msp, msa, a3, random, and our
 time-to-reach rule ttr."""
 
 from __future__ import annotations

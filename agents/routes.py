@@ -1,4 +1,4 @@
-"""The baselines that know the map (Sec. 5.1, SPEC §12): zigzag and ACO routes.
+"""The baselines that know the map (Sec. 5.1, design §12): zigzag and ACO routes.
 
 Route markers lie on a grid over the reachable free space, ``spacing_factor x mS`` apart, each
 snapped to the drivable cell nearest its grid point. Zigzag visits the rows left to right, then

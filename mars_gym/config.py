@@ -1,7 +1,7 @@
-"""Robot presets of the paper's Table 3, as dataclasses with overrides (SPEC §3, §10).
+"""Robot presets of the paper's Table 3, as dataclasses with overrides (design §3, §10).
 
 Lengths are in pixels, speeds in m/s (the paper's units) and converted with ``m2p``; one pose
-lasts ``dt`` seconds. Values marked *default* in SPEC are ours, not the paper's: they are named
+lasts ``dt`` seconds. Values marked *default* (docs/design.md: *ours*) are ours, not the paper's: they are named
 fields so that a run can change them.
 
 Table 3's initial wheel speed (vL = vR = 0.01 m/s) is not a field: the simulated robot drives at
@@ -45,7 +45,7 @@ class RobotConfig:
     search_step: int = 10  # s of Algorithm A5 *default*
     obstacle_cone_deg: float = 25.0  # Sec. 4.4: readings within +-25 deg are checked
     turn_in_place_deg: float = 30.0  # heading error above which the robot turns in place
-    max_plans: int = 3  # replans per target before it is abandoned, and 3x as many paths (SPEC §7)
+    max_plans: int = 3  # replans per target before it is abandoned, and 3x as many paths (design §7)
     stall_poses: int = 0  # poses without progress before replanning; 0 means derived
 
     def __post_init__(self):

@@ -1,5 +1,5 @@
 """Moving towards the target: Algorithm A1 with obstacle avoidance and target abandonment
-(Sec. 4.4, 4.5; SPEC §7).
+(Sec. 4.4, 4.5; design §7).
 
 Each pose the controller picks the wheel speeds (px per pose):
 - during the initial 360 deg rotation, vR = -vL = vM;
@@ -11,7 +11,7 @@ Each pose the controller picks the wheel speeds (px per pose):
 Obstacle avoidance (a reading <= mOd within +-25 deg on a collision course, or a next step that
 would touch a known obstacle of G) is a safety net: the
 evasion turns towards the freer side until the way ahead is clear, then drives on for mOd before it
-aims again, so that it cannot alternate "turn away" and "turn back" in place (SPEC §7's deadlock).
+aims again, so that it cannot alternate "turn away" and "turn back" in place (design §7's deadlock).
 A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with A*; after
 ``max_plans`` such replans the target is abandoned. With the pruning rule on (``prune_unreachable``,
 beyond the paper) a marker for which A* finds no path, and not even a search through unknown
@@ -162,7 +162,7 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
         if ist[S.PATH_POS] >= path_x.shape[0] and ist[S.DIRECT] == 0:
             # every plan counts here, successful or not: a path that is driven to its end, then
             # lost (free access comes and goes by a wall) and planned again resets the stall count
-            # each time, and would cycle for ever (SPEC §7: abandoned after a few plans)
+            # each time, and would cycle for ever (design §7: abandoned after a few plans)
             ist[S.ROUTES] += 1
             if ist[S.ROUTES] > ROUTES_PER_PLAN * prm[S.P_MAX_PLANS]:
                 return 0.0, 0.0, ACT_ABANDON, path_x, path_y

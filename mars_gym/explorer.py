@@ -1,6 +1,6 @@
 """Algorithm 1 (Marker-Assisted Region Scanning) as an explorer loop driven by a selection callback.
 
-One pose, in the paper's order (SPEC §5): choose wheel speeds (A1), move, scan and update G, drop
+One pose, in the paper's order (design §5): choose wheel speeds (A1), move, scan and update G, drop
 the target if reached, remove markers (A4), add markers (A2), k = k + 1. The 360 deg initial
 rotation runs first and adds markers too. The whole loop runs in one compiled kernel that returns
 to Python only at a decision point (no target), at the end (no marker left), at a pose budget, or
@@ -90,7 +90,7 @@ def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx,
     """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y).
 
     The scan updates G (``grid``, ``d2``); the controller plans on ``plan_grid``/``plan_d2``, which
-    are G itself except for the route baselines that know the map (SPEC §12).
+    are G itself except for the route baselines that know the map (design §12).
     """
     n_beams = rel_angles.shape[0]
     radius = prm[S.P_RADIUS]
@@ -186,7 +186,7 @@ def default_target_pose_cap(shape: tuple[int, int], config: RobotConfig) -> int:
 class MarkerView:
     """A read-only snapshot of the whole marker list, in id order, as seen from the robot.
 
-    ``free_access`` (SPEC §6) costs a segment walk per marker, so it is computed on first use;
+    ``free_access`` (design §6) costs a segment walk per marker, so it is computed on first use;
     ``free_access_of(indices)`` computes it for some markers only (the rules use it to stop at
     the first free marker in their order).
     """
@@ -628,7 +628,7 @@ class Explorer:
         return int(self.counts[0]) / self.grid.size
 
     def metrics(self, exact: bool = True) -> dict:
-        """SPEC §9: NP, completeness (observable and reachable), accuracy and the counters.
+        """design §9: NP, completeness (observable and reachable), accuracy and the counters.
 
         Completeness comes from counters the LiDAR kernel keeps (and the completion check), so it
         costs nothing per step. Accuracy needs a pass over the map against the ground truth: with

@@ -1,4 +1,4 @@
-"""The knowledge map G (Sec. 4.1, SPEC §2) and the metrics computed from it (SPEC §9).
+"""The knowledge map G (Sec. 4.1, design §2) and the metrics computed from it (design §9).
 
 G is uint8 with the paper's values. Next to it the explorer keeps ``obstacle_d2``: for every cell
 the squared distance (cell centre to cell centre) to the nearest *known* obstacle, capped. It is

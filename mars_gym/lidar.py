@@ -1,4 +1,4 @@
-"""The LiDAR: exact cell traversal fused with the update of G (Sec. 4.2, 4.6; SPEC §4).
+"""The LiDAR: exact cell traversal fused with the update of G (Sec. 4.2, 4.6; design §4).
 
 Each beam walks the grid from the robot's position with the Amanatides-Woo traversal, which visits
 every cell the ray crosses, so a one-pixel diagonal wall never lets a beam through. The cells

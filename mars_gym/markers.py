@@ -1,4 +1,4 @@
-"""The marker list as arrays: addition (Algorithm A2) and removal (Algorithm A4), SPEC §5.
+"""The marker list as arrays: addition (Algorithm A2) and removal (Algorithm A4), design §5.
 
 A marker is an integer cell (x, y), the index of the pose whose scan placed it, and an id. The
 list is kept in id order (removal compacts it stably), so every rule that walks it is reproducible.
@@ -6,7 +6,7 @@ list is kept in id order (removal compacts it stably), so every rule that walks 
 Two rasters make A2's tests one lookup each:
 - ``near_count[y, x]``: how many markers lie closer than gamma to cell (x, y). A2 as printed
   compares every proposal with every marker; this gives the same answer.
-- ``blocked[y, x]``: 1 within gamma/2 of a visited or abandoned target (SPEC §7), where no new
+- ``blocked[y, x]``: 1 within gamma/2 of a visited or abandoned target (design §7), where no new
   marker is placed, so that a spot that is never fully seen cannot draw markers back for ever.
 """
 
@@ -61,7 +61,7 @@ def add_from_scan(grid, end_x, end_y, beam_free, pose_index, mx, my, mborn, mid,
 
     A proposal becomes a marker when no marker lies closer than gamma, it is not near a visited or
     abandoned spot, and its cell or one of its 8 neighbours is unknown. A2's ``while kappa`` loop
-    is read as one pass over M (SPEC §5). The caller leaves room for one marker per beam.
+    is read as one pass over M (design §5). The caller leaves room for one marker per beam.
     """
     h, w = grid.shape
     for b in range(end_x.shape[0]):

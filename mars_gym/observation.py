@@ -5,7 +5,7 @@ Kept apart from the env so that variants can be swapped in by one keyword (``obs
 
 - ``"v2"`` (``MarkerObservation``, the default): features in the robot's units, poses and sensor
   ranges, never fractions of the map, so that what is learned on one map size and preset carries
-  to another (SPEC §14). Slots hold the K markers the robot reaches soonest.
+  to another (design §14). Slots hold the K markers the robot reaches soonest.
 - ``"v1"`` (``MarkerListObservation``): the first build's features (x and y divided by the map
   diagonal); kept because the shipped model was trained on it.
 - ``"none"`` (``NoObservation``): a constant, for agents that never read the observation
@@ -249,7 +249,7 @@ class MarkerObservation:
     | drive | straight-line driving time | T / 8 (distance / mS / 8), clipped at 1 |
     | turn | poses to turn in place to face it | T, clipped at 1 |
     | cos_bearing, sin_bearing | its bearing from the heading | - |
-    | free_access | 1 with free access (SPEC §6), else 0 | - |
+    | free_access | 1 with free access (design §6), else 0 | - |
     | unknown_near | share of unknown cells around it | blocks of side mS/3 within 3 blocks: a square of ~2.3 mS |
     | markers_near | other markers within mS of it | count / 16, clipped at 1 |
     | cluster_size | markers chained to it by links under 1.5 gamma | count / 32, clipped at 1 |
@@ -258,7 +258,7 @@ class MarkerObservation:
     | path_distance (extra) | path over A*'s passable cells of G | T / 8; 1 if unreachable or beyond 8 mS |
 
     Robot (``V2_ROBOT``): cos and sin of the heading; the known share of the observable free
-    space (the completeness of SPEC §9), markers alive / K and the episode's pose budget used, each
+    space (the completeness of design §9), markers alive / K and the episode's pose budget used, each
     scaled to [-1, 1]; the poses of a half turn in place in T (clipped at 1), which tells presets
     apart by how dear turning is.
 

@@ -1,4 +1,4 @@
-"""Path finding: the paper's pose-list search (Algorithm A5) and an A* planner (SPEC §8).
+"""Path finding: the paper's pose-list search (Algorithm A5) and an A* planner (design §8).
 
 Both plan on G, never on the ground truth. Both return waypoints as float arrays (x, y) in the
 order the robot drives them; empty arrays mean no path.

@@ -1,4 +1,4 @@
-"""The differential-drive robot and its collision with the ground truth (Sec. 4.3, SPEC §3).
+"""The differential-drive robot and its collision with the ground truth (Sec. 4.3, design §3).
 
 The robot is a disk of radius r. It overlaps an obstacle when the centre of an obstacle cell (or
 of a cell outside the image) lies within r of its centre. A step that would overlap one keeps the

@@ -1,18 +1,18 @@
-"""Free access and the marker selection rules of Algorithm A3 (SPEC §6).
+"""Free access and the marker selection rules of Algorithm A3 (design §6).
 
 Free access to marker m: the straight segment from the robot towards m runs only through
 known-free cells of G and keeps ``mOd`` clear of known obstacles, so that the obstacle avoidance
 of Sec. 4.4 does not fire on the way. Two parts are excepted: near the robot (within mOd of it)
 only its own radius is checked, since it may stand closer than mOd to a wall; and the last reach
 radius before m is not checked at all, since m borders unknown space and the target counts as
-reached from there (SPEC §7).
+reached from there (design §7).
 
 The rules pick among the free-access markers Mf; with Mf empty every rule falls back to A3's lines
 3-7, a tournament of rho markers from all of M, where the closest wins.
 
 ``ttr`` (time to reach) is ours, beyond the paper: the free-access marker with the fewest poses to
 get there, ``distance / speed + turn_weight * |bearing| / turn_rate``, driving poses plus turning
-poses. MSP ignores the turn, and turning in place costs poses (SPEC §14: MSP turns about five
+poses. MSP ignores the turn, and turning in place costs poses (design §14: MSP turns about five
 times as much as frontier exploration over the same path).
 """
 
@@ -56,7 +56,7 @@ def segment_clear(grid, d2, x0, y0, x1, y1, need_free, near_len, near_r2, far_r2
 
 @njit
 def free_access(grid, d2, x, y, tx, ty, reach, obstacle_dist, radius):
-    """SPEC §6 free access from (x, y) to a target at (tx, ty)."""
+    """design §6 free access from (x, y) to a target at (tx, ty)."""
     dist = math.hypot(tx - x, ty - y)
     if dist <= reach:
         return True
@@ -94,7 +94,7 @@ TURN_WEIGHT = 3.0  # ttr's default weight of turning poses against driving poses
 def select_index(rule: str, born: np.ndarray, ids: np.ndarray, dist: np.ndarray, free: np.ndarray,
                  rng: np.random.Generator, rho: int = 3, mu: float = 2.0,
                  time_to_reach: np.ndarray | None = None) -> int:
-    """Index into the marker list chosen by ``rule`` (SPEC §6); the list must not be empty.
+    """Index into the marker list chosen by ``rule`` (design §6); the list must not be empty.
 
     ``born``, ``ids``, ``dist`` (robot to marker) and ``free`` (free access) are per marker;
     ``time_to_reach`` (poses, ``MarkerView.time_to_reach``) is what ``ttr`` minimises.

@@ -1,4 +1,4 @@
-"""The ground truth: an occupancy image loaded from PNG or ROS map_server YAML (SPEC §1).
+"""The ground truth: an occupancy image loaded from PNG or ROS map_server YAML (design §1).
 
 A map is a boolean array ``free`` of shape (H, W); row 0 is the image's top row, x is the column and
 y the row. Outside the image counts as obstacle.
@@ -23,7 +23,7 @@ __all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observ
 
 #: the built-in map1-3, shipped inside the package (package data; ``maps/make_maps.py`` makes them)
 MAPS = importlib.resources.files("mars_gym") / "maps"
-FREE_THRESHOLD = 128  # SPEC §1: a grey value >= 128 is free
+FREE_THRESHOLD = 128  # design §1: a grey value >= 128 is free
 #: map_server's trinary image (map_saver's output): free 254, occupied 0, unknown 205
 ROS_FREE, ROS_OCCUPIED, ROS_UNKNOWN = 254, 0, 205
 
@@ -76,7 +76,7 @@ def _to_gray8(image: np.ndarray, path: str) -> np.ndarray:
 
 
 def free_cells(gray: np.ndarray) -> np.ndarray:
-    """Free cells of a grey image: >= 128 (SPEC §1). An image that is map_server's trinary form
+    """Free cells of a grey image: >= 128 (design §1). An image that is map_server's trinary form
     (only 0, 205 and 254 or 255, as map_saver writes PGMs and their PNG copies) is read as
     map_server reads it: 205 is unknown, and unknown is not free (as in a ROS YAML)."""
     gray = np.asarray(gray)
@@ -268,7 +268,7 @@ class World:
         return labels
 
     def reachable_from(self, x: float, y: float) -> np.ndarray:
-        """SPEC §1: the 4-connected free component holding the cell of (x, y)."""
+        """design §1: the 4-connected free component holding the cell of (x, y)."""
         labels = self.components()
         label = labels[int(y), int(x)]
         if label == 0:
@@ -296,7 +296,7 @@ def load_map(map_name_or_path: str | os.PathLike | np.ndarray | World) -> World:
     return World.from_file(map_name_or_path)
 
 
-# --- observable free space (SPEC §1) -----------------------------------------------------------
+# --- observable free space (design §1) -----------------------------------------------------------
 
 
 
@@ -339,7 +339,7 @@ def observable_mask(world: World, radius: float, max_range: float, x: float, y: 
     (radius ``radius``) can drive to from (x, y), leaving out ``World.thin_free`` (laser fans and
     slits: no robot enters them and almost no pose sees them). Cached per world, radius, range
     and component. Visibility is tested from the seen cell's side, by rays in ~1 px steps at the
-    range limit. This is the denominator of completeness (SPEC §9), the same for every agent.
+    range limit. This is the denominator of completeness (design §9), the same for every agent.
     """
     reachable = world.reachable_from(x, y)
     drivable = world.drivable(radius) & reachable

@@ -98,7 +98,7 @@ def test_set_target_rejects_unknown_ids(small_map):
 
 def _room_grid(n=4, size=40, door=14, wall=3):
     """n x n rooms of ``size`` px joined by doors: with a range of 120 px few beams ever reach the
-    limit, so the marker list empties early (SPEC §5's known limit)."""
+    limit, so the marker list empties early (design §5's known limit)."""
     side = n * (size + wall) + wall
     g = np.zeros((side, side), np.uint8)
     for i in range(n):
@@ -184,7 +184,7 @@ def _far_target_without_free_access(ex):
 
 @pytest.mark.parametrize("routes_so_far, abandoned", [(0, False), (9, True)])
 def test_a_target_is_abandoned_after_three_times_max_plans_paths(routes_so_far, abandoned):
-    # SPEC §7: a target not reached after a few plans is abandoned. Successful plans reset the
+    # design §7: a target not reached after a few plans is abandoned. Successful plans reset the
     # stall count, so they are capped too (3 x max_plans): a target whose path is driven, lost
     # and planned again without end once ran A3 on map3 into its 5 M pose budget
     from mars_gym import state as S

@@ -34,7 +34,7 @@ def test_map_server_unknown_grey_is_not_free_without_its_yaml(tmp_path, suffix):
     w = World.from_file(path)
     assert w.free.sum() == 36 * 56 and not w.free[0, 0]
     plain = _trinary()
-    plain[0, 0] = 128  # not map_server's form: SPEC §1's >= 128 rule
+    plain[0, 0] = 128  # not map_server's form: design §1's >= 128 rule
     assert World.from_image(plain).free[5, 5]
 
 

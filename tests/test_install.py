@@ -1,5 +1,6 @@
 """A wheel built from the repository works on its own: maps, model and defaults come with it."""
 
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -23,7 +24,11 @@ print("ok")
 
 
 def test_a_wheel_ships_the_maps_the_model_and_the_training_defaults(tmp_path):
-    built = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
+    # built from a copy, so that setuptools' build folder does not land in the repository
+    source = tmp_path / "source"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".venv", ".git", "results", "runs", "build",
+                                                                   "*.egg-info", "__pycache__", ".pytest_cache"))
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", str(source), "--no-deps", "--no-build-isolation",
                             "-q", "-w", str(tmp_path / "dist")], capture_output=True, text=True, timeout=300)
     assert built.returncode == 0, built.stderr[-2000:]
     wheel = next((tmp_path / "dist").glob("mars_gym-*.whl"))

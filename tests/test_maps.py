@@ -12,14 +12,11 @@ from mars_gym.mapgen import FAMILIES, generate, validate
 from mars_gym.selection import select
 
 
-def _external_maps() -> Path:
-    """The external test maps, which the repository does not hold: $MARS_GYM_EXTERNAL_MAPS, or the
-    project's shared folder beside the clone (../shared/maps-external)."""
-    for candidate in (os.environ.get("MARS_GYM_EXTERNAL_MAPS"),
-                      Path(__file__).resolve().parents[2] / "shared" / "maps-external"):
-        if candidate and Path(candidate).is_dir():
-            return Path(candidate)
-    return Path("/nonexistent")
+def _external_maps() -> Path | None:
+    """The external test maps, which the repository does not hold: the folder that
+    $MARS_GYM_EXTERNAL_MAPS names (maps/README.md), else none and their tests skip."""
+    folder = os.environ.get("MARS_GYM_EXTERNAL_MAPS")
+    return Path(folder) if folder and Path(folder).is_dir() else None
 
 
 EXTERNAL = _external_maps()
@@ -97,7 +94,7 @@ def test_msp_completes_a_downscaled_map3():
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not EXTERNAL.is_dir(), reason="the shared external maps are not here")
+@pytest.mark.skipif(EXTERNAL is None, reason="no external maps: set $MARS_GYM_EXTERNAL_MAPS")
 @pytest.mark.parametrize("name, preset", [
     ("slam_robotis_office.png", "map2"),  # real SLAM, 2.5 cm/px
     ("slam_ucsd_atkinson_6f.png", "map2"),  # real SLAM, 10 cm/px
@@ -108,7 +105,7 @@ def test_msp_completes_external_maps(name, preset):
     _check_complete(_msp(EXTERNAL / name, preset))
 
 
-@pytest.mark.skipif(not EXTERNAL.is_dir(), reason="the shared external maps are not here")
+@pytest.mark.skipif(EXTERNAL is None, reason="no external maps: set $MARS_GYM_EXTERNAL_MAPS")
 def test_every_external_map_loads_and_runs():
     files = sorted(EXTERNAL.glob("*.png"))
     assert len(files) >= 40

@@ -1,4 +1,4 @@
-"""A2 and A4 on tiny hand-made grids (SPEC §5)."""
+"""A2 and A4 on tiny hand-made grids (design §5)."""
 
 import numpy as np
 

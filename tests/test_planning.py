@@ -1,4 +1,4 @@
-"""A5 and A* on tiny hand-made grids (SPEC §8)."""
+"""A5 and A* on tiny hand-made grids (design §8)."""
 
 import numpy as np
 

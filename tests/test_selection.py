@@ -1,4 +1,4 @@
-"""Free access and the rules of Algorithm A3 (SPEC §6)."""
+"""Free access and the rules of Algorithm A3 (design §6)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Map loading (SPEC §1): PNG variants, ROS map_server YAML, reachable and observable space."""
+"""Map loading (design §1): PNG variants, ROS map_server YAML, reachable and observable space."""
 
 import cv2
 import numpy as np

@@ -19,7 +19,7 @@ COLUMNS = ["map", "map_digest", "map_set", "preset", "agent", "agent_params", "s
            "markers_abandoned", "targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned", "decisions",
            "pt_s", "nt_s", "tt_s", "terminated", "truncated", "error"]
 
-# SPEC §11: the paper's figures (10 runs each), NP mean and std, and MC where below 100 %.
+# design §11: the paper's figures (10 runs each), NP mean and std, and MC where below 100 %.
 PAPER_NP = {
     "map1": {"zigzag": (13070, 102), "aco": (7743, 108), "mst": (11370, 1178), "msp": (10952, 437),
              "msa": (17537, 10541)},
@@ -119,7 +119,7 @@ def summary_markdown(rows: list[dict], agents_order: list[str], reference: str =
     agents_present = [a for a in agents_order if any((m, a) in groups for m in maps)]
     lines = ["# mars_gym evaluation", "",
              f"{len(rows)} runs. NP: poses to completion (initial rotation included); MC: completeness (%) of the",
-             "observable free space (SPEC §9). Paper: Ribeiro et al. 2025, Tables 4-5, on their own maps, which",
+             "observable free space (design §9). Paper: Ribeiro et al. 2025, Tables 4-5, on their own maps, which",
              "are not published; our maps follow Fig. 5's description, so compare orders and ratios, not values.",
              ""]
     lines += ["## Table 4: number of poses (NP) and mapping completeness (MC)", "",
@@ -151,7 +151,7 @@ def summary_markdown(rows: list[dict], agents_order: list[str], reference: str =
             lines.append(f"| {m} | {a} | {_fmt(*pt, 2)} | {_fmt(*nt, 2)} | {_fmt(*tt, 2)} | "
                          f"{f'{paper:,.0f}' if paper else '-'} |")
     lines += ["", "## Table 6: variation of NP, (NP_row - NP_col) / NP_row x 100", "",
-              "How many fewer poses (%) the column's method needs than the row's (SPEC §9).", ""]
+              "How many fewer poses (%) the column's method needs than the row's (design §9).", ""]
     for m in maps:
         present = [a for a in agents_present if (m, a) in groups]
         means = {a: _stat([float(r["poses"]) for r in groups[(m, a)]])[0] for a in present}

@@ -30,7 +30,8 @@ class MarsExploreEnv(gym.Env):
     LiDAR maps an unknown occupancy grid. Virtual markers, placed where a beam reaches the range
     limit without a hit, track the regions not yet seen; the agent chooses which marker the robot
     drives to next. The map is complete when no marker is left (Algorithm 1). The simulator follows
-    the project's SPEC.md; the core lives in ``mars_gym.explorer`` and knows nothing of Gymnasium.
+    docs/design.md, the project's reading of the paper; the core lives in ``mars_gym.explorer`` and
+    knows nothing of Gymnasium.
 
     ## Action Space
     ``Discrete(max_markers)``: the slot of the marker to drive to, in the observation's slot order
@@ -42,11 +43,11 @@ class MarsExploreEnv(gym.Env):
 
     ## Observation Space
     Chosen by ``observation`` (see ``mars_gym.observation``); every value lies in [-1, 1].
-    - ``"v2"`` (default), in the robot's units (SPEC §14): a ``Dict`` of ``markers``
+    - ``"v2"`` (default), in the robot's units (design §14): a ``Dict`` of ``markers``
       (``max_markers x F`` rows, flattened; the K markers with the lowest time to reach), ``mask``
       (1 where a slot holds a marker) and ``robot``. T is the poses to drive one sensor range.
       Per marker: presence; drive (straight-line distance, T / 8); turn (poses to turn in place to
-      face it, T); cos and sin of its bearing; free access (SPEC §6); unknown_near (unknown share of
+      face it, T); cos and sin of its bearing; free access (design §6); unknown_near (unknown share of
       the ~2.3 mS square around it); markers_near (others within mS, / 16); cluster_size (markers
       chained by links under 1.5 gamma, / 32); age (T / 40); angle_to_previous (angle at the robot
       between it and the previous target, / pi; -1 before the first target); and, in
@@ -63,7 +64,7 @@ class MarsExploreEnv(gym.Env):
     ## Rewards
     ``-(poses simulated in the step) / reward_scale``, so that the return tracks the paper's NP
     metric. When the episode ends (terminated or truncated), the observable free space left
-    unknown is charged too (SPEC §13): ``uncovered_cells / (2 mS x speed) / reward_scale``, the poses
+    unknown is charged too (design §13): ``uncovered_cells / (2 mS x speed) / reward_scale``, the poses
     a LiDAR sweep of width 2 mS would need to cover it. ``coverage_penalty=False`` turns it off.
 
     ## Starting State
@@ -107,7 +108,7 @@ class MarsExploreEnv(gym.Env):
     - ``reward_scale``: poses per unit of reward. Default 1000.
     - ``coverage_penalty``: charge uncovered space at the end. Default True.
     - ``plan_on``: ``"knowledge"`` (plan on G, default) or ``"truth"`` (the route baselines that
-      know the map, SPEC §12).
+      know the map, design §12).
     - ``end_on_empty``: an empty marker list ends the episode (default True, the paper's rule);
       False for agents that decide themselves when they are done (``step_goal``, ``finish``).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (a pygame window, drawn after
@@ -293,7 +294,7 @@ class MarsExploreEnv(gym.Env):
         return self._obs, float(reward), bool(terminated), bool(truncated), info
 
     def uncovered_charge(self) -> float:
-        """Poses charged for the observable free space still unknown (SPEC §13)."""
+        """Poses charged for the observable free space still unknown (design §13)."""
         ex = self.explorer
         observable = ex.observable
         uncovered = int(np.count_nonzero(observable & (ex.grid != 255)))
