@@ -4,10 +4,10 @@ An agent acts only from what the env gives it: the observation, info, the read-o
 (``env.unwrapped.marker_view()``) and the read-only knowledge map (``knowledge_view()``); route
 agents, which know the map by definition (design §12), also read the ground truth at reset.
 
-``act`` returns one of:
-- an ``int``: the id of the next target marker (MARS agents; ``env.step_marker``);
-- a tuple ``(x, y)``: a point goal (frontier and route agents; ``env.step_goal``);
-- ``None``: nothing left to do (``env.finish``).
+``act`` returns an action of the env's ``action_type``, which the agent asks for in its
+``env_options`` (``mars_gym.envs.action``): a marker id (the MARS rules), a slot of the
+observation (the learned selector) or a point goal (frontier, routes; ``GOAL_DONE`` when nothing
+is left). ``run_episode`` passes it to ``env.step``, so that wrappers see every step.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Agent", "apply_choice", "run_episode", "EPISODE_KEYS"]
+__all__ = ["Agent", "run_episode", "EPISODE_KEYS"]
 
 EPISODE_KEYS = ("poses", "completeness", "completeness_reachable", "accuracy", "path_px", "markers_created",
                 "markers_abandoned", "decisions", "pt_s", "nt_s", "tt_s", "terminated", "truncated")
@@ -48,23 +48,15 @@ class Agent:
         raise NotImplementedError
 
 
-def apply_choice(agent: Agent, env, choice):
-    """Carry out what ``act`` returned (see the module docstring); the env's step 5-tuple."""
-    base = env.unwrapped
-    if choice is None:
-        return base.finish()
-    if isinstance(choice, tuple):
-        return base.step_goal(*choice)
-    if getattr(agent, "uses_slots", False):
-        return env.step(int(choice))  # a slot of the observation (the learned selector)
-    return base.step_marker(int(choice))
-
-
 def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000, reset_options: dict | None = None) -> dict:
     """One episode of ``agent`` on ``env`` from ``seed``; the metrics of design §9 with PT, NT, TT.
 
     ``reset_options`` go to ``env.reset`` (e.g. a ``pose_hook`` that records every pose)."""
     base = env.unwrapped
+    wanted = agent.env_options.get("action_type", "slot")
+    if base.action_type.name != wanted:
+        raise ValueError(f"agent {agent.name!r} acts with {wanted!r} actions, the env with "
+                         f"{base.action_type.name!r}: make the env with the agent's env_options")
     obs, info = env.reset(seed=seed, options=reset_options)
     t0 = time.perf_counter()
     agent.reset(env, obs, info, seed=seed)
@@ -75,7 +67,7 @@ def run_episode(agent: Agent, env, seed: int, max_steps: int = 10_000_000, reset
         pt = 0.0  # its reset counts as navigation
     terminated = truncated = False
     for _ in range(max_steps):
-        obs, _, terminated, truncated, info = apply_choice(agent, env, agent.act(env, obs, info))
+        obs, _, terminated, truncated, info = env.step(agent.act(env, obs, info))
         if terminated or truncated:
             break
     nt = time.perf_counter() - t0

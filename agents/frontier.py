@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from mars_gym._jit import njit
+from mars_gym.envs.action import GOAL_DONE
 from mars_gym.knowledge import FREE, UNKNOWN
 from mars_gym.planning import geodesic_distance, passable_mask
 
@@ -105,7 +106,7 @@ class FrontierAgent(Agent):
     distance, and on the whole map only when none lies there: exact for the nearest rule, a
     bound on the cost rule (a bigger cluster farther away is not weighed against a near one)."""
 
-    env_options = {"end_on_empty": False, "planner": "astar", "observation": "none"}
+    env_options = {"end_on_empty": False, "planner": "astar", "observation": "none", "action_type": "goal"}
 
     def __init__(self, cost: str = "distance", min_size: int = 4, distance_weight: float = 3.0,
                  size_weight: float = 1.0, search_ranges: float = 8.0, seed: int | None = None):
@@ -158,7 +159,7 @@ class FrontierAgent(Agent):
         x, y = ex.position
         clusters = frontier_clusters(grid, self.min_size)
         if not clusters:
-            return None
+            return GOAL_DONE
         # A*'s passability rule, everywhere; the distance field reaches only what is reachable
         sx, sy = int(math.floor(x)), int(math.floor(y))
         passable = passable_mask(grid, ex.d2, x, y, cfg.radius)
@@ -177,7 +178,7 @@ class FrontierAgent(Agent):
             self._forget_goals()
             goal = self._best_goal(grid, clusters, dist, cfg)
         self._last_goal = goal
-        return goal
+        return GOAL_DONE if goal is None else np.array(goal, dtype=np.float64)
 
     def _cost(self, d, size):
         return d if self.cost == "distance" else self.distance_weight * d - self.size_weight * size

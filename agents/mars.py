@@ -24,7 +24,8 @@ class MarsAgent(Agent):
     to A3's tournament.
     """
 
-    env_options = {"observation": "none"}  # it reads marker_view(), never the observation
+    # it names a marker of the whole list (marker_view()) and never reads the observation
+    env_options = {"observation": "none", "action_type": "marker"}
 
     def __init__(self, rule: str = "proximity", rho: int = 3, mu: float = 2.0, turn_weight: float = TURN_WEIGHT,
                  seed: int | None = None):
@@ -47,6 +48,7 @@ class MarsAgent(Agent):
     def act(self, env, obs, info):
         view = env.unwrapped.marker_view()
         if len(view) == 0:
-            # the initial rotation saw the whole map: Algorithm 1 ends at once, with nothing to pick
-            return None
+            # the initial rotation saw the whole map: Algorithm 1 ends at once, with nothing to
+            # pick; any marker action ends the episode
+            return 0
         return select(self.rule, view, self.rng, self.rho, self.mu, self.turn_weight)

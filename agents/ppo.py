@@ -25,8 +25,6 @@ class PPOAgent(Agent):
     from the JSON file saved beside the model (max_markers, observation, marker_features).
     """
 
-    uses_slots = True
-
     def __init__(self, model_path: str | Path = DEFAULT_MODEL, deterministic: bool = True, seed: int | None = None,
                  torch_threads: int | None = 1):
         super().__init__(seed)

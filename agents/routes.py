@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from mars_gym._jit import njit
+from mars_gym.envs.action import GOAL_DONE
 from mars_gym.planning import geodesic_distance
 
 from .base import Agent
@@ -244,7 +245,8 @@ def aco_order(dist: np.ndarray, rng: np.random.Generator, n_ants: int = 10, iter
 class RouteAgent(Agent):
     """``method="zigzag"`` or ``"aco"``: plans a route over the known map at reset, then drives it."""
 
-    env_options = {"end_on_empty": False, "plan_on": "truth", "planner": "astar", "observation": "none"}
+    env_options = {"end_on_empty": False, "plan_on": "truth", "planner": "astar", "observation": "none",
+                   "action_type": "goal"}
     plans_ahead = True
 
     def __init__(self, method: str = "zigzag", spacing_factor: float = 0.75, iterations: int = 60,
@@ -278,7 +280,7 @@ class RouteAgent(Agent):
 
     def act(self, env, obs, info):
         if self._next >= len(self.route):
-            return None
+            return GOAL_DONE
         x, y = self.route[self._next]
         self._next += 1
-        return (float(x), float(y))
+        return np.array([x, y], dtype=np.float64)

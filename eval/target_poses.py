@@ -22,7 +22,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import agents  # noqa: E402
-from agents.base import apply_choice  # noqa: E402
 from mars_gym.config import preset as make_preset  # noqa: E402
 from mars_gym.envs import MarsExploreEnv  # noqa: E402
 from mars_gym.files import write_atomic  # noqa: E402
@@ -43,7 +42,7 @@ def target_poses(agent_name: str, world: World, preset: str, seed: int) -> tuple
     agent.reset(env, obs, info, seed=seed)
     per_target = []
     while True:
-        obs, _, terminated, truncated, info = apply_choice(agent, env, agent.act(env, obs, info))
+        obs, _, terminated, truncated, info = env.step(agent.act(env, obs, info))
         if info["step_poses"] > 0:
             per_target.append(int(info["step_poses"]))
         if terminated or truncated:

@@ -116,11 +116,11 @@ def test_episode_terminates_on_an_empty_marker_list_and_return_tracks_poses():
 
 
 def test_msp_through_the_env_equals_msp_through_the_core():
-    env = make_env()
+    env = make_env(action_type="marker")
     env.reset(seed=11)
     rng = np.random.default_rng(99)
     while True:
-        _, _, terminated, truncated, info = env.step_marker(select("proximity", env.marker_view(), rng))
+        _, _, terminated, truncated, info = env.step(select("proximity", env.marker_view(), rng))
         if terminated or truncated:
             break
     ex = Explorer(rooms_map(), "map3")
@@ -258,14 +258,14 @@ def test_bad_env_arguments_are_named():
 
 
 def test_a_target_pursued_past_the_pose_cap_is_abandoned_and_blocked():
-    env = make_env(target_pose_cap=50, coverage_penalty=False, prune_unreachable=False)
+    env = make_env(target_pose_cap=50, coverage_penalty=False, prune_unreachable=False, action_type="marker")
     env.reset(seed=0)
     base = env.unwrapped
     view = base.marker_view()
     far = int(np.argmax(view.distance))
     target, tx, ty = int(view.ids[far]), int(view.x[far]), int(view.y[far])
     assert view.distance[far] > 50 * base.config.speed_px + base.config.reach_px  # cannot be reached in 50
-    _, _, terminated, truncated, info = base.step_marker(target)
+    _, _, terminated, truncated, info = env.step(target)
     assert info["step_poses"] == 50 and info["target_end"] == mars_gym.state.END_ABANDONED
     m = base.metrics()
     assert m["targets_capped"] == 1 and m["markers_abandoned"] == 1 and m["poses_abandoned"] == 50

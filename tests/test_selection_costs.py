@@ -46,7 +46,7 @@ def test_an_agent_is_never_asked_while_its_target_lives(name):
 
 
 def test_ttr_picks_what_a_brute_force_over_the_marker_view_picks():
-    env = MarsExploreEnv(map=rooms_map(), preset="map3", observation="none")
+    env = MarsExploreEnv(map=rooms_map(), preset="map3", observation="none", action_type="marker")
     env.reset(seed=4)
     rng = np.random.default_rng(0)
     checked = 0
@@ -61,7 +61,7 @@ def test_ttr_picks_what_a_brute_force_over_the_marker_view_picks():
                 assert select_index("ttr", view.born, view.ids, view.distance, free, rng,
                                     time_to_reach=view.time_to_reach(w)) == best
                 checked += 1
-        _, _, terminated, truncated, _ = env.step_marker(select("ttr", view, rng))
+        _, _, terminated, truncated, _ = env.step(select("ttr", view, rng))
         if terminated or truncated:
             break
     assert checked > 40
@@ -138,8 +138,9 @@ def _streak_truth():
 def test_pruning_rule_on_a_streak_map_cuts_abandonment_and_can_be_turned_off():
     results = {}
     for prune in (False, True):
-        env = MarsExploreEnv(map=_streak_truth(), preset="map3", prune_unreachable=prune, observation="none")
-        r = agents.run_episode(agents.make("msp", seed=0), env, seed=0)
+        msp = agents.make("msp", seed=0)
+        env = MarsExploreEnv(map=_streak_truth(), preset="map3", prune_unreachable=prune, **msp.env_options)
+        r = agents.run_episode(msp, env, seed=0)
         results[prune] = (r, env.metrics())
     (off, m_off), (on, m_on) = results[False], results[True]
     assert m_off["markers_pruned"] == 0  # off: the paper's behaviour

@@ -14,7 +14,6 @@ import sys
 import time
 
 import agents
-from agents.base import apply_choice
 from mars_gym import __version__
 from mars_gym.config import default_preset_name
 from mars_gym.envs import MarsExploreEnv
@@ -34,7 +33,7 @@ def _episode(name: str, map_name: str, preset: str, decisions: int, seed: int) -
         choice = agent.act(env, obs, info)
         act_s += time.process_time() - t
         t = time.process_time()
-        obs, _, term, trunc, info = apply_choice(agent, env, choice)
+        obs, _, term, trunc, info = env.step(choice)
         step_s += time.process_time() - t
         done = term or trunc
         n += 1

@@ -10,13 +10,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 from ..config import RobotConfig, default_preset_name, preset
 from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView
 from ..observation import make_observation
 from ..render import HumanViewer, render_frame, write_final_map
 from ..world import World, load_map
+from .action import make_action
 
 __all__ = ["MarsExploreEnv"]
 
@@ -34,12 +34,18 @@ class MarsExploreEnv(gym.Env):
     knows nothing of Gymnasium.
 
     ## Action Space
-    ``Discrete(max_markers)``: the slot of the marker to drive to, in the observation's slot order
-    (``"v2"``: soonest reached first; ``"v1"``: nearest first). ``action_masks()`` marks the
-    occupied slots (MaskablePPO reads it). A slot that holds no marker is not an error: slot 0 is
-    taken instead and ``info["invalid_action"]`` is True. An action outside the space raises
-    ``ValueError``. Scripted policies may choose any marker of the full list with
-    ``step_marker(marker_id)``, the list being ``marker_view()``.
+    Chosen by ``action_type`` (``mars_gym.envs.action``); every agent acts through ``step``:
+    - ``"slot"`` (default): ``Discrete(max_markers)``, the slot of the marker to drive to, in the
+      observation's slot order (``"v2"``: soonest reached first; ``"v1"``: nearest first;
+      ``slot_ids()`` names each slot's marker). ``action_masks()`` marks the occupied slots
+      (MaskablePPO reads it). A slot that holds no marker is not an error: slot 0 is taken
+      instead and ``info["invalid_action"]`` is True.
+    - ``"marker"``: the id of any marker of the whole list ``marker_view()`` (the scripted rules);
+      an id not in the list raises ``ValueError``.
+    - ``"goal"``: ``Box(2)``, a point (x, y) in pixels inside the map that the robot drives to
+      (frontier exploration, the routes); ``action.GOAL_DONE`` (-1, -1) ends the episode.
+    With the marker list empty, a slot or marker action ends the episode. An action outside the
+    space raises ``ValueError``.
 
     ## Observation Space
     Chosen by ``observation`` (see ``mars_gym.observation``); every value lies in [-1, 1].
@@ -110,7 +116,8 @@ class MarsExploreEnv(gym.Env):
     - ``plan_on``: ``"knowledge"`` (plan on G, default) or ``"truth"`` (the route baselines that
       know the map, design §12).
     - ``end_on_empty``: an empty marker list ends the episode (default True, the paper's rule);
-      False for agents that decide themselves when they are done (``step_goal``, ``finish``).
+      False for agents that decide themselves when they are done (goal actions, ``GOAL_DONE``).
+    - ``action_type``: ``"slot"`` (default), ``"marker"`` or ``"goal"``, see Action Space.
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (a pygame window, drawn after
       every step; pygame is an optional extra and a display is needed).
     """
@@ -134,6 +141,7 @@ class MarsExploreEnv(gym.Env):
         end_on_empty: bool = True,
         observation: str = "v2",
         marker_features: tuple[str, ...] = (),
+        action_type: str = "slot",
         render_mode: str | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -165,7 +173,8 @@ class MarsExploreEnv(gym.Env):
         self._episode_budget_arg = None if max_episode_poses is None else int(max_episode_poses)
         self.observer = make_observation(observation, max_markers, marker_features)
         self.observation_space = self.observer.space()
-        self.action_space = spaces.Discrete(max_markers)
+        self.action_type = make_action(action_type)
+        self.action_space = self.action_type.space(self)
         self.explorer: Explorer | None = None
         self._explorers: dict[int, Explorer] = {}
         self._terminal = False
@@ -224,39 +233,18 @@ class MarsExploreEnv(gym.Env):
     def step(self, action):
         if self.explorer is None:
             raise RuntimeError("call reset() before step()")
-        if isinstance(action, np.ndarray) and action.shape in ((), (1,)):
-            action = action.reshape(()).item()
-        valid = isinstance(action, (int, np.integer)) and not isinstance(action, bool)
-        if not valid or not self.action_space.contains(int(action)):
-            raise ValueError(f"action must be an integer in [0, {self.max_markers}), got {action!r}")
-        slots = self.observer.slots(self.explorer)
-        action = int(action)
-        invalid = action >= len(slots)
-        marker_id = None
-        if len(slots) > 0:
-            marker_id = int(slots[0] if invalid else slots[action])
-        return self._step_to(marker_id, invalid)
+        if self._terminal:
+            raise RuntimeError("the episode has ended; call reset()")
+        target = self.action_type.target(self, action)
+        if target.finish:  # a goal-driven agent found nothing left to explore
+            self.explorer.finish()
+        return self._step_to(target.marker_id, target.invalid, goal=target.goal)
 
-    def step_marker(self, marker_id: int):
-        """Like ``step``, with the target given by id from the full list (``marker_view()``)."""
-        if self.explorer is None:
-            raise RuntimeError("call reset() before step_marker()")
-        return self._step_to(int(marker_id), False)
-
-    def step_goal(self, x: float, y: float):
-        """Like ``step``, towards a point that is no marker (frontier and route agents)."""
-        if self.explorer is None:
-            raise RuntimeError("call reset() before step_goal()")
-        return self._step_to(None, False, goal=(float(x), float(y)))
-
-    def finish(self):
-        """End the episode at the agent's word: a goal-driven agent found nothing left to do.
-
-        Returns the last (obs, reward, terminated=True, truncated=False, info)."""
-        if self.explorer is None:
-            raise RuntimeError("call reset() before finish()")
-        self.explorer.finish()
-        return self._step_to(None, False)
+    def slot_ids(self) -> np.ndarray:
+        """The ids of the markers in the observation's slots, slot by slot (read-only)."""
+        ids = self.observer.slots(self.explorer).view()
+        ids.setflags(write=False)
+        return ids
 
     def knowledge_view(self) -> np.ndarray:
         """G, the knowledge map (150 unknown, 255 free, 0 occupied), read-only."""

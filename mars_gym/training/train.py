@@ -170,20 +170,20 @@ def collect_rule_demos(kwargs: dict, episodes: int, seed: int, rule: str = "prox
     from mars_gym.envs import MarsExploreEnv
     from mars_gym.selection import select
 
-    env = MarsExploreEnv(**kwargs)
+    env = MarsExploreEnv(**{**kwargs, "action_type": "marker"})  # the rule may pick a marker no slot holds
     rng = np.random.default_rng(seed)
     obs_list, masks, actions = [], [], []
     obs, _ = env.reset(seed=seed)
     for _ in range(episodes):
         while True:
             marker = select(rule, env.marker_view(), rng)
-            slots = env.observer.slot_ids
+            slots = env.slot_ids()
             hit = np.flatnonzero(slots == marker)
             if hit.size:
                 obs_list.append({k: v.copy() for k, v in obs.items()})
                 masks.append(env.action_masks().copy())
                 actions.append(int(hit[0]))
-            obs, _, terminated, truncated, _ = env.step_marker(marker)
+            obs, _, terminated, truncated, _ = env.step(marker)
             if terminated or truncated:
                 break
         obs, _ = env.reset()
