@@ -12,6 +12,18 @@ __all__ = ["Explorer", "MarkerView", "World", "MapError", "RobotConfig", "PRESET
 __version__ = "0.1.0"
 
 ENV_ID = "MarsExplore-v0"
+ENTRY_POINT = "mars_gym.envs.mars_explore:MarsExploreEnv"
+
+
+def _variants() -> dict[str, dict]:
+    """The registered ids and their keywords (the env's docstring, "Registered ids")."""
+    from .mapgen import MapSampler
+
+    ids = {ENV_ID: {}}
+    for n in (1, 2, 3):
+        ids[f"MarsExplore-Map{n}-v0"] = {"map": f"map{n}", "preset": f"map{n}"}
+    ids["MarsExplore-Generated-v0"] = {"map": MapSampler(), "preset": "map3"}
+    return ids
 
 
 def _register() -> None:
@@ -19,8 +31,9 @@ def _register() -> None:
         import gymnasium
     except ImportError:  # the simulator core runs without gymnasium
         return
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="mars_gym.envs.mars_explore:MarsExploreEnv")
+    for env_id, kwargs in _variants().items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=ENTRY_POINT, kwargs=kwargs)
 
 
 def __getattr__(name):

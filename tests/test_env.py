@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+import agents
 import mars_gym
 import mars_gym.observation
 import mars_gym.selection
@@ -290,3 +291,41 @@ def test_every_step_runs_its_target_to_its_end():
     assert ends <= {mars_gym.state.END_REACHED, mars_gym.state.END_REMOVED, mars_gym.state.END_ABANDONED,
                     mars_gym.state.END_PRUNED}
     assert mars_gym.state.END_REMOVED in ends
+
+
+def test_the_registered_variants_make_their_map_and_robot():
+    for n in (1, 2, 3):
+        env = gym.make(f"MarsExplore-Map{n}-v0").unwrapped
+        assert env.config.name == f"map{n}" and env.explorer is None
+    env = gym.make("MarsExplore-Generated-v0")
+    names = {env.reset(seed=s)[1]["map"] for s in range(4)}
+    assert len(names) > 1 and env.unwrapped.config.name == "map3"  # a generated map per episode
+    assert env.unwrapped.explorer.world.shape == (200, 300)
+
+
+def test_every_action_type_goes_through_step_and_wrappers_see_it():
+    from gymnasium.wrappers import RecordEpisodeStatistics
+
+    from mars_gym.envs.action import GOAL_DONE
+
+    for name in ("msp", "frontier", "zigzag"):
+        agent = agents.make(name, seed=0)
+        env = RecordEpisodeStatistics(MarsExploreEnv(map=rooms_map(), preset="map3", **agent.env_options))
+        result = agents.run_episode(agent, env, seed=0)
+        assert result["terminated"]
+        assert env.episode_count == 1 and int(env.length_queue[-1]) == result["decisions"] + (name != "msp")
+    marker = MarsExploreEnv(map=rooms_map(), preset="map3", action_type="marker")
+    marker.reset(seed=0)
+    assert marker.action_space.contains(int(marker.marker_view().ids[0]))
+    with pytest.raises(ValueError, match="no marker with id"):
+        marker.step(10**6)
+    goal = MarsExploreEnv(map=rooms_map(), preset="map3", action_type="goal", end_on_empty=False)
+    goal.reset(seed=0)
+    with pytest.raises(ValueError, match="outside the map"):
+        goal.step(np.array([1e4, 5.0]))
+    _, _, terminated, _, info = goal.step(GOAL_DONE)
+    assert terminated and info["step_poses"] == 0
+    with pytest.raises(ValueError, match="unknown action_type"):
+        MarsExploreEnv(map=rooms_map(), action_type="teleport")
+    with pytest.raises(ValueError, match="acts with 'marker' actions"):
+        agents.run_episode(agents.make("msp"), MarsExploreEnv(map=rooms_map(), preset="map3"), seed=0)

@@ -120,6 +120,33 @@ class MarsExploreEnv(gym.Env):
     - ``action_type``: ``"slot"`` (default), ``"marker"`` or ``"goal"``, see Action Space.
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (a pygame window, drawn after
       every step; pygame is an optional extra and a display is needed).
+
+    ## Information
+    ``reset`` and ``step`` return ``info`` with: ``poses`` (poses so far, the rotation included),
+    ``step_poses`` (poses of this step; at reset, the rotation's), ``completeness`` and
+    ``completeness_reachable`` (% of the observable and of the reachable free space known,
+    design §9), ``accuracy`` (% of known cells right), ``path_px`` (distance driven),
+    ``markers_created``, ``markers_abandoned``, ``markers_alive``, ``decisions`` (targets set) and
+    ``map`` (the map's name). ``step`` adds ``invalid_action`` (an empty slot was asked for) and
+    ``target_end``, how the step's target ended: ``state.END_REACHED`` 1, ``END_REMOVED`` 2 (A4
+    removed it), ``END_ABANDONED`` 3 (replans, paths or the pose cap ran out; its spot is
+    blocked), ``END_PRUNED`` 4 (the pruning rule dropped it), 0 when the step had no target.
+    ``metrics()`` gives these and more (poses per target end, targets capped, markers pruned).
+
+    ## Registered ids
+    - ``MarsExplore-v0``: this class, every argument at its default (map1 unless ``map=``).
+    - ``MarsExplore-Map1-v0``, ``-Map2-v0``, ``-Map3-v0``: the built-in map with its own preset.
+    - ``MarsExplore-Generated-v0``: a generated map per episode (``mapgen.MapSampler``: the four
+      families at 200 x 300 px in the map3 style, map seeds 0-99,999) with the map3 preset.
+
+    ## Version History
+    - v0, unreleased (after 0.1.0): a step keeps its target until the target ends, as Algorithm 1
+      does (``target_end``; a pose cap per target in place of a pose budget per step); action
+      types (``slot``, ``marker``, ``goal``) in place of ``step_marker``, ``step_goal`` and
+      ``finish``; observation v2 the default (v1 selectable); a map that is not built in gets
+      the map2 robot (was map1); completeness leaves out thin free space (``World.thin_free``).
+      Results of 0.1.0 are not comparable; the id stays v0 until the first release.
+    - v0, 0.1.0: the first build (slot actions with a pose budget per step, observation v1).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
