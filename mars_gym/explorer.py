@@ -539,9 +539,9 @@ class Explorer:
         fst[S.TX] = x
         fst[S.TY] = y
         fst[S.BEST_DIST] = np.inf
-        for field in (S.PATH_POS, S.PATH_ENDS_AT_TARGET, S.DIRECT, S.PLANS, S.STALL, S.FORCE_ASTAR,
-                      S.TARGET_END, S.ROUTES):
+        for field in (S.PATH_POS, S.PATH_ENDS_AT_TARGET, S.DIRECT, S.PLANS, S.STALL, S.FORCE_ASTAR, S.ROUTES):
             ist[field] = 0
+        ist[S.TARGET_END] = S.END_NONE  # the new target has not ended
         ist[S.DECISIONS] += 1
         self.path_x = np.empty(0)
         self.path_y = np.empty(0)

@@ -9,9 +9,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .files import write_atomic
+from .files import atomic_path, write_atomic
 
-__all__ = ["render_frame", "encode_png", "write_png", "write_final_map", "HumanViewer", "VideoRecorder"]
+__all__ = ["render_frame", "encode_png", "PygameMissing", "write_png", "write_final_map", "HumanViewer",
+           "VideoRecorder"]
 
 MARKER = (220, 30, 30)
 PATH = (40, 90, 230)
@@ -73,14 +74,20 @@ def write_final_map(explorer, path: str | os.PathLike, scale: float = 1.0) -> Pa
     return write_png(path, render_frame(explorer, scale=scale))
 
 
-class HumanViewer:
-    """A live window (pygame, an optional extra, as in Gymnasium's classic-control envs)."""
+class PygameMissing(RuntimeError):
+    """The live view needs pygame, an optional extra (the env raises Gymnasium's
+    ``DependencyNotInstalled`` for it)."""
 
-    def __init__(self, title: str = "mars_gym", max_side: int = 1000):
+
+class HumanViewer:
+    """A live window (pygame, an optional extra, as in Gymnasium's classic-control envs); with
+    ``fps``, ``show`` waits so that frames come at most ``fps`` a second."""
+
+    def __init__(self, title: str = "mars_gym", max_side: int = 1000, fps: float | None = None):
         try:
             import pygame
         except ImportError as exc:
-            raise RuntimeError("the live view needs pygame: pip install pygame (or mars_gym[viz])") from exc
+            raise PygameMissing("the live view needs pygame: pip install pygame (or mars_gym[viz])") from exc
         if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY") \
                 and os.environ.get("SDL_VIDEODRIVER") not in ("dummy", "offscreen"):
             raise RuntimeError("the live view needs a display: none is set (DISPLAY is empty); "
@@ -88,7 +95,9 @@ class HumanViewer:
         self.pygame = pygame
         self.max_side = max_side
         self.title = title
+        self.fps = fps
         self.screen = None
+        self.clock = None
 
     def show(self, rgb: np.ndarray) -> None:
         pg = self.pygame
@@ -105,6 +114,9 @@ class HumanViewer:
         self.screen.blit(surface, (0, 0))
         pg.event.pump()
         pg.display.flip()
+        if self.fps:
+            self.clock = self.clock or pg.time.Clock()
+            self.clock.tick(self.fps)
 
     def close(self) -> None:
         if self.screen is not None:
@@ -140,20 +152,18 @@ class VideoRecorder:
     def close(self) -> Path | None:
         if not self.frames:
             return None
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.stem + ".tmp" + self.path.suffix)
-        if self.path.suffix.lower() == ".gif":
-            from PIL import Image
+        with atomic_path(self.path) as tmp:
+            if self.path.suffix.lower() == ".gif":
+                from PIL import Image
 
-            images = [Image.fromarray(f) for f in self.frames]
-            images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / self.fps), loop=0)
-        else:
-            h, w = self.frames[0].shape[:2]
-            writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
-            if not writer.isOpened():
-                raise RuntimeError(f"OpenCV cannot write MP4 to {tmp}")
-            for f in self.frames:
-                writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
-            writer.release()
-        os.replace(tmp, self.path)
+                images = [Image.fromarray(f) for f in self.frames]
+                images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / self.fps), loop=0)
+            else:
+                h, w = self.frames[0].shape[:2]
+                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+                if not writer.isOpened():
+                    raise RuntimeError(f"OpenCV cannot write MP4 to {self.path}")
+                for f in self.frames:
+                    writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+                writer.release()
         return self.path

@@ -73,7 +73,7 @@ N_PARAM = 17
 GOAL_ID = -2
 
 # target ends
-END_NONE = 0
+END_NONE = 0  # no target has ended (yet)
 END_REACHED = 1
 END_REMOVED = 2
 END_ABANDONED = 3

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ._jit import njit
+from .files import atomic_path
 from .knowledge import FREE
 
 __all__ = ["TrajectoryRecorder", "load_log", "LOG_SUFFIXES"]
@@ -65,14 +66,12 @@ class TrajectoryRecorder:
         path = Path(path)
         if path.suffix not in LOG_SUFFIXES:
             raise ValueError(f"trajectory log {str(path)!r}: name it .parquet or .csv, the formats it is written in")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
         df = self.frame()
-        if path.suffix == ".parquet":
-            df.to_parquet(tmp, index=False)
-        else:
-            df.to_csv(tmp, index=False)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            if path.suffix == ".parquet":
+                df.to_parquet(tmp, index=False)
+            else:
+                df.to_csv(tmp, index=False)
         return path
 
 

@@ -329,3 +329,14 @@ def test_every_action_type_goes_through_step_and_wrappers_see_it():
         MarsExploreEnv(map=rooms_map(), action_type="teleport")
     with pytest.raises(ValueError, match="acts with 'marker' actions"):
         agents.run_episode(agents.make("msp"), MarsExploreEnv(map=rooms_map(), preset="map3"), seed=0)
+
+
+def test_render_without_a_mode_warns_and_a_missing_pygame_is_named(monkeypatch):
+    env = make_env()
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="without specifying any render mode"):
+        assert env.render() is None
+    human = make_env(render_mode="human")
+    monkeypatch.setitem(sys.modules, "pygame", None)  # as if not installed
+    with pytest.raises(gym.error.DependencyNotInstalled, match="needs pygame"):
+        human.reset(seed=0)

@@ -102,7 +102,7 @@ def test_agent_bench_times_act_and_step_apart(maps_dir):
     results = json.loads(done.stdout)["results"]
     assert [r["agent"] for r in results] == ["msp", "frontier"]
     for r in results:
-        assert r["decisions"] == 4 and r["poses"] > 0 and r["act_s"] >= 0 and r["step_s"] > 0
+        assert r["decisions"] == 4 and r["poses"] > 0 and r["act_s"] > 0 and r["step_s"] > 0
     bad = subprocess.run(bench + ["--agents", "teleport"], capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "unknown agent 'teleport'" in bad.stderr
 

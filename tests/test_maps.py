@@ -112,6 +112,8 @@ def test_every_external_map_loads_and_runs():
     for path in files:
         ex = Explorer(path, "map2")
         ex.reset(np.random.default_rng(0))
-        assert ex.n_markers >= 0 and ex.observable.sum() > 0
-        ex.run(lambda e: int(e.markers().ids[0]), max_poses=ex.poses + 500)
-        assert ex.poses > 0
+        # every plan is larger than the robot's range: the rotation leaves markers to follow
+        assert ex.n_markers > 0 and ex.observable.sum() > 0, path.name
+        rotation, known = ex.poses, ex.metrics()["completeness"]
+        ex.run(lambda e: int(e.markers().ids[0]), max_poses=rotation + 500)
+        assert ex.poses > rotation and ex.metrics()["completeness"] > known, path.name

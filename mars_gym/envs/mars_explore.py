@@ -14,7 +14,7 @@ import numpy as np
 from ..config import RobotConfig, default_preset_name, preset
 from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView
 from ..observation import make_observation
-from ..render import HumanViewer, render_frame, write_final_map
+from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
 from ..world import World, load_map
 from .action import make_action
 
@@ -190,7 +190,6 @@ class MarsExploreEnv(gym.Env):
         self.max_markers = max_markers
         self.reward_scale = float(reward_scale)
         self.coverage_penalty = coverage_penalty
-        self._map_source = map
         self._worlds = self._load_maps(map)
         if preset is None:
             preset = _default_preset(self._worlds)
@@ -251,7 +250,6 @@ class MarsExploreEnv(gym.Env):
         self.explorer = explorer
         self.max_episode_poses = self._episode_budget(world)
         self._terminal = False
-        self._invalid = False
         self._obs = self.observer.observe(explorer, self.max_episode_poses)
         if self.render_mode == "human":
             self.render()
@@ -299,7 +297,6 @@ class MarsExploreEnv(gym.Env):
         if (terminated or truncated) and self.coverage_penalty:
             reward -= self.uncovered_charge() / self.reward_scale
         self._terminal = terminated or truncated
-        self._invalid = invalid
         self._obs = self.observer.observe(ex, self.max_episode_poses)
         info = self._info(step_poses=used, exact=self._terminal)
         info["invalid_action"] = invalid
@@ -347,13 +344,21 @@ class MarsExploreEnv(gym.Env):
         return self.explorer.metrics()
 
     def render(self):
-        if self.explorer is None or self.render_mode is None:
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. You can specify the "
+                "render_mode at initialization, e.g. gym.make(\"MarsExplore-v0\", render_mode=\"rgb_array\")")
             return None
+        if self.explorer is None:
+            raise RuntimeError("call reset() before render()")
         frame = render_frame(self.explorer)
         if self.render_mode == "rgb_array":
             return frame
         if self._viewer is None:
-            self._viewer = HumanViewer("MarsExplore-v0")
+            try:
+                self._viewer = HumanViewer("MarsExplore-v0", fps=self.metadata["render_fps"])
+            except PygameMissing as exc:
+                raise gym.error.DependencyNotInstalled(str(exc)) from exc
         self._viewer.show(frame)
         return None
 

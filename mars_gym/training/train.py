@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import importlib.resources
 import json
-import os
 import re
 import shutil
 import sys
@@ -27,6 +26,7 @@ from pathlib import Path
 import yaml
 
 from mars_gym import __version__
+from mars_gym.files import atomic_path, write_atomic
 from mars_gym.mapgen import MapSampler
 from mars_gym.observation import feature_names
 
@@ -223,18 +223,15 @@ def behaviour_clone(model, demos, epochs: int, batch_size: int = 256) -> float:
 def export(run: Path, cfg: dict, target: Path) -> None:
     """Copy the best model (else the final one) and its env settings to ``target`` (atomically)."""
     source = run / "best_model.zip" if (run / "best_model.zip").is_file() else run / "model.zip"
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_suffix(".zip.tmp")
-    shutil.copyfile(source, tmp)
-    os.replace(tmp, target)
+    with atomic_path(target) as tmp:
+        shutil.copyfile(source, tmp)
     e = cfg["env"]
     meta = {"max_markers": int(e["max_markers"]), "observation": str(e.get("observation", "v2")),
             "marker_features": list(feature_names(e.get("marker_features") or ())),
             "trained_on": {k: e[k] for k in ("families", "size", "style", "train_seeds", "preset")},
             "source": str(source)}
     meta_path = target.with_suffix(".json")
-    meta_path.with_suffix(".json.tmp").write_text(json.dumps(meta, indent=2) + "\n")
-    os.replace(meta_path.with_suffix(".json.tmp"), meta_path)
+    write_atomic(meta_path, json.dumps(meta, indent=2) + "\n")
     print(f"exported {source} -> {target} ({target.stat().st_size / 1e6:.2f} MB) and {meta_path}")
 
 
@@ -265,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {run} holds checkpoints; pass --resume to go on, or choose another --run", file=sys.stderr)
         return 2
     run.mkdir(parents=True, exist_ok=True)
-    (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    write_atomic(run / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
 
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -313,11 +310,10 @@ def main(argv: list[str] | None = None) -> int:
             progress = False
     model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress,
                 reset_num_timesteps=checkpoint is None, tb_log_name="ppo")
-    tmp = run / "model.tmp.zip"
-    model.save(tmp)
-    os.replace(tmp, run / "model.zip")
+    with atomic_path(run / "model.zip") as tmp:
+        model.save(tmp)
     wall = time.perf_counter() - t0
-    (run / "train_time.json").write_text(json.dumps({"wall_s": wall, "timesteps": model.num_timesteps}) + "\n")
+    write_atomic(run / "train_time.json", json.dumps({"wall_s": wall, "timesteps": model.num_timesteps}) + "\n")
     print(f"trained {model.num_timesteps} steps in {wall:.0f} s; run folder {run}")
     venv.close()
     eval_env.close()
