@@ -15,6 +15,7 @@ import yaml
 
 from .files import write_atomic
 from .knowledge import FREE, OCCUPIED, UNKNOWN
+from .world import read_map_server
 
 __all__ = ["write_ros_map", "read_ros_map"]
 
@@ -48,16 +49,8 @@ def write_ros_map(grid: np.ndarray, prefix: str | os.PathLike, resolution: float
 
 def read_ros_map(yaml_path: str | os.PathLike) -> np.ndarray:
     """A map_server pair as a trinary grid in G's values (150 unknown, 255 free, 0 occupied)."""
-    yaml_path = Path(yaml_path)
-    meta = yaml.safe_load(yaml_path.read_text())
-    image = yaml_path.parent / meta["image"]
-    gray = cv2.imread(str(image), cv2.IMREAD_GRAYSCALE)
-    if gray is None:
-        raise ValueError(f"{yaml_path}: cannot read its image {image}")
-    p = gray / 255.0 if int(meta.get("negate", 0)) else (255.0 - gray) / 255.0
-    out = np.full(gray.shape, UNKNOWN, np.uint8)
-    out[p < float(meta.get("free_thresh", FREE_THRESH))] = FREE
-    out[p > float(meta.get("occupied_thresh", OCCUPIED_THRESH))] = OCCUPIED
+    free, occupied, _ = read_map_server(yaml_path)
+    out = np.full(free.shape, UNKNOWN, np.uint8)
+    out[free] = FREE
+    out[occupied] = OCCUPIED
     return out
-
-

@@ -19,7 +19,8 @@ import numpy as np
 from ._jit import njit
 from .lidar import dda_next, dda_start
 
-__all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "free_cells", "MapError"]
+__all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "free_cells",
+           "read_map_server", "MapError"]
 
 #: the built-in map1-3, shipped inside the package (package data; ``maps/make_maps.py`` makes them)
 MAPS = importlib.resources.files("mars_gym") / "maps"
@@ -112,13 +113,15 @@ def _yaml_field(meta: dict, key: str, default, path: Path, cast):
         raise MapError(f"map {str(path)!r}: {key}: {value!r} is not a valid value") from None
 
 
-def _load_ros_yaml(path: Path) -> tuple[np.ndarray, dict]:
-    """ROS map_server YAML: image, resolution, origin, negate, occupied_thresh, free_thresh, mode.
-
-    Cells with probability below ``free_thresh`` are free; everything else, occupied and unknown,
-    is obstacle (an unknown cell is one the robot can never be sure to drive in).
-    """
+def read_map_server(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict]:
+    """A ROS map_server pair, read as map_server reads it: (free, occupied, info). A cell is free
+    below ``free_thresh``, occupied above ``occupied_thresh``, unknown between; ``info`` holds the
+    resolution, origin, thresholds and the image's path. The one reader of the format: the
+    ground truth (``World.from_file``, where unknown counts as obstacle: a cell the robot can never
+    be sure to drive in) and the knowledge map (``ros.read_ros_map``) both use it."""
     import yaml
+
+    path = Path(path)
 
     try:
         meta = yaml.safe_load(path.read_text())
@@ -150,10 +153,12 @@ def _load_ros_yaml(path: Path) -> tuple[np.ndarray, dict]:
         raise MapError(f"map {str(path)!r}: unknown mode {mode!r} (trinary, scale or raw)")
     value = gray.astype(np.float64)
     if mode == "raw":
-        free = value == 0  # raw mode: the value is the occupancy (0 free .. 100 occupied)
+        p = value / 100.0  # raw mode: the value is the occupancy (0 free .. 100 occupied)
+        free = value == 0
     else:
         p = value / 255.0 if negate else (255.0 - value) / 255.0
         free = p < free_thresh
+    occupied = p > occupied_thresh
     info = {
         "resolution": resolution or None,
         "origin": origin,
@@ -162,7 +167,7 @@ def _load_ros_yaml(path: Path) -> tuple[np.ndarray, dict]:
         "occupied_thresh": occupied_thresh,
         "image": str(image_path),
     }
-    return free, info
+    return free, occupied, info
 
 
 @dataclass
@@ -191,7 +196,7 @@ class World:
         meta: dict = {}
         resolution = None
         if path.suffix.lower() in (".yaml", ".yml"):
-            free, meta = _load_ros_yaml(path)
+            free, _, meta = read_map_server(path)
             resolution = meta["resolution"]
         else:
             free = free_cells(_read_image(path))
