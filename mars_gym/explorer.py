@@ -623,6 +623,16 @@ class Explorer:
         """The whole marker list as a read-only view (valid until the next pose)."""
         return MarkerView(self)
 
+    @property
+    def observable_unknown(self) -> int:
+        """Observable free cells not yet known free, from the kernel's counters (design §9)."""
+        return self._n_observable - int(self.counts[1])
+
+    @property
+    def completeness(self) -> float:
+        """MC %, from the counters the LiDAR kernel keeps: free to read at every pose."""
+        return 100.0 * int(self.counts[1]) / max(1, self._n_observable)
+
     def metrics_known_fraction(self) -> float:
         """Share of G that is known (what the robot can tell of its progress)."""
         return int(self.counts[0]) / self.grid.size
@@ -640,7 +650,7 @@ class Explorer:
         known = int(self.counts[0])
         return {
             "poses": self.poses,
-            "completeness": 100.0 * int(self.counts[1]) / max(1, self._n_observable),
+            "completeness": self.completeness,
             "completeness_reachable": 100.0 * int(self.counts[2]) / max(1, self._n_reachable),
             "accuracy": self._accuracy,
             "known_fraction": known / self.grid.size,

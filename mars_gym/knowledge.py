@@ -18,7 +18,7 @@ OCCUPIED = np.uint8(0)
 D2_FAR = np.int32(1 << 30)  # no known obstacle within the painted radius
 
 __all__ = ["UNKNOWN", "FREE", "OCCUPIED", "D2_FAR", "new_knowledge", "unknown_block_counts", "disk_offsets",
-           "completeness", "accuracy"]
+           "accuracy"]
 
 
 def new_knowledge(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -56,14 +56,6 @@ def paint_obstacle_d2(d2, x, y, off_x, off_y, off_d2):
         if 0 <= xx < w and 0 <= yy < h:
             if off_d2[i] < d2[yy, xx]:
                 d2[yy, xx] = off_d2[i]
-
-
-def completeness(grid: np.ndarray, mask: np.ndarray) -> float:
-    """MC %: share of the cells in ``mask`` (observable or reachable free space) known free."""
-    total = int(mask.sum())
-    if total == 0:
-        return 100.0
-    return 100.0 * int(np.count_nonzero(grid[mask] == FREE)) / total
 
 
 def accuracy(grid: np.ndarray, free: np.ndarray) -> float:

@@ -11,24 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ._jit import njit
 from .files import atomic_path
-from .knowledge import FREE
 
 __all__ = ["TrajectoryRecorder", "load_log", "LOG_SUFFIXES"]
 
 LOG_SUFFIXES = (".parquet", ".csv")
-
-
-@njit
-def _count_free(grid, mask):
-    n = 0
-    gf = grid.ravel()
-    mf = mask.ravel()
-    for i in range(gf.shape[0]):
-        if mf[i] and gf[i] == FREE:
-            n += 1
-    return n
 
 
 class TrajectoryRecorder:
@@ -37,15 +24,13 @@ class TrajectoryRecorder:
     def __init__(self):
         self.rows: list[tuple] = []
         self.readings: list[np.ndarray] = []
-        self._observable = None
+        self.dt = None
 
     def __call__(self, explorer) -> None:
-        if self._observable is None:  # set at the episode's first pose
+        if self.dt is None:  # set at the episode's first pose
             self.dt = explorer.config.dt
-            self._observable = explorer.observable
-            self._total = max(1, int(self._observable.sum()))
         x, y, theta = explorer.pose
-        coverage = 100.0 * _count_free(explorer.grid, self._observable) / self._total
+        coverage = explorer.completeness  # the kernel's counters: no pass over the map per pose
         self.rows.append((explorer.poses, explorer.poses * self.dt, x, y, theta, explorer.target_id,
                           explorer.n_markers, coverage))
         self.readings.append(explorer.readings.astype(np.float32))

@@ -4,13 +4,17 @@ import numpy as np
 import pytest
 
 from mars_gym import Explorer, MapError, World, preset
-from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, completeness
+from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN
 from mars_gym.mapgen import generate
 from mars_gym.robot import collides
 from mars_gym.selection import select, select_index
 
 from .conftest import rooms_map
 
+
+def completeness(grid: np.ndarray, mask: np.ndarray) -> float:
+    """The oracle: a full pass over the map (the explorer keeps counters instead)."""
+    return 100.0 * int(np.count_nonzero(grid[mask] == FREE)) / max(1, int(mask.sum()))
 
 def msp(seed=0):
     rng = np.random.default_rng(seed)

@@ -307,10 +307,7 @@ class MarsExploreEnv(gym.Env):
 
     def uncovered_charge(self) -> float:
         """Poses charged for the observable free space still unknown (design §13)."""
-        ex = self.explorer
-        observable = ex.observable
-        uncovered = int(np.count_nonzero(observable & (ex.grid != 255)))
-        return uncovered / (2.0 * self.config.max_range * self.config.speed_px)
+        return self.explorer.observable_unknown / (2.0 * self.config.max_range * self.config.speed_px)
 
     def _info(self, step_poses: int, exact: bool = True) -> dict[str, Any]:
         m = self.explorer.metrics(exact=exact)
