@@ -20,6 +20,7 @@ from mars_gym._jit import njit
 from mars_gym.envs.action import GOAL_DONE
 from mars_gym.knowledge import FREE, UNKNOWN
 from mars_gym.planning import geodesic_distance, passable_mask
+from mars_gym.raster import NEIGHBOURS_DX, NEIGHBOURS_DY, paint_disk_at
 
 from .base import Agent
 
@@ -58,17 +59,18 @@ def _frontier_clusters(grid, free, unknown, min_size):
             head += 1
             cx = cur % w
             cy = cur // w
-            for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    nx = cx + dx
-                    ny = cy + dy
-                    if nx < 0 or ny < 0 or nx >= w or ny >= h:
-                        continue
-                    nxt = ny * w + nx
-                    if pending[nxt]:
-                        pending[nxt] = False
-                        cells[top] = nxt
-                        top += 1
+            for nb in range(8):
+                dx = NEIGHBOURS_DX[nb]
+                dy = NEIGHBOURS_DY[nb]
+                nx = cx + dx
+                ny = cy + dy
+                if nx < 0 or ny < 0 or nx >= w or ny >= h:
+                    continue
+                nxt = ny * w + nx
+                if pending[nxt]:
+                    pending[nxt] = False
+                    cells[top] = nxt
+                    top += 1
         if top - begin < min_size:
             top = begin  # too small: dropped
         else:
@@ -84,19 +86,6 @@ def frontier_clusters(grid: np.ndarray, min_size: int) -> list[np.ndarray]:
     w = grid.shape[1]
     yx = np.stack([cells // w, cells % w], axis=1)
     return [yx[starts[i] : starts[i + 1]] for i in range(len(starts) - 1)]
-
-
-@njit
-def _paint_disk(mask, cx, cy, r2):
-    """Set the cells whose centre lies closer than sqrt(r2) to (cx, cy)."""
-    h, w = mask.shape
-    r = math.sqrt(r2)
-    for y in range(max(0, int(math.floor(cy - r))), min(h, int(math.ceil(cy + r)) + 1)):
-        for x in range(max(0, int(math.floor(cx - r))), min(w, int(math.ceil(cx + r)) + 1)):
-            ddx = x + 0.5 - cx
-            ddy = y + 0.5 - cy
-            if ddx * ddx + ddy * ddy < r2:
-                mask[y, x] = 1
 
 
 class FrontierAgent(Agent):
@@ -145,7 +134,7 @@ class FrontierAgent(Agent):
         self.blacklist.append(goal)
         if self._blocked is None:
             self._blocked = np.zeros(shape, np.uint8)
-        _paint_disk(self._blocked, goal[0], goal[1], (cfg.gamma_px / 2.0) ** 2 + cfg.reach_px ** 2)
+        paint_disk_at(self._blocked, goal[0], goal[1], (cfg.gamma_px / 2.0) ** 2 + cfg.reach_px ** 2, 1)
 
     def act(self, env, obs, info):
         base = env.unwrapped

@@ -26,7 +26,6 @@ from .knowledge import (
     OCCUPIED,
     UNKNOWN,
     accuracy,
-    disk_offsets,
     new_knowledge,
     unknown_block_counts,
 )
@@ -34,13 +33,12 @@ from .lidar import beam_angles, scan
 from .markers import (
     MarkerList,
     add_from_scan,
-    paint_blocked,
-    paint_count,
     remove_at,
     remove_known,
     remove_unhostable,
 )
 from .planning import reachable_cells
+from .raster import disk_offsets, largest_component, paint_add, paint_set
 from .robot import collides, step
 from .selection import free_access_all
 from .world import MapError, World, load_map, observable_mask
@@ -57,7 +55,7 @@ def _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk
     n = ist[S.N_MARKERS]
     for i in range(n):
         if mid[i] == ist[S.TARGET_ID]:
-            paint_blocked(blocked, mx[i], my[i], blk_x, blk_y)
+            paint_set(blocked, mx[i], my[i], blk_x, blk_y, 1)
             ist[S.N_MARKERS] = remove_at(i, mx, my, mborn, mid, n, near_count, gam_x, gam_y)
             break
     _end_target(ist, end)
@@ -331,10 +329,7 @@ class Explorer:
     # --- set-up ---------------------------------------------------------------------------------
     def start_candidates(self) -> np.ndarray:
         """Cells (y, x) of the largest free component with clearance >= radius + mOd (Sec. 4.2)."""
-        labels = self.world.components()
-        counts = np.bincount(labels.ravel())
-        counts[0] = 0
-        largest = labels == int(np.argmax(counts))
+        largest = largest_component(self.world.free)
         clearance = self.config.radius + self.config.obstacle_dist
         cells = np.argwhere(largest & (self.world.edt >= clearance))
         if cells.size == 0:
@@ -489,7 +484,7 @@ class Explorer:
             n = self.n_markers
             m.ensure(n + 1)
             m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self.ist[S.NEXT_ID]
-            paint_count(self.near_count, int(cx), int(cy), *self._gam_off, 1)
+            paint_add(self.near_count, int(cx), int(cy), *self._gam_off, 1)
             self.ist[S.N_MARKERS] += 1
             self.ist[S.NEXT_ID] += 1
             added += 1

@@ -10,15 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import njit
-
 UNKNOWN = np.uint8(150)
 FREE = np.uint8(255)
 OCCUPIED = np.uint8(0)
 D2_FAR = np.int32(1 << 30)  # no known obstacle within the painted radius
 
-__all__ = ["UNKNOWN", "FREE", "OCCUPIED", "D2_FAR", "new_knowledge", "unknown_block_counts", "disk_offsets",
-           "accuracy"]
+__all__ = ["UNKNOWN", "FREE", "OCCUPIED", "D2_FAR", "new_knowledge", "unknown_block_counts", "accuracy"]
 
 
 def new_knowledge(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -35,27 +32,6 @@ def unknown_block_counts(shape: tuple[int, int], block_size: int) -> np.ndarray:
     rows = np.minimum(block_size, h - np.arange(0, h, block_size))
     cols = np.minimum(block_size, w - np.arange(0, w, block_size))
     return np.outer(rows, cols).astype(np.int32)
-
-
-def disk_offsets(radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Integer offsets (dx, dy) with dx^2 + dy^2 <= radius^2, and their squared lengths."""
-    r = int(np.floor(radius))
-    ys, xs = np.mgrid[-r : r + 1, -r : r + 1]
-    d2 = xs * xs + ys * ys
-    keep = d2 <= radius * radius
-    return (xs[keep].astype(np.int32), ys[keep].astype(np.int32), d2[keep].astype(np.int32))
-
-
-@njit
-def paint_obstacle_d2(d2, x, y, off_x, off_y, off_d2):
-    """Lower ``d2`` around a newly known obstacle cell (x, y)."""
-    h, w = d2.shape
-    for i in range(off_x.shape[0]):
-        xx = x + off_x[i]
-        yy = y + off_y[i]
-        if 0 <= xx < w and 0 <= yy < h:
-            if off_d2[i] < d2[yy, xx]:
-                d2[yy, xx] = off_d2[i]
 
 
 def accuracy(grid: np.ndarray, free: np.ndarray) -> float:

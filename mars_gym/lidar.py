@@ -13,7 +13,8 @@ import math
 import numpy as np
 
 from ._jit import njit
-from .knowledge import FREE, OCCUPIED, paint_obstacle_d2
+from .knowledge import FREE, OCCUPIED
+from .raster import paint_min
 
 __all__ = ["beam_angles", "scan", "cast_ray", "dda_start", "dda_next"]
 
@@ -130,7 +131,7 @@ def scan(truth, grid, d2, x, y, theta, rel_angles, max_range, readings, end_x, e
                 hit = True
                 if grid_flat[idx] != OCCUPIED:
                     grid_flat[idx] = OCCUPIED
-                    paint_obstacle_d2(d2, cx, cy, off_x, off_y, off_d2)
+                    paint_min(d2, cx, cy, off_x, off_y, off_d2)
                     new_obstacles += 1
                     counts[0] += 1
                     unknown_blocks[cy // block_size, cx // block_size] -= 1

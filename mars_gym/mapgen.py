@@ -17,6 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .raster import clearance, largest_component
+
 __all__ = ["FAMILIES", "Style", "STYLES", "generate", "validate", "main", "MapSampler"]
 
 FAMILIES = ("bsp", "office", "warehouse", "cave")
@@ -185,11 +187,7 @@ def _cave(height: int, width: int, style: Style, rng: np.random.Generator) -> np
         neighbours = cv2.filter2D(coarse, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
         coarse = (neighbours >= 5).astype(np.uint8)
     coarse[0, :] = coarse[-1, :] = coarse[:, 0] = coarse[:, -1] = 0
-    n, labels = cv2.connectedComponents(coarse, connectivity=4)
-    if n > 1:
-        counts = np.bincount(labels.ravel())
-        counts[0] = 0
-        coarse = (labels == int(np.argmax(counts))).astype(np.uint8)
+    coarse = largest_component(coarse).astype(np.uint8)
     grid = cv2.resize(coarse * 255, (cw * cell, ch * cell), interpolation=cv2.INTER_NEAREST)
     out = np.zeros((height, width), np.uint8)
     out[: grid.shape[0], : grid.shape[1]] = grid[:height, :width]
@@ -197,12 +195,7 @@ def _cave(height: int, width: int, style: Style, rng: np.random.Generator) -> np
 
 
 def _keep_largest(grid: np.ndarray) -> np.ndarray:
-    n, labels = cv2.connectedComponents((grid >= 128).astype(np.uint8), connectivity=4)
-    if n <= 2:
-        return grid
-    counts = np.bincount(labels.ravel())
-    counts[0] = 0
-    return np.where(labels == int(np.argmax(counts)), 255, 0).astype(np.uint8)
+    return np.where(largest_component(grid >= 128), 255, 0).astype(np.uint8)
 
 
 def generate(family: str, height: int = 300, width: int = 400, seed: int = 0,
@@ -245,17 +238,9 @@ def validate(grid: np.ndarray, radius: float) -> dict:
     """Free share, the largest 4-connected free component's share, and the share of free space in
     the largest region a robot of ``radius`` can drive (cells within radius of it count)."""
     free = grid >= 128
-    n, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=4)
-    counts = np.bincount(labels.ravel())
-    counts[0] = 0
-    largest = int(counts.max()) if counts.size > 1 else 0
-    padded = np.pad(free.astype(np.uint8), 1)
-    edt = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
-    drivable = (edt > radius).astype(np.uint8)
-    _, dl = cv2.connectedComponents(drivable, connectivity=8)
-    dc = np.bincount(dl.ravel())
-    dc[0] = 0
-    big = (dl == int(np.argmax(dc))).astype(np.uint8) if dc.size > 1 else drivable
+    n, _ = cv2.connectedComponents(free.astype(np.uint8), connectivity=4)
+    largest = int(largest_component(free).sum())
+    big = largest_component(clearance(free) > radius, connectivity=8).astype(np.uint8)
     size = 2 * int(math.ceil(radius)) + 3
     swept = cv2.dilate(big, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))) > 0
     total = int(free.sum())

@@ -16,8 +16,9 @@ import numpy as np
 
 from ._jit import njit
 from .knowledge import OCCUPIED, UNKNOWN
+from .raster import paint_add, paint_set
 
-__all__ = ["MarkerList", "unknown_around", "add_from_scan", "remove_known", "remove_at", "paint_count", "can_host",
+__all__ = ["MarkerList", "unknown_around", "add_from_scan", "remove_known", "remove_at", "can_host",
            "remove_unhostable"]
 
 
@@ -32,26 +33,6 @@ def unknown_around(grid, x, y):
             if 0 <= xx < w and grid[yy, xx] == UNKNOWN:
                 return True
     return False
-
-
-@njit
-def paint_count(near_count, x, y, off_x, off_y, delta):
-    h, w = near_count.shape
-    for i in range(off_x.shape[0]):
-        xx = x + off_x[i]
-        yy = y + off_y[i]
-        if 0 <= xx < w and 0 <= yy < h:
-            near_count[yy, xx] += delta
-
-
-@njit
-def paint_blocked(blocked, x, y, off_x, off_y):
-    h, w = blocked.shape
-    for i in range(off_x.shape[0]):
-        xx = x + off_x[i]
-        yy = y + off_y[i]
-        if 0 <= xx < w and 0 <= yy < h:
-            blocked[yy, xx] = 1
 
 
 @njit
@@ -79,7 +60,7 @@ def add_from_scan(grid, end_x, end_y, beam_free, pose_index, mx, my, mborn, mid,
         my[n] = y
         mborn[n] = pose_index
         mid[n] = next_id
-        paint_count(near_count, x, y, gamma_x, gamma_y, 1)
+        paint_add(near_count, x, y, gamma_x, gamma_y, 1)
         n += 1
         next_id += 1
     return n, next_id
@@ -88,7 +69,7 @@ def add_from_scan(grid, end_x, end_y, beam_free, pose_index, mx, my, mborn, mid,
 @njit
 def remove_at(i, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y):
     """Remove marker i, keeping the order of the rest; returns the new n."""
-    paint_count(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
+    paint_add(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
     for j in range(i, n - 1):
         mx[j] = mx[j + 1]
         my[j] = my[j + 1]
@@ -111,7 +92,7 @@ def _compact(keep, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_i
             mid[kept] = mid[i]
             kept += 1
         else:
-            paint_count(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
+            paint_add(near_count, mx[i], my[i], gamma_x, gamma_y, -1)
             if mid[i] == target_id:
                 target_left = True
     return kept, target_left
@@ -166,7 +147,7 @@ def remove_unhostable(grid, d2, mx, my, mborn, mid, n, near_count, gamma_x, gamm
     for i in range(n):
         if _near(mx, my, i, x, y, within2) and not can_host(grid, d2, mx[i], my[i], off_x, off_y, block_r2):
             keep[i] = False
-            paint_blocked(blocked, mx[i], my[i], blk_x, blk_y)
+            paint_set(blocked, mx[i], my[i], blk_x, blk_y, 1)
     kept, target_dropped = _compact(keep, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y, target_id)
     return kept, target_dropped, n - kept
 

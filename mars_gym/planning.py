@@ -13,6 +13,7 @@ import numpy as np
 
 from ._jit import njit
 from .knowledge import FREE, OCCUPIED
+from .raster import NEIGHBOURS_DX, NEIGHBOURS_DY
 from .selection import segment_clear
 
 __all__ = ["pathfind_a5", "astar", "could_reach", "reachable_cells", "geodesic_distance", "passable_mask"]
@@ -122,36 +123,35 @@ def astar(grid, d2, x0, y0, tx, ty, goal_radius, block_r2, start_r2, soft_r2, so
         if ddx * ddx + ddy * ddy <= goal_r2 and (cur == start or d2[cy, cx] > block_r2):
             goal = cur
             break
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                if dx == 0 and dy == 0:
+        for nb in range(8):
+            dx = NEIGHBOURS_DX[nb]
+            dy = NEIGHBOURS_DY[nb]
+            nx = cx + dx
+            ny = cy + dy
+            if nx < 0 or ny < 0 or nx >= w or ny >= h:
+                continue
+            nxt = ny * w + nx
+            if closed[nxt] or not _passable(grid, d2, nx, ny, sx, sy, block_r2, start_r2):
+                continue
+            if dx != 0 and dy != 0:
+                if not (_passable(grid, d2, cx + dx, cy, sx, sy, block_r2, start_r2)
+                        and _passable(grid, d2, cx, cy + dy, sx, sy, block_r2, start_r2)):
                     continue
-                nx = cx + dx
-                ny = cy + dy
-                if nx < 0 or ny < 0 or nx >= w or ny >= h:
-                    continue
-                nxt = ny * w + nx
-                if closed[nxt] or not _passable(grid, d2, nx, ny, sx, sy, block_r2, start_r2):
-                    continue
-                if dx != 0 and dy != 0:
-                    if not (_passable(grid, d2, cx + dx, cy, sx, sy, block_r2, start_r2)
-                            and _passable(grid, d2, cx, cy + dy, sx, sy, block_r2, start_r2)):
-                        continue
-                    step = 1.4142135
-                else:
-                    step = 1.0
-                if d2[ny, nx] <= soft_r2:
-                    step *= 1.0 + soft_cost
-                ng = g[cur] + step
-                if ng < g[nxt]:
-                    g[nxt] = ng
-                    parent[nxt] = cur
-                    hx = nx + 0.5 - tx
-                    hy = ny + 0.5 - ty
-                    hcost = math.sqrt(hx * hx + hy * hy) - goal_radius
-                    if hcost < 0.0:
-                        hcost = 0.0
-                    heapq.heappush(heap, (ng + hcost, nxt))
+                step = 1.4142135
+            else:
+                step = 1.0
+            if d2[ny, nx] <= soft_r2:
+                step *= 1.0 + soft_cost
+            ng = g[cur] + step
+            if ng < g[nxt]:
+                g[nxt] = ng
+                parent[nxt] = cur
+                hx = nx + 0.5 - tx
+                hy = ny + 0.5 - ty
+                hcost = math.sqrt(hx * hx + hy * hy) - goal_radius
+                if hcost < 0.0:
+                    hcost = 0.0
+                heapq.heappush(heap, (ng + hcost, nxt))
     if goal < 0:
         return empty, empty, False
     # cells from start to goal
@@ -232,23 +232,22 @@ def could_reach(grid, d2, x0, y0, tx, ty, goal_radius, radius):
         cy = cur // w
         if abs(cx - rx) <= 1 and abs(cy - ry) <= 1:
             return True
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                if dx == 0 and dy == 0:
-                    continue
-                nx = cx + dx
-                ny = cy + dy
-                if nx < 0 or ny < 0 or nx >= w or ny >= h:
-                    continue
-                nxt = ny * w + nx
-                if closed[nxt] or not _open(grid, d2, nx, ny, r2):
-                    continue
-                if dx != 0 and dy != 0 and not (_open(grid, d2, cx + dx, cy, r2) and _open(grid, d2, cx, cy + dy, r2)):
-                    continue
-                ng = g[cur] + (1.4142135 if dx != 0 and dy != 0 else 1.0)
-                if ng < g[nxt]:
-                    g[nxt] = ng
-                    heapq.heappush(heap, (ng + math.hypot(nx - rx, ny - ry), nxt))
+        for nb in range(8):
+            dx = NEIGHBOURS_DX[nb]
+            dy = NEIGHBOURS_DY[nb]
+            nx = cx + dx
+            ny = cy + dy
+            if nx < 0 or ny < 0 or nx >= w or ny >= h:
+                continue
+            nxt = ny * w + nx
+            if closed[nxt] or not _open(grid, d2, nx, ny, r2):
+                continue
+            if dx != 0 and dy != 0 and not (_open(grid, d2, cx + dx, cy, r2) and _open(grid, d2, cx, cy + dy, r2)):
+                continue
+            ng = g[cur] + (1.4142135 if dx != 0 and dy != 0 else 1.0)
+            if ng < g[nxt]:
+                g[nxt] = ng
+                heapq.heappush(heap, (ng + math.hypot(nx - rx, ny - ry), nxt))
     return False
 
 
@@ -267,16 +266,17 @@ def reachable_cells(grid, d2, x0, y0, block_r2, start_r2):
     while len(stack_x) > 0:
         cx = stack_x.pop()
         cy = stack_y.pop()
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                nx = cx + dx
-                ny = cy + dy
-                if nx < 0 or ny < 0 or nx >= w or ny >= h or seen[ny, nx]:
-                    continue
-                if _passable(grid, d2, nx, ny, sx, sy, block_r2, start_r2):
-                    seen[ny, nx] = True
-                    stack_x.append(nx)
-                    stack_y.append(ny)
+        for nb in range(8):
+            dx = NEIGHBOURS_DX[nb]
+            dy = NEIGHBOURS_DY[nb]
+            nx = cx + dx
+            ny = cy + dy
+            if nx < 0 or ny < 0 or nx >= w or ny >= h or seen[ny, nx]:
+                continue
+            if _passable(grid, d2, nx, ny, sx, sy, block_r2, start_r2):
+                seen[ny, nx] = True
+                stack_x.append(nx)
+                stack_y.append(ny)
     return seen
 
 
@@ -317,21 +317,20 @@ def geodesic_distance(passable, x0, y0, max_dist=np.inf):
             settled.append(cur)
             cx = cur % w
             cy = cur // w
-            for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    if dx == 0 and dy == 0:
-                        continue
-                    nx = cx + dx
-                    ny = cy + dy
-                    if nx < 0 or ny < 0 or nx >= w or ny >= h or not passable[ny, nx]:
-                        continue
-                    step = 3 if dx != 0 and dy != 0 else 2
-                    nxt = ny * w + nx
-                    nd = d + step
-                    if nd < dist[nxt]:
-                        dist[nxt] = nd
-                        buckets[nd % n_buckets].append(nxt)
-                        pending += 1
+            for nb in range(8):
+                dx = NEIGHBOURS_DX[nb]
+                dy = NEIGHBOURS_DY[nb]
+                nx = cx + dx
+                ny = cy + dy
+                if nx < 0 or ny < 0 or nx >= w or ny >= h or not passable[ny, nx]:
+                    continue
+                step = 3 if dx != 0 and dy != 0 else 2
+                nxt = ny * w + nx
+                nd = d + step
+                if nd < dist[nxt]:
+                    dist[nxt] = nd
+                    buckets[nd % n_buckets].append(nxt)
+                    pending += 1
         d += 1
     # only settled cells are exact: a cell queued beyond the limit stays unreached (inf)
     for cur in settled:

@@ -18,6 +18,7 @@ import numpy as np
 
 from ._jit import njit
 from .lidar import dda_next, dda_start
+from .raster import clearance
 
 __all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "free_cells",
            "read_map_server", "MapError"]
@@ -230,9 +231,7 @@ class World:
     def edt(self) -> np.ndarray:
         """Distance (px) from each cell centre to the nearest obstacle cell centre; outside counts."""
         if self._edt is None:
-            padded = np.pad(self.free.astype(np.uint8), 1, constant_values=0)
-            dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-            self._edt = np.ascontiguousarray(dist[1:-1, 1:-1].astype(np.float32))
+            self._edt = clearance(self.free)
         return self._edt
 
     def digest(self) -> str:

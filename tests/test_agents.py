@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 import agents
-from agents.frontier import _paint_disk, frontier_clusters
+from agents.frontier import frontier_clusters
 from agents.routes import aco_order, nearest_neighbour_order, path_length, two_opt, zigzag_order
 from mars_gym.envs import MarsExploreEnv
+from mars_gym.raster import paint_disk_at
 
 from .conftest import rooms_map
 
@@ -105,7 +106,7 @@ def test_frontier_clusters_match_opencv_labels_in_raster_order():
 
 def test_frontier_blacklist_raster_marks_the_cells_near_a_tried_goal():
     mask = np.zeros((30, 40), np.uint8)
-    _paint_disk(mask, 12.3, 17.8, 6.5**2)
+    paint_disk_at(mask, 12.3, 17.8, 6.5**2, 1)
     ys, xs = np.mgrid[:30, :40]
     expected = (xs + 0.5 - 12.3) ** 2 + (ys + 0.5 - 17.8) ** 2 < 6.5**2
     assert np.array_equal(mask.astype(bool), expected)

@@ -3,8 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, disk_offsets, new_knowledge, unknown_block_counts
+from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge, unknown_block_counts
 from mars_gym.lidar import beam_angles, cast_ray, scan
+from mars_gym.raster import disk_offsets
 
 
 def _scan(truth, x, y, theta, angles, max_range):

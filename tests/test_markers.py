@@ -2,8 +2,9 @@
 
 import numpy as np
 
-from mars_gym.knowledge import FREE, UNKNOWN, disk_offsets
+from mars_gym.knowledge import FREE, UNKNOWN
 from mars_gym.markers import add_from_scan, remove_known
+from mars_gym.raster import disk_offsets
 
 
 def _state(cap=16):

@@ -2,8 +2,9 @@
 
 import numpy as np
 
-from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, disk_offsets, new_knowledge, paint_obstacle_d2
+from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
 from mars_gym.planning import astar, geodesic_distance, passable_mask, pathfind_a5
+from mars_gym.raster import disk_offsets, paint_min
 from mars_gym.selection import segment_clear
 
 
@@ -13,7 +14,7 @@ def _known(free: np.ndarray):
     grid[~free] = OCCUPIED
     off = disk_offsets(6.0)
     for y, x in np.argwhere(~free):
-        paint_obstacle_d2(d2, x, y, *off)
+        paint_min(d2, x, y, *off)
     return grid, d2
 
 

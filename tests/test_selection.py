@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from mars_gym.knowledge import FREE, UNKNOWN, disk_offsets, new_knowledge, paint_obstacle_d2
+from mars_gym.knowledge import FREE, UNKNOWN, new_knowledge
+from mars_gym.raster import disk_offsets, paint_min
 from mars_gym.selection import free_access, select_index
 
 BORN = np.array([5, 1, 3, 1])
@@ -47,7 +48,7 @@ def test_free_access_needs_known_free_cells_and_clearance():
     grid, d2 = new_knowledge((40, 60))
     grid[:, :] = FREE
     off = disk_offsets(10.0)
-    paint_obstacle_d2(d2, 30, 10, *off)  # a known obstacle at (30, 10)
+    paint_min(d2, 30, 10, *off)  # a known obstacle at (30, 10)
     # robot at (5.5, 20.5), target at (55.5, 20.5): the line passes 10 px from the obstacle
     assert free_access(grid, d2, 5.5, 20.5, 55.5, 20.5, 4.0, 8.0, 2.0)
     assert not free_access(grid, d2, 5.5, 20.5, 55.5, 20.5, 4.0, 12.0, 2.0)  # mOd 12 > 10 px
@@ -62,6 +63,6 @@ def test_free_access_needs_known_free_cells_and_clearance():
 def test_free_access_near_the_robot_checks_only_its_radius():
     grid, d2 = new_knowledge((40, 60))
     grid[:, :] = FREE
-    paint_obstacle_d2(d2, 5, 16, *disk_offsets(10.0))  # 4 px beside the robot
+    paint_min(d2, 5, 16, *disk_offsets(10.0))  # 4 px beside the robot
     assert free_access(grid, d2, 5.5, 20.5, 50.5, 30.5, 4.0, 6.0, 2.0)
     assert not free_access(grid, d2, 5.5, 20.5, 50.5, 30.5, 4.0, 6.0, 4.5)

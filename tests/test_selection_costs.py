@@ -8,9 +8,10 @@ import pytest
 import agents
 from mars_gym.envs import MarsExploreEnv
 from mars_gym.explorer import Explorer
-from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, disk_offsets, new_knowledge, paint_obstacle_d2
+from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
 from mars_gym.markers import can_host, remove_unhostable
 from mars_gym.observation import CLUSTER_LINK_GAMMAS, V2_FEATURES, V2_ROBOT
+from mars_gym.raster import disk_offsets, paint_min
 from mars_gym.selection import TURN_WEIGHT, select, select_index
 
 from .conftest import rooms_map
@@ -94,11 +95,11 @@ def _streak_knowledge():
     for x in range(30, 70):
         for y in (*range(14, 19), *range(21, 26)):  # walls 5 px thick above and below, all seen
             grid[y, x] = OCCUPIED
-            paint_obstacle_d2(d2, x, y, *off)
+            paint_min(d2, x, y, *off)
     for y in range(40):
         if not 18 <= y <= 21:
             grid[y, 30] = OCCUPIED
-            paint_obstacle_d2(d2, 30, y, *off)
+            paint_min(d2, 30, y, *off)
     return grid, d2
 
 
@@ -271,7 +272,7 @@ def test_could_reach_is_false_only_where_known_walls_close_every_way():
     def wall(cells):
         for x, y in cells:
             grid[y, x] = OCCUPIED
-            paint_obstacle_d2(d2, x, y, *off)
+            paint_min(d2, x, y, *off)
 
     # a box of known walls on the unknown side, 16 x 16 inside: what lies in it is walled in
     box = [(x, y) for x in range(35, 53) for y in (35, 52)] + [(x, y) for y in range(35, 53) for x in (35, 52)]
@@ -290,7 +291,7 @@ def test_could_reach_passes_a_gap_the_robot_fits_and_no_narrower_one():
     for x in range(60):  # a known wall across the map with a 3 px gap at x = 40..42
         if not 40 <= x <= 42:
             grid[30, x] = OCCUPIED
-            paint_obstacle_d2(d2, x, 30, *off)
+            paint_min(d2, x, 30, *off)
     # the gap's middle cell has clearance 2: open to a robot of radius 2, closed to radius 3
     assert could_reach(grid, d2, 10.5, 10.5, 10.0, 45.0, 4.0, 2.0)
     assert not could_reach(grid, d2, 10.5, 10.5, 10.0, 45.0, 4.0, 3.0)
