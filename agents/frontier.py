@@ -20,7 +20,7 @@ from mars_gym._jit import njit
 from mars_gym.envs.action import GOAL_DONE
 from mars_gym.knowledge import FREE, UNKNOWN
 from mars_gym.planning import geodesic_distance, passable_mask
-from mars_gym.raster import NEIGHBOURS_DX, NEIGHBOURS_DY, paint_disk_at
+from mars_gym.raster import neighbour, paint_disk_at
 
 from .base import Agent
 
@@ -60,11 +60,8 @@ def _frontier_clusters(grid, free, unknown, min_size):
             cx = cur % w
             cy = cur // w
             for nb in range(8):
-                dx = NEIGHBOURS_DX[nb]
-                dy = NEIGHBOURS_DY[nb]
-                nx = cx + dx
-                ny = cy + dy
-                if nx < 0 or ny < 0 or nx >= w or ny >= h:
+                nx, ny, inside = neighbour(cx, cy, nb, w, h)
+                if not inside:
                     continue
                 nxt = ny * w + nx
                 if pending[nxt]:

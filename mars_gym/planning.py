@@ -13,7 +13,7 @@ import numpy as np
 
 from ._jit import njit
 from .knowledge import FREE, OCCUPIED
-from .raster import NEIGHBOURS_DX, NEIGHBOURS_DY
+from .raster import neighbour
 from .selection import segment_clear
 
 __all__ = ["pathfind_a5", "astar", "could_reach", "reachable_cells", "geodesic_distance", "passable_mask"]
@@ -124,18 +124,15 @@ def astar(grid, d2, x0, y0, tx, ty, goal_radius, block_r2, start_r2, soft_r2, so
             goal = cur
             break
         for nb in range(8):
-            dx = NEIGHBOURS_DX[nb]
-            dy = NEIGHBOURS_DY[nb]
-            nx = cx + dx
-            ny = cy + dy
-            if nx < 0 or ny < 0 or nx >= w or ny >= h:
+            nx, ny, inside = neighbour(cx, cy, nb, w, h)
+            if not inside:
                 continue
             nxt = ny * w + nx
             if closed[nxt] or not _passable(grid, d2, nx, ny, sx, sy, block_r2, start_r2):
                 continue
-            if dx != 0 and dy != 0:
-                if not (_passable(grid, d2, cx + dx, cy, sx, sy, block_r2, start_r2)
-                        and _passable(grid, d2, cx, cy + dy, sx, sy, block_r2, start_r2)):
+            if nx != cx and ny != cy:
+                if not (_passable(grid, d2, nx, cy, sx, sy, block_r2, start_r2)
+                        and _passable(grid, d2, cx, ny, sx, sy, block_r2, start_r2)):
                     continue
                 step = 1.4142135
             else:
@@ -233,18 +230,15 @@ def could_reach(grid, d2, x0, y0, tx, ty, goal_radius, radius):
         if abs(cx - rx) <= 1 and abs(cy - ry) <= 1:
             return True
         for nb in range(8):
-            dx = NEIGHBOURS_DX[nb]
-            dy = NEIGHBOURS_DY[nb]
-            nx = cx + dx
-            ny = cy + dy
-            if nx < 0 or ny < 0 or nx >= w or ny >= h:
+            nx, ny, inside = neighbour(cx, cy, nb, w, h)
+            if not inside:
                 continue
             nxt = ny * w + nx
             if closed[nxt] or not _open(grid, d2, nx, ny, r2):
                 continue
-            if dx != 0 and dy != 0 and not (_open(grid, d2, cx + dx, cy, r2) and _open(grid, d2, cx, cy + dy, r2)):
+            if nx != cx and ny != cy and not (_open(grid, d2, nx, cy, r2) and _open(grid, d2, cx, ny, r2)):
                 continue
-            ng = g[cur] + (1.4142135 if dx != 0 and dy != 0 else 1.0)
+            ng = g[cur] + (1.4142135 if nx != cx and ny != cy else 1.0)
             if ng < g[nxt]:
                 g[nxt] = ng
                 heapq.heappush(heap, (ng + math.hypot(nx - rx, ny - ry), nxt))
@@ -267,11 +261,8 @@ def reachable_cells(grid, d2, x0, y0, block_r2, start_r2):
         cx = stack_x.pop()
         cy = stack_y.pop()
         for nb in range(8):
-            dx = NEIGHBOURS_DX[nb]
-            dy = NEIGHBOURS_DY[nb]
-            nx = cx + dx
-            ny = cy + dy
-            if nx < 0 or ny < 0 or nx >= w or ny >= h or seen[ny, nx]:
+            nx, ny, inside = neighbour(cx, cy, nb, w, h)
+            if not inside or seen[ny, nx]:
                 continue
             if _passable(grid, d2, nx, ny, sx, sy, block_r2, start_r2):
                 seen[ny, nx] = True
@@ -318,13 +309,10 @@ def geodesic_distance(passable, x0, y0, max_dist=np.inf):
             cx = cur % w
             cy = cur // w
             for nb in range(8):
-                dx = NEIGHBOURS_DX[nb]
-                dy = NEIGHBOURS_DY[nb]
-                nx = cx + dx
-                ny = cy + dy
-                if nx < 0 or ny < 0 or nx >= w or ny >= h or not passable[ny, nx]:
+                nx, ny, inside = neighbour(cx, cy, nb, w, h)
+                if not inside or not passable[ny, nx]:
                     continue
-                step = 3 if dx != 0 and dy != 0 else 2
+                step = 3 if nx != cx and ny != cy else 2
                 nxt = ny * w + nx
                 nd = d + step
                 if nd < dist[nxt]:

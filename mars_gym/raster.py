@@ -18,11 +18,20 @@ import numpy as np
 from ._jit import njit
 
 __all__ = ["disk_offsets", "paint_add", "paint_set", "paint_min", "paint_disk_at", "NEIGHBOURS_DX", "NEIGHBOURS_DY",
+           "neighbour",
            "largest_component", "clearance"]
 
 #: the 8 neighbours (dx, dy), row by row from the top-left, as nested ``for dy, for dx`` loops walk them
 NEIGHBOURS_DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 NEIGHBOURS_DY = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
+
+
+@njit(inline="always")
+def neighbour(x, y, nb, w, h):
+    """The ``nb``-th (0-7) of the 8 neighbours of cell (x, y): (nx, ny, inside a w x h raster)."""
+    nx = x + NEIGHBOURS_DX[nb]
+    ny = y + NEIGHBOURS_DY[nb]
+    return nx, ny, 0 <= nx < w and 0 <= ny < h
 
 
 def disk_offsets(radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
