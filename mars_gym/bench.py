@@ -130,13 +130,13 @@ def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float =
     counts = np.zeros(3, np.int64)
     blocks = unknown_block_counts(ex.world.shape, ex.block_size)
     xs, ys, ths = (np.ascontiguousarray(traj[:, i]) for i in range(3))
-    _replay_scans(*args, xs[:2], ys[:2], ths[:2], ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off, tally, counts,
+    _replay_scans(*args, xs[:2], ys[:2], ths[:2], ex.rel_angles, cfg.max_range, *bufs, *ex.offsets[:3], tally, counts,
                   blocks, ex.block_size)
     lidar_s = math.inf
     for _ in range(repeats):
         grid[:] = UNKNOWN
         t0 = time.process_time()
-        _replay_scans(*args, xs, ys, ths, ex.rel_angles, cfg.max_range, *bufs, *ex._obs_off, tally, counts, blocks,
+        _replay_scans(*args, xs, ys, ths, ex.rel_angles, cfg.max_range, *bufs, *ex.offsets[:3], tally, counts, blocks,
                   ex.block_size)
         lidar_s = min(lidar_s, time.process_time() - t0)
 

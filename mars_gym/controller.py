@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from . import state as S
+from . import state
 from ._jit import njit
 from .planning import astar, could_reach, pathfind_a5
 from .robot import obstacle_within
@@ -75,39 +75,40 @@ def evade_direction(readings, rel_angles):
 
 
 @njit
-def _plan(ist, fst, prm, grid, d2, x, y, px, py):
+def _plan(ints, floats, params, grid, d2, x, y, px, py):
     """A5 (with A* where it fails) or A*; returns (wx, wy, ok) and sets PATH_ENDS_AT_TARGET."""
-    r = prm[S.P_RADIUS]
-    if prm[S.P_PLANNER] == 0 and ist[S.FORCE_ASTAR] == 0 and ist[S.TARGET_ID] >= 0:  # A5 needs a marker
-        wx, wy, ok = pathfind_a5(px, py, ist[S.K], ist[S.TARGET_BORN], int(prm[S.P_SEARCH_STEP]),
+    r = params[state.P_RADIUS]
+    # A5 needs a marker (a point goal has no pose that saw it)
+    if params[state.P_PLANNER] == 0 and ints[state.FORCE_ASTAR] == 0 and ints[state.TARGET_ID] >= 0:
+        wx, wy, ok = pathfind_a5(px, py, ints[state.K], ints[state.TARGET_BORN], int(params[state.P_SEARCH_STEP]),
                                  grid, d2, r * r)
         if ok and wx.shape[0] > 0:  # an empty A5 path (target seen from here) gives way to A*
-            ist[S.A5_PLANS] += 1
-            ist[S.PATH_ENDS_AT_TARGET] = 0
+            ints[state.A5_PLANS] += 1
+            ints[state.PATH_ENDS_AT_TARGET] = 0
             return wx, wy, True
-    ist[S.ASTAR_PLANS] += 1
-    mod = prm[S.P_OBSTACLE]
-    wx, wy, ok = astar(grid, d2, x, y, fst[S.TX], fst[S.TY], prm[S.P_REACH], (r + 1.0) * (r + 1.0),
+    ints[state.ASTAR_PLANS] += 1
+    mod = params[state.P_OBSTACLE]
+    wx, wy, ok = astar(grid, d2, x, y, floats[state.TX], floats[state.TY], params[state.P_REACH], (r + 1.0) * (r + 1.0),
                        r * r, mod * mod, SOFT_COST)
-    ist[S.PATH_ENDS_AT_TARGET] = 1
+    ints[state.PATH_ENDS_AT_TARGET] = 1
     return wx, wy, ok
 
 
 @njit
-def _check_stall(ist, fst, prm, path_x, path_y):
+def _check_stall(ints, floats, params, path_x, path_y):
     """After ``stall_limit`` poses without progress, plan again with A* (the path is dropped);
     after ``max_plans`` such replans, abandon. Returns (path_x, path_y, abandon)."""
-    if ist[S.STALL] <= prm[S.P_STALL]:
+    if ints[state.STALL] <= params[state.P_STALL]:
         return path_x, path_y, False
-    ist[S.PLANS] += 1
-    if ist[S.PLANS] > prm[S.P_MAX_PLANS]:
+    ints[state.PLANS] += 1
+    if ints[state.PLANS] > params[state.P_MAX_PLANS]:
         return path_x, path_y, True
-    ist[S.FORCE_ASTAR] = 1
-    ist[S.DIRECT] = 0
-    ist[S.STALL] = 0
-    ist[S.EVADE_PHASE] = 0
-    ist[S.PATH_POS] = 0
-    fst[S.BEST_DIST] = np.inf
+    ints[state.FORCE_ASTAR] = 1
+    ints[state.DIRECT] = 0
+    ints[state.STALL] = 0
+    ints[state.EVADE_PHASE] = 0
+    ints[state.PATH_POS] = 0
+    floats[state.BEST_DIST] = np.inf
     return np.empty(0, dtype=np.float64), np.empty(0, dtype=np.float64), False
 
 
@@ -117,108 +118,110 @@ def _turn(speed, direction):
 
 
 @njit
-def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angles, px, py,
+def choose_wheel_speeds(ints, floats, params, grid, d2, x, y, theta, readings, rel_angles, px, py,
                         path_x, path_y):
     """Wheel speeds for the next pose; returns (vL, vR, action, path_x, path_y)."""
-    speed = prm[S.P_SPEED]
-    if ist[S.ROTATING] != 0:
+    speed = params[state.P_SPEED]
+    if ints[state.ROTATING] != 0:
         return -speed, speed, ACT_MOVE, path_x, path_y
-    radius = prm[S.P_RADIUS]
-    mod = prm[S.P_OBSTACLE]
-    cone = prm[S.P_CONE]
+    radius = params[state.P_RADIUS]
+    mod = params[state.P_OBSTACLE]
+    cone = params[state.P_CONE]
     # --- evasion in progress; it makes no progress towards the goal, so its poses count as stalled
-    if ist[S.EVADE_PHASE] != 0:
-        ist[S.STALL] += 1
-        path_x, path_y, abandon = _check_stall(ist, fst, prm, path_x, path_y)
+    if ints[state.EVADE_PHASE] != 0:
+        ints[state.STALL] += 1
+        path_x, path_y, abandon = _check_stall(ints, floats, params, path_x, path_y)
         if abandon:
             return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-    if ist[S.EVADE_PHASE] == 1:
+    if ints[state.EVADE_PHASE] == 1:
         if front_blocked(readings, rel_angles, cone, mod, radius):
-            vl, vr = _turn(speed, ist[S.EVADE_DIR])
+            vl, vr = _turn(speed, ints[state.EVADE_DIR])
             return vl, vr, ACT_MOVE, path_x, path_y
-        ist[S.EVADE_PHASE] = 2
-        ist[S.EVADE_TIMER] = int(prm[S.P_EVADE_POSES])
-    if ist[S.EVADE_PHASE] == 2:
+        ints[state.EVADE_PHASE] = 2
+        ints[state.EVADE_TIMER] = int(params[state.P_EVADE_POSES])
+    if ints[state.EVADE_PHASE] == 2:
         if (front_blocked(readings, rel_angles, cone, mod, radius)
                 or _forward_blocked(grid, x, y, theta, speed, speed, radius)):
-            ist[S.EVADE_PHASE] = 1
-            vl, vr = _turn(speed, ist[S.EVADE_DIR])
+            ints[state.EVADE_PHASE] = 1
+            vl, vr = _turn(speed, ints[state.EVADE_DIR])
             return vl, vr, ACT_MOVE, path_x, path_y
-        if ist[S.EVADE_TIMER] > 0:
-            ist[S.EVADE_TIMER] -= 1
+        if ints[state.EVADE_TIMER] > 0:
+            ints[state.EVADE_TIMER] -= 1
             return speed, speed, ACT_MOVE, path_x, path_y
-        ist[S.EVADE_PHASE] = 0
+        ints[state.EVADE_PHASE] = 0
     # --- which goal: the target, or the next waypoint of a planned path
-    tx = fst[S.TX]
-    ty = fst[S.TY]
-    if free_access(grid, d2, x, y, tx, ty, prm[S.P_REACH], mod, radius):
+    tx = floats[state.TX]
+    ty = floats[state.TY]
+    if free_access(grid, d2, x, y, tx, ty, params[state.P_REACH], mod, radius):
         if path_x.shape[0] > 0:
             path_x = np.empty(0, dtype=np.float64)
             path_y = np.empty(0, dtype=np.float64)
-        ist[S.PATH_POS] = 0
+        ints[state.PATH_POS] = 0
         gx = tx
         gy = ty
     else:
-        if ist[S.PATH_POS] >= path_x.shape[0] and ist[S.DIRECT] == 0:
+        if ints[state.PATH_POS] >= path_x.shape[0] and ints[state.DIRECT] == 0:
             # every plan counts here, successful or not: a path that is driven to its end, then
             # lost (free access comes and goes by a wall) and planned again resets the stall count
             # each time, and would cycle for ever (design §7: abandoned after a few plans)
-            ist[S.ROUTES] += 1
-            if ist[S.ROUTES] > ROUTES_PER_PLAN * prm[S.P_MAX_PLANS]:
+            ints[state.ROUTES] += 1
+            if ints[state.ROUTES] > ROUTES_PER_PLAN * params[state.P_MAX_PLANS]:
                 return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-            path_x, path_y, ok = _plan(ist, fst, prm, grid, d2, x, y, px, py)
-            ist[S.PATH_POS] = 0
-            ist[S.FORCE_ASTAR] = 0
-            fst[S.BEST_DIST] = np.inf
-            ist[S.STALL] = 0
-            if (not ok and prm[S.P_PRUNE] != 0 and ist[S.TARGET_ID] >= 0 and ist[S.PATH_ENDS_AT_TARGET] != 0
-                    and not could_reach(grid, d2, x, y, fst[S.TX], fst[S.TY], prm[S.P_REACH], radius)):
+            path_x, path_y, ok = _plan(ints, floats, params, grid, d2, x, y, px, py)
+            ints[state.PATH_POS] = 0
+            ints[state.FORCE_ASTAR] = 0
+            floats[state.BEST_DIST] = np.inf
+            ints[state.STALL] = 0
+            if (not ok and params[state.P_PRUNE] != 0 and ints[state.TARGET_ID] >= 0
+                    and ints[state.PATH_ENDS_AT_TARGET] != 0
+                    and not could_reach(grid, d2, x, y, floats[state.TX], floats[state.TY], params[state.P_REACH],
+                                        radius)):
                 # no path at all, not even through unknown cells with only the robot's radius
                 # clear, leads within reach of the marker: G shows it can never be reached
                 return 0.0, 0.0, ACT_UNREACHABLE, path_x, path_y
             if not ok:
-                ist[S.PLANS] += 1
-                ist[S.DIRECT] = 1
-                if ist[S.PLANS] > prm[S.P_MAX_PLANS]:
+                ints[state.PLANS] += 1
+                ints[state.DIRECT] = 1
+                if ints[state.PLANS] > params[state.P_MAX_PLANS]:
                     return 0.0, 0.0, ACT_ABANDON, path_x, path_y
             elif path_x.shape[0] == 0:
-                ist[S.DIRECT] = 1
+                ints[state.DIRECT] = 1
         # pop waypoints already reached
-        while ist[S.PATH_POS] < path_x.shape[0]:
-            wx = path_x[ist[S.PATH_POS]]
-            wy = path_y[ist[S.PATH_POS]]
-            if math.hypot(wx - x, wy - y) > prm[S.P_WAYPOINT_REACH]:
+        while ints[state.PATH_POS] < path_x.shape[0]:
+            wx = path_x[ints[state.PATH_POS]]
+            wy = path_y[ints[state.PATH_POS]]
+            if math.hypot(wx - x, wy - y) > params[state.P_WAYPOINT_REACH]:
                 break
-            ist[S.PATH_POS] += 1
-            fst[S.BEST_DIST] = np.inf
-            ist[S.STALL] = 0
-            if ist[S.PATH_POS] >= path_x.shape[0]:
-                if ist[S.PATH_ENDS_AT_TARGET] != 0:
+            ints[state.PATH_POS] += 1
+            floats[state.BEST_DIST] = np.inf
+            ints[state.STALL] = 0
+            if ints[state.PATH_POS] >= path_x.shape[0]:
+                if ints[state.PATH_ENDS_AT_TARGET] != 0:
                     return 0.0, 0.0, ACT_REACHED, path_x, path_y
-                ist[S.DIRECT] = 1
-        if ist[S.PATH_POS] < path_x.shape[0]:
-            gx = path_x[ist[S.PATH_POS]]
-            gy = path_y[ist[S.PATH_POS]]
+                ints[state.DIRECT] = 1
+        if ints[state.PATH_POS] < path_x.shape[0]:
+            gx = path_x[ints[state.PATH_POS]]
+            gy = path_y[ints[state.PATH_POS]]
         else:
             gx = tx
             gy = ty
     # --- progress towards the goal; replan, then abandon, when there is none
     dist = math.hypot(gx - x, gy - y)
-    if dist < fst[S.BEST_DIST] - 1.0:
-        fst[S.BEST_DIST] = dist
-        ist[S.STALL] = 0
+    if dist < floats[state.BEST_DIST] - 1.0:
+        floats[state.BEST_DIST] = dist
+        ints[state.STALL] = 0
     else:
-        ist[S.STALL] += 1
-    path_x, path_y, abandon = _check_stall(ist, fst, prm, path_x, path_y)
+        ints[state.STALL] += 1
+    path_x, path_y, abandon = _check_stall(ints, floats, params, path_x, path_y)
     if abandon:
         return 0.0, 0.0, ACT_ABANDON, path_x, path_y
     # --- steering
     err = math.atan2(gy - y, gx - x) - theta
     err = math.atan2(math.sin(err), math.cos(err))
-    if abs(err) > prm[S.P_TURN_IN_PLACE]:
+    if abs(err) > params[state.P_TURN_IN_PLACE]:
         vl, vr = _turn(speed, 1 if err > 0 else -1)
         return vl, vr, ACT_MOVE, path_x, path_y
-    wheel_base = prm[S.P_WHEEL_BASE]
+    wheel_base = params[state.P_WHEEL_BASE]
     diff = 0.5 * err * wheel_base
     if diff > speed:
         diff = speed
@@ -229,9 +232,9 @@ def choose_wheel_speeds(ist, fst, prm, grid, d2, x, y, theta, readings, rel_angl
     v_right = base + 0.5 * diff
     if (front_blocked(readings, rel_angles, cone, mod, radius)
             or _forward_blocked(grid, x, y, theta, v_left, v_right, radius)):
-        ist[S.EVADE_PHASE] = 1
-        ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
-        ist[S.EVADES] += 1
-        vl, vr = _turn(speed, ist[S.EVADE_DIR])
+        ints[state.EVADE_PHASE] = 1
+        ints[state.EVADE_DIR] = evade_direction(readings, rel_angles)
+        ints[state.EVADES] += 1
+        vl, vr = _turn(speed, ints[state.EVADE_DIR])
         return vl, vr, ACT_MOVE, path_x, path_y
     return v_left, v_right, ACT_MOVE, path_x, path_y

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import namedtuple
 from collections.abc import Callable
 
 import cv2
 import numpy as np
 
-from . import state as S
+from . import state
 from ._jit import njit
 from .config import RobotConfig, preset
 from .controller import ACT_ABANDON, ACT_MOVE, ACT_UNREACHABLE, choose_wheel_speeds, evade_direction
@@ -50,122 +51,150 @@ PLAN_ON = ("knowledge", "truth")
 
 
 @njit
-def _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y, end):
+def _drop_target(ints, mx, my, mborn, mid, near_count, blocked, gamma_x, gamma_y, blocked_x, blocked_y, end):
     """The target leaves M (visited or abandoned) and its spot is blocked for new markers."""
-    n = ist[S.N_MARKERS]
+    n = ints[state.N_MARKERS]
     for i in range(n):
-        if mid[i] == ist[S.TARGET_ID]:
-            paint_set(blocked, mx[i], my[i], blk_x, blk_y, 1)
-            ist[S.N_MARKERS] = remove_at(i, mx, my, mborn, mid, n, near_count, gam_x, gam_y)
+        if mid[i] == ints[state.TARGET_ID]:
+            paint_set(blocked, mx[i], my[i], blocked_x, blocked_y, 1)
+            ints[state.N_MARKERS] = remove_at(i, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y)
             break
-    _end_target(ist, end)
+    _end_target(ints, end)
 
 
 @njit
-def _end_target(ist, end):
+def _end_target(ints, end):
     """Book the poses the target took under how it ended; no target afterwards."""
-    ist[S.TARGET_ID] = -1
-    ist[S.TARGET_END] = end
-    if end == S.END_REACHED:
-        ist[S.REACHED] += 1
-        ist[S.POSES_REACHED] += ist[S.TARGET_POSES]
-    elif end == S.END_REMOVED:
-        ist[S.REMOVED_TARGETS] += 1
-        ist[S.POSES_REMOVED] += ist[S.TARGET_POSES]
-    elif end == S.END_PRUNED:
-        ist[S.PRUNED] += 1
-        ist[S.POSES_PRUNED] += ist[S.TARGET_POSES]
+    ints[state.TARGET_ID] = -1
+    ints[state.TARGET_END] = end
+    if end == state.END_REACHED:
+        ints[state.REACHED] += 1
+        ints[state.POSES_REACHED] += ints[state.TARGET_POSES]
+    elif end == state.END_REMOVED:
+        ints[state.REMOVED_TARGETS] += 1
+        ints[state.POSES_REMOVED] += ints[state.TARGET_POSES]
+    elif end == state.END_PRUNED:
+        ints[state.PRUNED] += 1
+        ints[state.POSES_PRUNED] += ints[state.TARGET_POSES]
     else:
-        ist[S.ABANDONED] += 1
-        ist[S.POSES_ABANDONED] += ist[S.TARGET_POSES]
-    ist[S.TARGET_POSES] = 0
+        ints[state.ABANDONED] += 1
+        ints[state.POSES_ABANDONED] += ints[state.TARGET_POSES]
+    ints[state.TARGET_POSES] = 0
+
+
+#: the rasters of the pose loop: the ground truth and its clearance, G and its squared distance to
+#: known obstacles, what the controller plans on (G itself, or the truth for the routes of design §12),
+#: markers' gamma-disks painted per cell, and the spots blocked for new markers
+Rasters = namedtuple("Rasters", "truth edt grid d2 plan_grid plan_d2 near_count blocked")
+#: the marker list, column by column (A2, A4): cell x, cell y, the pose that placed it, its id
+MarkerColumns = namedtuple("MarkerColumns", "x y born id")
+#: the poses driven so far, P of Algorithm 1
+PoseLog = namedtuple("PoseLog", "x y theta")
+#: the LiDAR's last scan: readings, end cells, whether each beam ran out of range, and its angles
+ScanBuffers = namedtuple("ScanBuffers", "readings end_x end_y beam_free rel_angles")
+#: disks of offsets the kernels paint or search: around a new obstacle (with squared lengths), a
+#: marker's gamma (A2), a blocked spot (gamma / 2), the cells within reach of a marker
+Offsets = namedtuple("Offsets", "obstacle_x obstacle_y obstacle_d2 gamma_x gamma_y blocked_x blocked_y reach_x reach_y")
+#: the coverage counters the scan keeps (design §9): each cell's observable / reachable tally,
+#: the counts, and the unknown cells per block of ``block_size``
+Coverage = namedtuple("Coverage", "tally counts unknown_blocks block_size")
 
 
 @njit
-def run_poses(truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked, mx, my, mborn, mid, px, py, pth, readings,
-              end_x, end_y, beam_free, rel_angles, ist, fst, prm, path_x, path_y, obs_x, obs_y, obs_d2,
-              gam_x, gam_y, blk_x, blk_y, reach_x, reach_y, tally, counts, unknown_blocks, block_size, max_poses):
+def run_poses(rasters, markers, poses, scan_buffers, ints, floats, params, path_x, path_y, offsets, coverage,
+              max_poses):
     """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y).
 
-    The scan updates G (``grid``, ``d2``); the controller plans on ``plan_grid``/``plan_d2``, which
-    are G itself except for the route baselines that know the map (design §12).
+    ``ints``, ``floats`` and ``params`` are the episode's integer and float state and the robot's
+    packed parameters, indexed by the names of ``mars_gym.state``. The scan updates G (``grid``,
+    ``d2``); the controller plans on ``plan_grid`` / ``plan_d2``.
     """
+    truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked = rasters
+    mx, my, mborn, mid = markers
+    px, py, pth = poses
+    readings, end_x, end_y, beam_free, rel_angles = scan_buffers
+    obstacle_x, obstacle_y, obstacle_d2, gamma_x, gamma_y, blocked_x, blocked_y, reach_x, reach_y = offsets
+    tally, counts, unknown_blocks, block_size = coverage
     n_beams = rel_angles.shape[0]
-    radius = prm[S.P_RADIUS]
+    radius = params[state.P_RADIUS]
     for _ in range(max_poses):
-        k = ist[S.K]
-        if k + 2 > px.shape[0] or ist[S.N_MARKERS] + n_beams > mx.shape[0]:
-            return S.EV_GROW, path_x, path_y
+        k = ints[state.K]
+        if k + 2 > px.shape[0] or ints[state.N_MARKERS] + n_beams > mx.shape[0]:
+            return state.EV_GROW, path_x, path_y
         x = px[k]
         y = py[k]
         theta = pth[k]
-        if ist[S.TARGET_ID] != -1 and prm[S.P_TARGET_CAP] > 0 and ist[S.TARGET_POSES] >= prm[S.P_TARGET_CAP]:
+        cap = params[state.P_TARGET_CAP]
+        if ints[state.TARGET_ID] != -1 and cap > 0 and ints[state.TARGET_POSES] >= cap:
             # Algorithm 1 keeps a target until it ends; one pursued this long is abandoned
-            ist[S.CAPPED] += 1
-            _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
-                         S.END_ABANDONED)
-            return S.EV_DECISION, path_x, path_y
+            ints[state.CAPPED] += 1
+            _drop_target(ints, mx, my, mborn, mid, near_count, blocked, gamma_x, gamma_y, blocked_x, blocked_y,
+                         state.END_ABANDONED)
+            return state.EV_DECISION, path_x, path_y
         v_left, v_right, action, path_x, path_y = choose_wheel_speeds(
-            ist, fst, prm, plan_grid, plan_d2, x, y, theta, readings, rel_angles, px, py, path_x, path_y)
+            ints, floats, params, plan_grid, plan_d2, x, y, theta, readings, rel_angles, px, py, path_x, path_y)
         if action != ACT_MOVE:
-            end = S.END_REACHED
+            end = state.END_REACHED
             if action == ACT_ABANDON:
-                end = S.END_ABANDONED
+                end = state.END_ABANDONED
             elif action == ACT_UNREACHABLE:
-                end = S.END_PRUNED
-            _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y, end)
-            return S.EV_DECISION, path_x, path_y
+                end = state.END_PRUNED
+            _drop_target(ints, mx, my, mborn, mid, near_count, blocked, gamma_x, gamma_y, blocked_x, blocked_y, end)
+            return state.EV_DECISION, path_x, path_y
         nx, ny, ntheta, blocked_step = step(truth, edt, x, y, theta, v_left, v_right,
-                                            prm[S.P_WHEEL_BASE], radius)
+                                            params[state.P_WHEEL_BASE], radius)
         if blocked_step:
-            ist[S.BLOCKED_STEPS] += 1
-            if ist[S.EVADE_PHASE] != 1:
-                if ist[S.EVADE_PHASE] == 0:
-                    ist[S.EVADES] += 1
-                    ist[S.EVADE_DIR] = evade_direction(readings, rel_angles)
-                ist[S.EVADE_PHASE] = 1
+            ints[state.BLOCKED_STEPS] += 1
+            if ints[state.EVADE_PHASE] != 1:
+                if ints[state.EVADE_PHASE] == 0:
+                    ints[state.EVADES] += 1
+                    ints[state.EVADE_DIR] = evade_direction(readings, rel_angles)
+                ints[state.EVADE_PHASE] = 1
         k += 1
-        if ist[S.TARGET_ID] != -1 and ist[S.ROTATING] == 0:
-            ist[S.TARGET_POSES] += 1
+        if ints[state.TARGET_ID] != -1 and ints[state.ROTATING] == 0:
+            ints[state.TARGET_POSES] += 1
         px[k] = nx
         py[k] = ny
         pth[k] = ntheta
-        fst[S.PATH_PX] += math.hypot(nx - x, ny - y)
-        new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, prm[S.P_RANGE], readings, end_x,
-                             end_y, beam_free, obs_x, obs_y, obs_d2, tally, counts, unknown_blocks, block_size)
-        if ist[S.TARGET_ID] != -1 and math.hypot(fst[S.TX] - nx, fst[S.TY] - ny) <= prm[S.P_REACH]:
-            _drop_target(ist, mx, my, mborn, mid, near_count, blocked, gam_x, gam_y, blk_x, blk_y,
-                         S.END_REACHED)
-        n, removed = remove_known(grid, mx, my, mborn, mid, ist[S.N_MARKERS], near_count, gam_x, gam_y,
-                                  ist[S.TARGET_ID], nx, ny, prm[S.P_RANGE] + 3.0)
+        floats[state.PATH_PX] += math.hypot(nx - x, ny - y)
+        new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, params[state.P_RANGE], readings, end_x,
+                             end_y, beam_free, obstacle_x, obstacle_y, obstacle_d2, tally, counts, unknown_blocks,
+                             block_size)
+        reached = math.hypot(floats[state.TX] - nx, floats[state.TY] - ny) <= params[state.P_REACH]
+        if ints[state.TARGET_ID] != -1 and reached:
+            _drop_target(ints, mx, my, mborn, mid, near_count, blocked, gamma_x, gamma_y, blocked_x, blocked_y,
+                         state.END_REACHED)
+        n, removed = remove_known(grid, mx, my, mborn, mid, ints[state.N_MARKERS], near_count, gamma_x, gamma_y,
+                                  ints[state.TARGET_ID], nx, ny, params[state.P_RANGE] + 3.0)
         if removed:
-            _end_target(ist, S.END_REMOVED)
+            _end_target(ints, state.END_REMOVED)
         n2, next_id = add_from_scan(grid, end_x, end_y, beam_free, k, mx, my, mborn, mid, n,
-                                    ist[S.NEXT_ID], near_count, blocked, gam_x, gam_y)
-        ist[S.CREATED] += n2 - n
-        if prm[S.P_PRUNE] != 0 and (new_obstacles > 0 or n2 > n):
+                                    ints[state.NEXT_ID], near_count, blocked, gamma_x, gamma_y)
+        ints[state.CREATED] += n2 - n
+        if params[state.P_PRUNE] != 0 and (new_obstacles > 0 or n2 > n):
             # only new obstacles can make a spot unreachable, and only near the scan
             n2, dropped, count = remove_unhostable(
-                grid, d2, mx, my, mborn, mid, n2, near_count, gam_x, gam_y, blocked, blk_x, blk_y,
-                ist[S.TARGET_ID], nx, ny, prm[S.P_RANGE] + prm[S.P_REACH] + prm[S.P_OBSTACLE] + 3.0,
+                grid, d2, mx, my, mborn, mid, n2, near_count, gamma_x, gamma_y, blocked, blocked_x, blocked_y,
+                ints[state.TARGET_ID], nx, ny,
+                params[state.P_RANGE] + params[state.P_REACH] + params[state.P_OBSTACLE] + 3.0,
                 reach_x, reach_y, radius * radius - 0.5)  # d2 is integral: clearance >= radius
-            ist[S.PRUNED] += count
+            ints[state.PRUNED] += count
             if dropped:
-                ist[S.PRUNED] -= 1  # counted again as the target's end
-                _end_target(ist, S.END_PRUNED)
-        ist[S.N_MARKERS] = n2
-        ist[S.NEXT_ID] = next_id
-        ist[S.K] = k
-        if ist[S.ROTATING] != 0:
-            fst[S.ROT_ACCUM] += abs(v_right - v_left) / prm[S.P_WHEEL_BASE]
-            if fst[S.ROT_ACCUM] < 2.0 * math.pi - 1e-9:
+                ints[state.PRUNED] -= 1  # counted again as the target's end
+                _end_target(ints, state.END_PRUNED)
+        ints[state.N_MARKERS] = n2
+        ints[state.NEXT_ID] = next_id
+        ints[state.K] = k
+        if ints[state.ROTATING] != 0:
+            floats[state.ROT_ACCUM] += abs(v_right - v_left) / params[state.P_WHEEL_BASE]
+            if floats[state.ROT_ACCUM] < 2.0 * math.pi - 1e-9:
                 continue
-            ist[S.ROTATING] = 0
-        if n2 == 0 and prm[S.P_STOP_EMPTY] != 0:
-            return S.EV_DONE, path_x, path_y
-        if ist[S.TARGET_ID] == -1:
-            return S.EV_DECISION, path_x, path_y
-    return S.EV_BUDGET, path_x, path_y
+            ints[state.ROTATING] = 0
+        if n2 == 0 and params[state.P_STOP_EMPTY] != 0:
+            return state.EV_DONE, path_x, path_y
+        if ints[state.TARGET_ID] == -1:
+            return state.EV_DECISION, path_x, path_y
+    return state.EV_BUDGET, path_x, path_y
 
 
 #: the pruning rule's default (``prune_unreachable``); see docs/design.md
@@ -291,35 +320,16 @@ class Explorer:
         cfg = self.config
         self.rel_angles = beam_angles(cfg.n_beams, cfg.scan_deg)
         paint_r = max(cfg.obstacle_dist, cfg.radius + 1.0) + 1.0
-        self._obs_off = disk_offsets(paint_r)
         gx, gy, gd2 = disk_offsets(cfg.gamma_px)
         strict = gd2 < cfg.gamma_px ** 2  # A2: a marker closer than gamma blocks a proposal
-        self._gam_off = (gx[strict], gy[strict])
-        self._blk_off = disk_offsets(cfg.gamma_px / 2.0)[:2]
         rx, ry, rd2 = disk_offsets(cfg.reach_px)
         nearest_first = np.argsort(rd2, kind="stable")
-        self._reach_off = (rx[nearest_first], ry[nearest_first])
+        self.offsets = Offsets(*disk_offsets(paint_r), gx[strict], gy[strict],
+                               *disk_offsets(cfg.gamma_px / 2.0)[:2], rx[nearest_first], ry[nearest_first])
         #: side (px) of the squares whose unknown cells ``unknown_blocks`` counts: a third of mS
         self.block_size = max(1, int(math.ceil(cfg.max_range / 3.0)))
-        self._params = np.zeros(S.N_PARAM, dtype=np.float64)
-        p = self._params
-        p[S.P_RANGE] = cfg.max_range
-        p[S.P_OBSTACLE] = cfg.obstacle_dist
-        p[S.P_RADIUS] = cfg.radius
-        p[S.P_SPEED] = cfg.speed_px
-        p[S.P_WHEEL_BASE] = cfg.wheel_base_px
-        p[S.P_REACH] = cfg.reach_px
-        p[S.P_TURN_IN_PLACE] = math.radians(cfg.turn_in_place_deg)
-        p[S.P_CONE] = math.radians(cfg.obstacle_cone_deg)
-        p[S.P_STALL] = cfg.stall_limit
-        p[S.P_MAX_PLANS] = cfg.max_plans
-        p[S.P_SEARCH_STEP] = cfg.search_step
-        p[S.P_PLANNER] = PLANNERS.index(planner)
-        p[S.P_WAYPOINT_REACH] = max(1.0, 2.0 * cfg.speed_px)
-        p[S.P_EVADE_POSES] = math.ceil(cfg.obstacle_dist / cfg.speed_px)
-        p[S.P_STOP_EMPTY] = 1.0 if self.stop_when_empty else 0.0
-        p[S.P_TARGET_CAP] = self.target_pose_cap
-        p[S.P_PRUNE] = 1.0 if self.prune_unreachable else 0.0
+        self.params = cfg.kernel_params(planner_index=PLANNERS.index(planner), stop_when_empty=self.stop_when_empty,
+                                        target_pose_cap=self.target_pose_cap, prune=self.prune_unreachable)
         self._truth_plan_maps: tuple[np.ndarray, np.ndarray] | None = None
         #: (n, fn): fn(explorer) is called after every n-th pose (recording, live view); the
         #: kernel then runs in chunks of n poses, which changes nothing in the poses themselves
@@ -384,10 +394,10 @@ class Explorer:
         self.end_x = np.zeros(n_beams, dtype=np.int64)
         self.end_y = np.zeros(n_beams, dtype=np.int64)
         self.beam_free = np.zeros(n_beams, dtype=np.bool_)
-        self.ist = np.zeros(S.N_INT, dtype=np.int64)
-        self.fst = np.zeros(S.N_FLOAT, dtype=np.float64)
-        self.ist[S.TARGET_ID] = -1
-        self.ist[S.ROTATING] = 1
+        self.ints = np.zeros(state.N_INT, dtype=np.int64)
+        self.floats = np.zeros(state.N_FLOAT, dtype=np.float64)
+        self.ints[state.TARGET_ID] = -1
+        self.ints[state.ROTATING] = 1
         self.path_x = np.empty(0)
         self.path_y = np.empty(0)
         self.completion_markers = 0
@@ -395,12 +405,12 @@ class Explorer:
         self._done = False
         self._started = True
         self.last_event = self.advance(10 * int(math.ceil(2 * math.pi / cfg.turn_rate)) + 10)
-        if self.ist[S.ROTATING]:
+        if self.ints[state.ROTATING]:
             raise RuntimeError("the initial rotation did not complete")  # cannot happen: no budget left
 
     # --- the loop -------------------------------------------------------------------------------
     def _grow(self) -> None:
-        k = int(self.ist[S.K])
+        k = int(self.ints[state.K])
         if k + 2 > self.px.shape[0]:
             size = 2 * self.px.shape[0]
             for name in ("px", "py", "pth"):
@@ -408,7 +418,7 @@ class Explorer:
                 new = np.zeros(size)
                 new[: old.shape[0]] = old
                 setattr(self, name, new)
-        self.marker_list.ensure(int(self.ist[S.N_MARKERS]) + self.rel_angles.shape[0] + 1)
+        self.marker_list.ensure(int(self.ints[state.N_MARKERS]) + self.rel_angles.shape[0] + 1)
 
     def advance(self, max_poses: int) -> int:
         """Simulate until a decision is needed, the map is done, or ``max_poses`` poses passed.
@@ -417,37 +427,37 @@ class Explorer:
         if not self._started:
             raise RuntimeError("call reset() first")
         if self._done:
-            return S.EV_DONE
+            return state.EV_DONE
         remaining = int(max_poses)
         while True:
-            k0 = int(self.ist[S.K])
+            k0 = int(self.ints[state.K])
             chunk = remaining
             if self.pose_hook is not None:  # stop at every n-th pose for the observer
                 chunk = min(remaining, self.pose_hook[0] - k0 % self.pose_hook[0])
             m = self.marker_list
             event, self.path_x, self.path_y = run_poses(
-                self.world.truth_u8, self.world.edt, self.grid, self.d2, *self._plan_maps(), self.near_count,
-                self.blocked,
-                m.x, m.y, m.born, m.id, self.px, self.py, self.pth, self.readings, self.end_x,
-                self.end_y, self.beam_free, self.rel_angles, self.ist, self.fst, self._params,
-                self.path_x, self.path_y, *self._obs_off, *self._gam_off, *self._blk_off, *self._reach_off, self._tally,
-                self.counts, self.unknown_blocks, self.block_size, chunk)
-            remaining -= int(self.ist[S.K]) - k0
-            if self.pose_hook is not None and int(self.ist[S.K]) != k0 and self.poses % self.pose_hook[0] == 0:
+                Rasters(self.world.truth_u8, self.world.edt, self.grid, self.d2, *self._plan_maps(), self.near_count,
+                        self.blocked),
+                MarkerColumns(m.x, m.y, m.born, m.id), PoseLog(self.px, self.py, self.pth),
+                ScanBuffers(self.readings, self.end_x, self.end_y, self.beam_free, self.rel_angles),
+                self.ints, self.floats, self.params, self.path_x, self.path_y, self.offsets,
+                Coverage(self._tally, self.counts, self.unknown_blocks, self.block_size), chunk)
+            remaining -= int(self.ints[state.K]) - k0
+            if self.pose_hook is not None and int(self.ints[state.K]) != k0 and self.poses % self.pose_hook[0] == 0:
                 self.pose_hook[1](self)
-            if event == S.EV_BUDGET and remaining > 0:
+            if event == state.EV_BUDGET and remaining > 0:
                 continue  # only the observer's chunk ended
-            if event == S.EV_GROW:
+            if event == state.EV_GROW:
                 self._grow()
                 continue
-            if event == S.EV_DONE and self.completion_check and self._add_frontier_markers() > 0:
-                event = S.EV_DECISION
-            if (event == S.EV_DECISION and self.stop_when_empty and self.ist[S.TARGET_ID] == -1
+            if event == state.EV_DONE and self.completion_check and self._add_frontier_markers() > 0:
+                event = state.EV_DECISION
+            if (event == state.EV_DECISION and self.stop_when_empty and self.ints[state.TARGET_ID] == -1
                     and self.n_markers == 0):
-                event = S.EV_DONE  # the last target was dropped and nothing is left
+                event = state.EV_DONE  # the last target was dropped and nothing is left
                 if self.completion_check and self._add_frontier_markers() > 0:
-                    event = S.EV_DECISION
-            if event == S.EV_DONE:
+                    event = state.EV_DECISION
+            if event == state.EV_DONE:
                 self._done = True
             self.last_event = event
             return event
@@ -483,13 +493,13 @@ class Explorer:
                 continue
             n = self.n_markers
             m.ensure(n + 1)
-            m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self.ist[S.NEXT_ID]
-            paint_add(self.near_count, int(cx), int(cy), *self._gam_off, 1)
-            self.ist[S.N_MARKERS] += 1
-            self.ist[S.NEXT_ID] += 1
+            m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self.ints[state.NEXT_ID]
+            paint_add(self.near_count, int(cx), int(cy), self.offsets.gamma_x, self.offsets.gamma_y, 1)
+            self.ints[state.N_MARKERS] += 1
+            self.ints[state.NEXT_ID] += 1
             added += 1
         self.completion_markers += added
-        self.ist[S.CREATED] += added
+        self.ints[state.CREATED] += added
         return added
 
     def set_target(self, marker_id: int) -> None:
@@ -521,23 +531,24 @@ class Explorer:
         h, w = self.world.shape
         if not (np.isfinite(x) and np.isfinite(y) and 0 <= x < w and 0 <= y < h):
             raise ValueError(f"goal ({x}, {y}) lies outside the map ({w}x{h})")
-        self._aim(S.GOAL_ID, self.poses, float(x), float(y))
+        self._aim(state.GOAL_ID, self.poses, float(x), float(y))
 
     def _aim(self, target_id: int, born: int, x: float, y: float) -> None:
-        ist, fst = self.ist, self.fst
-        if ist[S.TARGET_ID] != -1:  # another target was alive: the core allows a switch, the env never asks for one
-            ist[S.POSES_SWITCHED] += ist[S.TARGET_POSES]
-        ist[S.TARGET_POSES] = 0
+        ints, floats = self.ints, self.floats
+        if ints[state.TARGET_ID] != -1:  # a target was alive: the core allows a switch, the env never asks for one
+            ints[state.POSES_SWITCHED] += ints[state.TARGET_POSES]
+        ints[state.TARGET_POSES] = 0
         self._last_target_xy = (float(x), float(y))
-        ist[S.TARGET_ID] = target_id
-        ist[S.TARGET_BORN] = born
-        fst[S.TX] = x
-        fst[S.TY] = y
-        fst[S.BEST_DIST] = np.inf
-        for field in (S.PATH_POS, S.PATH_ENDS_AT_TARGET, S.DIRECT, S.PLANS, S.STALL, S.FORCE_ASTAR, S.ROUTES):
-            ist[field] = 0
-        ist[S.TARGET_END] = S.END_NONE  # the new target has not ended
-        ist[S.DECISIONS] += 1
+        ints[state.TARGET_ID] = target_id
+        ints[state.TARGET_BORN] = born
+        floats[state.TX] = x
+        floats[state.TY] = y
+        floats[state.BEST_DIST] = np.inf
+        for field in (state.PATH_POS, state.PATH_ENDS_AT_TARGET, state.DIRECT, state.PLANS, state.STALL,
+                      state.FORCE_ASTAR, state.ROUTES):
+            ints[field] = 0
+        ints[state.TARGET_END] = state.END_NONE  # the new target has not ended
+        ints[state.DECISIONS] += 1
         self.path_x = np.empty(0)
         self.path_y = np.empty(0)
 
@@ -560,24 +571,24 @@ class Explorer:
 
     @property
     def poses(self) -> int:
-        return int(self.ist[S.K])
+        return int(self.ints[state.K])
 
     @property
     def n_markers(self) -> int:
-        return int(self.ist[S.N_MARKERS])
+        return int(self.ints[state.N_MARKERS])
 
     @property
     def target_id(self) -> int:
-        return int(self.ist[S.TARGET_ID])
+        return int(self.ints[state.TARGET_ID])
 
     @property
     def target_end(self) -> int:
         """How the last target ended: state.END_REACHED, END_REMOVED or END_ABANDONED (0: not yet)."""
-        return int(self.ist[S.TARGET_END])
+        return int(self.ints[state.TARGET_END])
 
     @property
     def target_xy(self) -> tuple[float, float] | None:
-        return (float(self.fst[S.TX]), float(self.fst[S.TY])) if self.target_id != -1 else None
+        return (float(self.floats[state.TX]), float(self.floats[state.TY])) if self.target_id != -1 else None
 
     @property
     def previous_target_xy(self) -> tuple[float, float] | None:
@@ -611,7 +622,7 @@ class Explorer:
     @property
     def plan(self) -> np.ndarray:
         """The waypoints still to drive, (n, 2)."""
-        pos = int(self.ist[S.PATH_POS])
+        pos = int(self.ints[state.PATH_POS])
         return np.stack([self.path_x[pos:], self.path_y[pos:]], axis=1)
 
     def markers(self) -> MarkerView:
@@ -639,7 +650,7 @@ class Explorer:
         costs nothing per step. Accuracy needs a pass over the map against the ground truth: with
         ``exact=False`` the last exact value is reported (the env does so between reset and the
         last step; G only ever takes values read from the ground truth, so it cannot change)."""
-        ist = self.ist
+        ints = self.ints
         if exact:
             self._accuracy = accuracy(self.grid, self.world.free)
         known = int(self.counts[0])
@@ -649,24 +660,24 @@ class Explorer:
             "completeness_reachable": 100.0 * int(self.counts[2]) / max(1, self._n_reachable),
             "accuracy": self._accuracy,
             "known_fraction": known / self.grid.size,
-            "path_px": float(self.fst[S.PATH_PX]),
-            "markers_created": int(ist[S.CREATED]),
-            "markers_abandoned": int(ist[S.ABANDONED]),
-            "targets_capped": int(ist[S.CAPPED]),
-            "markers_pruned": int(ist[S.PRUNED]),
-            "poses_reached": int(ist[S.POSES_REACHED]),
-            "poses_removed": int(ist[S.POSES_REMOVED]),
-            "poses_abandoned": int(ist[S.POSES_ABANDONED]),
-            "poses_pruned": int(ist[S.POSES_PRUNED]),
-            "poses_switched": int(ist[S.POSES_SWITCHED]),
-            "markers_reached": int(ist[S.REACHED]),
-            "targets_removed": int(ist[S.REMOVED_TARGETS]),
+            "path_px": float(self.floats[state.PATH_PX]),
+            "markers_created": int(ints[state.CREATED]),
+            "markers_abandoned": int(ints[state.ABANDONED]),
+            "targets_capped": int(ints[state.CAPPED]),
+            "markers_pruned": int(ints[state.PRUNED]),
+            "poses_reached": int(ints[state.POSES_REACHED]),
+            "poses_removed": int(ints[state.POSES_REMOVED]),
+            "poses_abandoned": int(ints[state.POSES_ABANDONED]),
+            "poses_pruned": int(ints[state.POSES_PRUNED]),
+            "poses_switched": int(ints[state.POSES_SWITCHED]),
+            "markers_reached": int(ints[state.REACHED]),
+            "targets_removed": int(ints[state.REMOVED_TARGETS]),
             "markers_alive": self.n_markers,
             "completion_markers": int(self.completion_markers),
-            "decisions": int(ist[S.DECISIONS]),
-            "blocked_steps": int(ist[S.BLOCKED_STEPS]),
-            "evasions": int(ist[S.EVADES]),
-            "a5_plans": int(ist[S.A5_PLANS]),
-            "astar_plans": int(ist[S.ASTAR_PLANS]),
+            "decisions": int(ints[state.DECISIONS]),
+            "blocked_steps": int(ints[state.BLOCKED_STEPS]),
+            "evasions": int(ints[state.EVADES]),
+            "a5_plans": int(ints[state.A5_PLANS]),
+            "astar_plans": int(ints[state.ASTAR_PLANS]),
             "done": bool(self._done),
         }

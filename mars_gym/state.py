@@ -1,8 +1,12 @@
 """Index names of the explorer's state vectors, shared by the controller and explorer kernels.
 
-The pose loop runs in one compiled kernel; its scalar state lives in two small arrays (int64 and
-float64) and its parameters in a third, so that a call carries everything across poses without a
-Python object. Python code reads them through ``Explorer``'s properties.
+The pose loop runs in one compiled kernel; its scalar state lives in two small arrays, ``ints``
+(int64: pose index, target, counters) and ``floats`` (float64: target position, distances), and
+the robot's parameters in a third, ``params`` (packed by ``RobotConfig.kernel_params``), so that a
+call carries everything across poses without a Python object: ``ints[state.TARGET_ID]`` is the
+current target. Python code reads them through ``Explorer``'s properties. The arrays of the
+loop travel in named bundles (``explorer.Rasters``, ``MarkerColumns``, ``PoseLog``,
+``ScanBuffers``, ``Offsets``, ``Coverage``).
 """
 
 # int64 state

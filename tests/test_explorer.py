@@ -191,16 +191,16 @@ def test_a_target_is_abandoned_after_three_times_max_plans_paths(routes_so_far, 
     # design §7: a target not reached after a few plans is abandoned. Successful plans reset the
     # stall count, so they are capped too (3 x max_plans): a target whose path is driven, lost
     # and planned again without end once ran A3 on map3 into its 5 M pose budget
-    from mars_gym import state as S
+    from mars_gym import state
 
     ex = Explorer(rooms_map(), "map3")
     ex.reset(np.random.default_rng(0))
     assert ex.config.max_plans == 3
     target = _far_target_without_free_access(ex)
     ex.set_target(target)
-    ex.ist[S.ROUTES] = routes_so_far
-    before = int(ex.ist[S.ABANDONED])
+    ex.ints[state.ROUTES] = routes_so_far
+    before = int(ex.ints[state.ABANDONED])
     ex.advance(1)  # the first pose plans a path to the target
-    assert (ex.target_end == S.END_ABANDONED) == abandoned
-    assert int(ex.ist[S.ABANDONED]) - before == int(abandoned)
+    assert (ex.target_end == state.END_ABANDONED) == abandoned
+    assert int(ex.ints[state.ABANDONED]) - before == int(abandoned)
     assert (target in ex.markers().ids) != abandoned
