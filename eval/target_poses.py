@@ -19,14 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-import agents  # noqa: E402
-from mars_gym.config import preset as make_preset  # noqa: E402
-from mars_gym.envs import MarsExploreEnv  # noqa: E402
-from mars_gym.files import write_atomic  # noqa: E402
-from mars_gym.mapgen import FAMILIES, generate  # noqa: E402
-from mars_gym.world import World  # noqa: E402
+import agents
+from mars_gym.config import preset as make_preset
+from mars_gym.envs import MarsExploreEnv
+from mars_gym.files import write_atomic
+from mars_gym.mapgen import FAMILIES, generate
+from mars_gym.world import World
 
 SCALES = (("map2", (300, 450)), ("map3", (200, 300)))
 FIRST_SEED = 500_000

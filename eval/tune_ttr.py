@@ -6,12 +6,10 @@ Maps: mars_gym.mapgen, the four families at two scales (300 x 450 with the map2 
 with map3), map seeds 600000-600001, which no table reports and neither training nor validation
 draws; start seed 0. Prints per weight the geometric mean and the worst of ttr's poses over MSP's.
 """
-import sys
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent.parent))
 
 def run(args):
     """One episode of ttr (weight args[-1]) or, for weight None, of msp; poses and coverage."""
