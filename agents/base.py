@@ -1,8 +1,9 @@
 """The agent protocol and the episode runner shared by eval.py and the tests.
 
-An agent acts only from what the env gives it: the observation, info, the read-only marker view
-(``env.unwrapped.marker_view()``) and the read-only knowledge map (``knowledge_view()``); route
-agents, which know the map by definition (design §12), also read the ground truth at reset.
+An agent acts only from what the env gives it: the observation, info and the env's read-only
+views (``env.unwrapped.marker_view()``, ``knowledge_view()``, ``obstacle_distance_view()``,
+``robot_pose()``), never the simulator's internals; route agents, which know the map by
+definition (design §12), also read ``ground_truth_view()`` at reset.
 
 ``act`` returns an action of the env's ``action_type``, which the agent asks for in its
 ``env_options`` (``mars_gym.envs.action``): a marker id (the MARS rules), a slot of the

@@ -135,20 +135,19 @@ class FrontierAgent(Agent):
 
     def act(self, env, obs, info):
         base = env.unwrapped
-        ex = base.explorer
         grid = base.knowledge_view()
         cfg = base.config
         if self._last_goal is not None:
             # a goal is tried once: reached, the frontier it served has moved on (or can never be
             # seen from there); abandoned, it is unreachable (explore_lite blacklists these)
             self._block(self._last_goal, grid.shape, cfg)
-        x, y = ex.position
+        x, y, _ = base.robot_pose()
         clusters = frontier_clusters(grid, self.min_size)
         if not clusters:
             return GOAL_DONE
         # A*'s passability rule, everywhere; the distance field reaches only what is reachable
         sx, sy = int(math.floor(x)), int(math.floor(y))
-        passable = passable_mask(grid, ex.d2, x, y, cfg.radius)
+        passable = passable_mask(grid, base.obstacle_distance_view(), x, y, cfg.radius)
         # search near the robot first: most goals lie within a few ranges; the whole map only
         # when no frontier is reachable in the window (exact for the nearest rule)
         bound = self.search_ranges * cfg.max_range

@@ -19,6 +19,7 @@ import numpy as np
 from mars_gym._jit import njit
 from mars_gym.envs.action import GOAL_DONE
 from mars_gym.planning import geodesic_distance
+from mars_gym.world import World
 
 from .base import Agent
 
@@ -275,7 +276,9 @@ class RouteAgent(Agent):
     def reset(self, env, obs, info, seed=None):
         super().reset(env, obs, info, seed)
         base = env.unwrapped
-        self.route = self.plan(base.explorer.world, base.config, base.explorer.position)
+        # the routes know the map by definition (design §12): the env's ground-truth view
+        x, y, _ = base.robot_pose()
+        self.route = self.plan(World(free=base.ground_truth_view()), base.config, (x, y))
         self._next = 0
 
     def act(self, env, obs, info):

@@ -273,9 +273,21 @@ class MarsExploreEnv(gym.Env):
 
     def knowledge_view(self) -> np.ndarray:
         """G, the knowledge map (150 unknown, 255 free, 0 occupied), read-only."""
-        view = self.explorer.grid.view()
-        view.setflags(write=False)
-        return view
+        return _readonly(self.explorer.grid)
+
+    def obstacle_distance_view(self) -> np.ndarray:
+        """Squared distance (px^2, int32) from each cell to the nearest known obstacle of G, as the
+        planners read it (capped far away), read-only: what A*'s passability rule needs."""
+        return _readonly(self.explorer.d2)
+
+    def robot_pose(self) -> tuple[float, float, float]:
+        """The robot's (x, y, theta) in pixels and radians."""
+        return self.explorer.pose
+
+    def ground_truth_view(self) -> np.ndarray:
+        """The map itself (True where free), read-only: only for agents that know the map by
+        definition, the route baselines of design §12."""
+        return _readonly(self.explorer.world.free)
 
     def _step_to(self, marker_id: int | None, invalid: bool, goal: tuple[float, float] | None = None):
         if self._terminal:
@@ -367,6 +379,12 @@ class MarsExploreEnv(gym.Env):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.setflags(write=False)
+    return view
 
 
 def _default_preset(worlds) -> str:
