@@ -20,9 +20,9 @@ from mars_gym.envs import MarsExploreEnv
 from mars_gym.world import load_map
 
 
-def _episode(name: str, map_name: str, preset: str, decisions: int, seed: int) -> dict:
+def _episode(name: str, world, preset: str, decisions: int, seed: int) -> dict:
     agent = agents.make(name, seed=seed)
-    env = MarsExploreEnv(map=map_name, preset=preset, **agent.env_options)
+    env = MarsExploreEnv(map=world, preset=preset, **agent.env_options)
     obs, info = env.reset(seed=seed)
     t = time.process_time()
     agent.reset(env, obs, info, seed=seed)
@@ -51,15 +51,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
-    preset = args.preset or default_preset_name(load_map(args.map).builtin_name)
+    world = load_map(args.map)  # once, for every episode
+    preset = args.preset or default_preset_name(world.builtin_name)
     for name in args.agents:
         if name not in agents.names():
             print(f"error: --agents: unknown agent {name!r}; known agents: {agents.names()}", file=sys.stderr)
             return 2
     results = []
     for name in args.agents:
-        _episode(name, args.map, preset, 3, args.seed)  # compiles the kernels this agent uses
-        results.append(_episode(name, args.map, preset, args.decisions, args.seed))
+        _episode(name, world, preset, 3, args.seed)  # compiles the kernels this agent uses
+        results.append(_episode(name, world, preset, args.decisions, args.seed))
     if args.json:
         print(json.dumps({"map": args.map, "preset": preset, "results": results}))
         return 0

@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         return _sweep(args)
     except KeyboardInterrupt:  # Ctrl-C, wherever it comes: the runs that finished are in runs.csv
         runs_path = Path(args.out) / "runs.csv"
-        done = len(read_runs(runs_path)) if runs_path.is_file() else 0
+        done = len(read_runs(runs_path))
         print(f"\ninterrupted: {done} runs are saved in {runs_path}; run the same command again to resume",
               file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -83,12 +83,9 @@ class MarkerAction(ActionType):
 
     def target(self, env, action) -> Target:
         marker_id = _as_int(action, env.action_space)
-        view = env.marker_view()
-        if len(view) == 0:
+        if env.explorer.n_markers == 0:
             return Target()
-        if not np.any(view.ids == marker_id):
-            raise ValueError(f"action: no marker with id {marker_id} in the list (ids {view.ids[:8].tolist()}...)")
-        return Target(marker_id=marker_id)
+        return Target(marker_id=marker_id)  # Explorer.set_target refuses an id not in the list
 
 
 class GoalAction(ActionType):
@@ -101,14 +98,11 @@ class GoalAction(ActionType):
 
     def target(self, env, action) -> Target:
         goal = np.asarray(action, dtype=np.float64)
-        if goal.shape != (2,) or not np.all(np.isfinite(goal)):
+        if goal.shape != (2,):
             raise ValueError(f"action must be a point (x, y), got {action!r}")
         if np.array_equal(goal, GOAL_DONE):
             return Target(finish=True)
-        h, w = env.explorer.world.shape
-        if not (0 <= goal[0] < w and 0 <= goal[1] < h):
-            raise ValueError(f"action: goal ({goal[0]:g}, {goal[1]:g}) lies outside the map ({w}x{h})")
-        return Target(goal=(float(goal[0]), float(goal[1])))
+        return Target(goal=(float(goal[0]), float(goal[1])))  # Explorer.set_goal refuses one outside the map
 
 
 ACTION_TYPES = {cls.name: cls for cls in (SlotAction, MarkerAction, GoalAction)}

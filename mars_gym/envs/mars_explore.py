@@ -290,8 +290,6 @@ class MarsExploreEnv(gym.Env):
         return _readonly(self.explorer.world.free)
 
     def _step_to(self, marker_id: int | None, invalid: bool, goal: tuple[float, float] | None = None):
-        if self._terminal:
-            raise RuntimeError("the episode has ended; call reset()")
         ex = self.explorer
         k0 = ex.poses
         if not ex.done and (marker_id is not None or goal is not None):
