@@ -85,10 +85,21 @@ def test_run_cli_refuses_a_log_it_would_misname_and_keeps_the_map_origin(tmp_pat
 def test_a_partial_training_config_runs_over_the_defaults_and_a_typo_fails_first(tmp_path):
     from mars_gym.training import train
     partial = tmp_path / "partial.yaml"
-    partial.write_text("total_timesteps: 64\nenv: {max_markers: 8}\nppo: {n_steps: 32}\n")
+    partial.write_text("curriculum: [{timesteps: 64, envs: [{}, {size: [150, 200]}]}]\nenv: {max_markers: 8}\n"
+                       "ppo: {n_steps: 32}\n")
     cfg = train.load_config(partial)
-    assert cfg["total_timesteps"] == 64 and cfg["env"]["max_markers"] == 8 and cfg["n_envs"] == 2
+    assert train.total_timesteps(cfg) == 64 and cfg["env"]["max_markers"] == 8
+    assert [env["size"] for env in train.stages(cfg)[0][2]] == [[200, 300], [150, 200]]
     assert cfg["ppo"]["n_steps"] == 32 and cfg["ppo"]["batch_size"] == 256
+    for text, named in (("curriculum: [{timesteps: 8, envs: [{sise: [1, 2]}]}]", "unknown env key 'sise'"),
+                        ("curriculum: [{timesteps: 8, envs: [{}]}, {timesteps: 8, envs: [{}, {}]}]",
+                         "every stage needs the same number"),
+                        ("validation: {map_seeds: [50, 60]}", "overlap 'env.train_seeds'"),
+                        ("warm_start: {epochs: -1}", "'warm_start.epochs'")):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text + "\n")
+        with pytest.raises(ValueError, match=named):
+            train.load_config(bad)
     typo = tmp_path / "typo.yaml"
     typo.write_text("env: {max_marker: 8}\n")
     run = tmp_path / "run"

@@ -1,7 +1,11 @@
-"""A tiny end-to-end training run: trains, saves, reloads, evaluates; the ppo agent obeys masks."""
+"""A tiny end-to-end training run: warm start, curriculum, validation, export; resume after a kill;
+the ppo agent obeys masks."""
 
+import csv
+import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -11,48 +15,82 @@ import yaml
 import agents
 from agents.ppo import PPOAgent
 from mars_gym.envs import MarsExploreEnv
-from mars_gym.training.train import DEFAULT_CONFIG
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+TINY = {
+    "env": {"size": [100, 140], "families": ["office", "cave"], "max_markers": 8},
+    "curriculum": [{"timesteps": 256, "envs": [{}, {}]}, {"timesteps": 128, "envs": [{"size": [110, 150]},
+                                                                                   {"robot": {"m2p": 10}}]}],
+    "warm_start": {"episodes": 1, "dagger_rounds": 1, "dagger_episodes": 1, "epochs": 1, "value_episodes": 1,
+                   "value_epochs": 2},
+    "validation": {"map_seeds": [900000, 900001], "start_seeds": 1, "freq": 128},
+    "checkpoint_freq": 64,
+    "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
+}
 
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("train")
-    cfg = yaml.safe_load(DEFAULT_CONFIG.read_text())
-    cfg["env"].update(size=[100, 140], families=["office", "cave"], max_markers=8)
-    cfg.update(total_timesteps=256, n_envs=1, eval_freq=128, n_eval_episodes=1, checkpoint_freq=128)
-    cfg["ppo"].update(n_steps=128, batch_size=64, n_epochs=1)
     config = tmp / "tiny.yaml"
-    config.write_text(yaml.safe_dump(cfg))
+    config.write_text(yaml.safe_dump(TINY))
     run = tmp / "run"
     export = tmp / "model" / "ppo_selector.zip"
     cmd = [sys.executable, str(ROOT / "train" / "train.py"), "--config", str(config), "--run", str(run),
            "--export", str(export), "--no-progress"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert "env steps/s" in out.stdout and "simulated poses/s" in out.stdout
+    assert "decisions/s" in out.stdout and "simulated poses/s" in out.stdout
     return run, export, cmd, out
 
 
 def test_training_writes_a_run_folder(tiny_model):
-    run, export, _, _ = tiny_model
-    for name in ("config.yaml", "model.zip", "best_model.zip", "evaluations.npz"):
+    run, export, _, out = tiny_model
+    for name in ("config.yaml", "warm_start.zip", "warm_start.json", "model.zip", "best_model.zip",
+                 "validation.csv", "validation_baseline.json", "train_time.json"):
         assert (run / name).is_file(), name
     assert list((run / "checkpoints").glob("ppo_*_steps.zip"))
-    assert export.is_file() and export.with_suffix(".json").is_file()
-    evals = np.load(run / "evaluations.npz")
-    assert evals["timesteps"].size >= 1
+    assert "stage 1/2" in out.stdout and "stage 2/2" in out.stdout
+    warm = json.loads((run / "warm_start.json").read_text())
+    assert [r["driver"] for r in warm["rounds"]] == ["ttr", "policy"] and warm["value"]["samples"] > 0
+    assert warm["rounds"][1]["labels_total"] > warm["rounds"][0]["labels"]
+    rows = list(csv.DictReader((run / "validation.csv").open()))
+    steps = [int(r["timesteps"]) for r in rows]
+    assert steps[0] == 0 and steps[-1] == 384 and steps == sorted(set(steps))
+    assert all(int(r["episodes"]) == 2 for r in rows) and rows[0]["best"] == "1"
+    baseline = json.loads((run / "validation_baseline.json").read_text())
+    assert len(baseline) == 2 and {b["agent"] for b in baseline} == {"ttr"}
+    meta = json.loads(export.with_suffix(".json").read_text())
+    assert meta["max_markers"] == 8 and meta["observation"] == "v2"
+    assert {"preset": "map3", "robot": {"m2p": 10}} in meta["trained_on"]["robots"]
+    assert [110, 150] in meta["trained_on"]["sizes"]
 
 
-def test_resume_goes_on_from_the_last_checkpoint(tiny_model):
-    run, _, cmd, _ = tiny_model
-    again = subprocess.run(cmd[:-1] + ["--no-progress", "--timesteps", "384", "--resume"], capture_output=True,
+def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY))
+    run = tmp_path / "run"
+    cmd = [sys.executable, str(ROOT / "train" / "train.py"), "--config", str(config), "--run", str(run),
+           "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not list((run / "checkpoints").glob("ppo_*_steps.zip")) and time.monotonic() < deadline:
+        assert proc.poll() is None, "the run ended before its first checkpoint"
+        time.sleep(0.2)
+    proc.kill()
+    proc.wait()
+    assert not (run / "model.zip").exists()
+    refused = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert refused.returncode == 2 and "--resume" in refused.stderr
+    again = subprocess.run([*cmd[:2], "--run", str(run), "--resume", "--no-progress"], capture_output=True,
                            text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "resuming from" in again.stdout
-    refused = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert refused.returncode == 2 and "--resume" in refused.stderr
+    assert json.loads((run / "train_time.json").read_text())["timesteps"] == 384
+    steps = [int(r["timesteps"]) for r in csv.DictReader((run / "validation.csv").open())]
+    assert steps == sorted(set(steps)) and steps[-1] == 384
 
 
 def test_ppo_agent_reloads_evaluates_and_never_picks_a_masked_marker(tiny_model):

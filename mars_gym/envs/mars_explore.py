@@ -72,6 +72,10 @@ class MarsExploreEnv(gym.Env):
     metric. When the episode ends (terminated or truncated), the observable free space left
     unknown is charged too (design §13): ``uncovered_cells / (2 mS x speed) / reward_scale``, the poses
     a LiDAR sweep of width 2 mS would need to cover it. ``coverage_penalty=False`` turns it off.
+    With ``shaping_gamma`` set (the learner's discount), every step also adds the potential-based
+    term ``gamma * phi(s') - phi(s)`` (Ng, Harada and Russell 1999: the optimal policy is unchanged),
+    where ``phi(s) = -(that charge for the observable free space unknown in s)`` and
+    ``phi = 0`` once terminated; ``info["potential"]`` is phi of the new state.
 
     ## Starting State
     The start cell is drawn uniformly from the largest free component's cells with clearance of at
@@ -113,6 +117,8 @@ class MarsExploreEnv(gym.Env):
     - ``max_episode_poses``: truncation; default 200 (H + W) / speed (5 M poses on map3).
     - ``reward_scale``: poses per unit of reward. Default 1000.
     - ``coverage_penalty``: charge uncovered space at the end. Default True.
+    - ``shaping_gamma``: the discount of the potential-based shaping (see Rewards), in (0, 1];
+      default None, no shaping.
     - ``plan_on``: ``"knowledge"`` (plan on G, default) or ``"truth"`` (the route baselines that
       know the map, design §12).
     - ``end_on_empty``: an empty marker list ends the episode (default True, the paper's rule);
@@ -124,13 +130,14 @@ class MarsExploreEnv(gym.Env):
     ## Information
     ``reset`` and ``step`` return ``info`` with: ``poses`` (poses so far, the rotation included),
     ``step_poses`` (poses of this step; at reset, the rotation's), ``completeness`` and
-    ``completeness_reachable`` (% of the observable and of the reachable free space known,
-    design §9), ``accuracy`` (% of known cells right), ``path_px`` (distance driven),
-    ``markers_created``, ``markers_abandoned``, ``markers_alive``, ``decisions`` (targets set) and
-    ``map`` (the map's name). ``step`` adds ``invalid_action`` (an empty slot was asked for) and
-    ``target_end``, how the step's target ended: ``state.END_REACHED`` 1, ``END_REMOVED`` 2 (A4
-    removed it), ``END_ABANDONED`` 3 (replans, paths or the pose cap ran out; its spot is
-    blocked), ``END_PRUNED`` 4 (the pruning rule dropped it), 0 when the step had no target.
+    ``completeness_reachable`` (% of the observable and of the reachable free space known, design
+    §9), ``accuracy`` (% of known cells right), ``path_px`` (distance driven), ``markers_created``,
+    ``markers_abandoned``, ``markers_alive``, ``decisions`` (targets set), ``map`` (the map's name)
+    and ``potential`` (phi of the shaping, see Rewards). ``step`` adds ``invalid_action`` (an empty
+    slot was asked for) and ``target_end``, how the step's target ended: ``state.END_REACHED`` 1,
+    ``END_REMOVED`` 2 (A4 removed it), ``END_ABANDONED`` 3 (replans, paths or the pose cap ran out;
+    its spot is blocked), ``END_PRUNED`` 4 (the pruning rule dropped it), 0 when the step had no
+    target.
     ``metrics()`` gives these and more (poses per target end, targets capped, markers pruned).
 
     ## Registered ids
@@ -164,6 +171,7 @@ class MarsExploreEnv(gym.Env):
         max_episode_poses: int | None = None,
         reward_scale: float = 1000.0,
         coverage_penalty: bool = True,
+        shaping_gamma: float | None = None,
         plan_on: str = "knowledge",
         end_on_empty: bool = True,
         observation: str = "v2",
@@ -182,6 +190,10 @@ class MarsExploreEnv(gym.Env):
         for name, value in (("target_pose_cap", target_pose_cap), ("max_episode_poses", max_episode_poses)):
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
                 raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
+        if shaping_gamma is not None and (isinstance(shaping_gamma, bool) or not isinstance(shaping_gamma, numbers.Real)
+                                          or not 0.0 < shaping_gamma <= 1.0):
+            raise ValueError(f"shaping_gamma must be a number in (0, 1] or None, got {shaping_gamma!r}")
+        self.shaping_gamma = None if shaping_gamma is None else float(shaping_gamma)
         self.render_mode = render_mode
         self.plan_on = plan_on
         self.end_on_empty = bool(end_on_empty)
@@ -251,9 +263,12 @@ class MarsExploreEnv(gym.Env):
         self.max_episode_poses = self._episode_budget(world)
         self._terminal = False
         self._obs = self.observer.observe(explorer, self.max_episode_poses)
+        self._potential = self.potential()
         if self.render_mode == "human":
             self.render()
-        return self._obs, self._info(step_poses=explorer.poses)
+        info = self._info(step_poses=explorer.poses)
+        info["potential"] = self._potential
+        return self._obs, info
 
     def step(self, action):
         if self.explorer is None:
@@ -306,11 +321,16 @@ class MarsExploreEnv(gym.Env):
         reward = -used / self.reward_scale
         if (terminated or truncated) and self.coverage_penalty:
             reward -= self.uncovered_charge() / self.reward_scale
+        potential = 0.0 if terminated else self.potential()
+        if self.shaping_gamma is not None:
+            reward += self.shaping_gamma * potential - self._potential
+        self._potential = potential
         self._terminal = terminated or truncated
         self._obs = self.observer.observe(ex, self.max_episode_poses)
         info = self._info(step_poses=used, exact=self._terminal)
         info["invalid_action"] = invalid
         info["target_end"] = ex.target_end
+        info["potential"] = potential
         if self.render_mode == "human":
             self.render()
         return self._obs, float(reward), bool(terminated), bool(truncated), info
@@ -318,6 +338,10 @@ class MarsExploreEnv(gym.Env):
     def uncovered_charge(self) -> float:
         """Poses charged for the observable free space still unknown (design §13)."""
         return self.explorer.observable_unknown / (2.0 * self.config.max_range * self.config.speed_px)
+
+    def potential(self) -> float:
+        """phi of the shaping: minus the charge for the observable free space still unknown, in reward units."""
+        return -self.uncovered_charge() / self.reward_scale
 
     def _info(self, step_poses: int, exact: bool = True) -> dict[str, Any]:
         m = self.explorer.metrics(exact=exact)

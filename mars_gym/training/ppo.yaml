@@ -1,38 +1,68 @@
-# MaskablePPO marker selector: hyperparameters and the training environment.
+# MaskablePPO marker selector (MarkerSetPolicy): hyperparameters, curriculum and validation.
 # Maps are generated (mars_gym.mapgen); map1-3 and the external test maps are never trained on.
-env:
+env:                        # the base of every worker's env; a curriculum entry changes some keys
   families: [office, bsp, warehouse, cave]
   size: [200, 300]          # height, width (px)
   style: map3               # feature sizes of the map3 preset
   train_seeds: [0, 100000]  # map seeds drawn for training
-  eval_seeds: [900000, 900006]  # held-out maps for the EvalCallback (and eval of the trained model)
   preset: map3
   robot: {m2p: 20}          # 4x the map3 speed (0.4 px and 0.2 rad per pose): 4x fewer poses per decision
-  max_markers: 16
-  observation: v1           # the shipped model's; v2 (the robot's units) waits for the learned-selector issue
-  marker_features: []       # the ablation (docs/ppo.md): unknown_around made the selector worse
-  completion_check: true    # SPEC §13: train with the shadow-effect check on
+  max_markers: 32
+  observation: v2           # in the robot's units (design §14)
+  marker_features: []
+  completion_check: true    # design §13: train with the shadow-effect check on
   reward_scale: 1000.0
-behaviour_cloning:          # warm start: imitate a scripted rule on training maps, then PPO
-  rule: proximity
-  episodes: 8
-  epochs: 8
-total_timesteps: 100000
-n_envs: 2
-eval_freq: 20000            # env steps (all envs together) between evaluations
-n_eval_episodes: 6
+  shaping: true             # potential-based shaping on the unknown observable space, gamma = ppo.gamma
+# Stages in order, each with its env steps and one env per worker (the same number in every
+# stage: the rollout buffer is n_steps x workers); an entry gives the env keys it changes.
+curriculum:
+  - timesteps: 100000
+    envs:
+      - {families: [office, warehouse]}
+      - {families: [bsp, cave]}
+      - {}
+      - {}
+  - timesteps: 140000
+    envs:
+      - {}
+      - {size: [300, 450]}
+      - {robot: {m2p: 10}}
+      - {size: [450, 800]}
+  - timesteps: 180000
+    envs:
+      - {}
+      - {size: [450, 800]}
+      - {preset: map2, style: map2, size: [400, 600], robot: {}}
+      - {preset: map1, style: map1, size: [600, 900], robot: {}}
+warm_start:                 # behaviour cloning of a scripted rule, DAgger, a value pre-fit, then PPO
+  rule: ttr
+  episodes: 8               # expert episodes (stage 1's envs, in turn)
+  dagger_rounds: 2          # rounds of the policy driving, the rule relabelling
+  dagger_episodes: 4
+  epochs: 8                 # cross-entropy epochs after each round
+  value_episodes: 6         # Monte Carlo returns of the cloned policy
+  value_epochs: 30
+validation:                 # model selection: paired episodes against the rule, no test uses them
+  map_seeds: [900000, 900002]   # per family: 8 maps
+  start_seeds: 3                # x 3 starts = 24 episodes
+  freq: 70000               # env steps between validations (and one after the warm start)
+  pose_limit: 4             # an episode is cut at this many times the rule's poses (counted as truncated)
+policy:
+  embed_dim: 64
+  n_heads: 4
+  n_layers: 2
+  critic_dim: 128
 checkpoint_freq: 20000
 seed: 0
 ppo:
-  n_steps: 512
+  n_steps: 256              # per worker
   batch_size: 256
-  n_epochs: 5
-  learning_rate: 0.0003
+  n_epochs: 4
+  learning_rate: 0.0001
   gamma: 0.995
   gae_lambda: 0.95
-  clip_range: 0.2
-  ent_coef: 0.01
+  clip_range: 0.1
+  ent_coef: 0.001
   vf_coef: 0.5
   max_grad_norm: 0.5
-  policy_kwargs:
-    net_arch: {pi: [128, 128], vf: [128, 128]}
+  target_kl: 0.03

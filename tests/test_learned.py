@@ -1,0 +1,143 @@
+"""The learned selector's parts: the set policy, the shaped reward, the model's env settings."""
+
+import json
+
+import numpy as np
+import pytest
+import torch as th
+from sb3_contrib import MaskablePPO
+
+from agents.ppo import PPOAgent
+from mars_gym.envs import MarsExploreEnv
+from mars_gym.training.policy import MarkerSetPolicy
+from tests.conftest import rooms_map
+
+
+def _logits(policy, obs):
+    tensors = {k: th.as_tensor(v).unsqueeze(0) for k, v in obs.items()}
+    with th.no_grad():
+        features = policy.extract_features(tensors, policy.pi_features_extractor)
+        return policy.action_net(policy.mlp_extractor.forward_actor(features))[0].numpy()
+
+
+def _obs_with_markers(env, steps=6):
+    obs, _ = env.reset(seed=3)
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(0)
+        assert not (terminated or truncated)
+    return obs
+
+
+@pytest.fixture(scope="module")
+def set_model():
+    env = MarsExploreEnv(map=rooms_map(), preset="map3", max_markers=16)
+    return env, MaskablePPO(MarkerSetPolicy, env, seed=0, device="cpu", n_steps=32, batch_size=32)
+
+
+def test_permuting_the_slots_permutes_the_logits_and_the_value_stays(set_model):
+    env, model = set_model
+    obs = _obs_with_markers(env)
+    n = int(obs["mask"].sum())
+    assert n >= 4, "the test needs several occupied slots"
+    k = env.max_markers
+    perm = np.r_[np.random.default_rng(0).permutation(n), np.arange(n, k)]
+    rows = obs["markers"].reshape(k, -1)
+    permuted = {"markers": rows[perm].ravel(), "mask": obs["mask"][perm], "robot": obs["robot"]}
+    before, after = _logits(model.policy, obs), _logits(model.policy, permuted)
+    np.testing.assert_allclose(after[:n], before[perm[:n]], atol=1e-5)
+    assert np.ptp(before[:n]) > 1e-4, "distinct markers get distinct logits"
+    values = [model.policy.predict_values({k: th.as_tensor(v)[None] for k, v in o.items()}).item()
+              for o in (obs, permuted)]
+    assert values[0] == pytest.approx(values[1], abs=1e-5)
+
+
+def test_empty_slots_change_no_logit_of_an_occupied_one(set_model):
+    env, model = set_model
+    obs = _obs_with_markers(env)
+    n = int(obs["mask"].sum())
+    noisy = dict(obs)
+    rows = obs["markers"].reshape(env.max_markers, -1).copy()
+    rows[n:] = np.random.default_rng(1).uniform(-1, 1, rows[n:].shape)  # garbage in masked rows
+    noisy["markers"] = rows.ravel().astype(np.float32)
+    np.testing.assert_allclose(_logits(model.policy, noisy)[:n], _logits(model.policy, obs)[:n], atol=1e-5)
+
+
+def test_a_finished_episode_s_observation_gives_finite_outputs(set_model):
+    env, model = set_model
+    space = env.observation_space
+    empty = {k: np.zeros(space[k].shape, np.float32) for k in space}
+    assert np.isfinite(_logits(model.policy, empty)).all()
+
+
+def test_the_set_policy_trains_saves_and_loads(set_model, tmp_path):
+    env, model = set_model
+    model.learn(64)
+    model.save(tmp_path / "m.zip")
+    again = MaskablePPO.load(tmp_path / "m.zip", device="cpu")
+    obs = _obs_with_markers(env)
+    assert isinstance(again.policy, MarkerSetPolicy)
+    np.testing.assert_allclose(_logits(again.policy, obs), _logits(model.policy, obs), atol=1e-6)
+
+
+def test_shaped_and_unshaped_returns_differ_by_the_potential_terms_alone():
+    gamma = 0.99
+    plain = MarsExploreEnv(map=rooms_map(), preset="map3")
+    shaped = MarsExploreEnv(map=rooms_map(), preset="map3", shaping_gamma=gamma)
+    _, info_p = plain.reset(seed=5)
+    _, info_s = shaped.reset(seed=5)
+    phi = info_s["potential"]
+    assert phi < 0 and phi == pytest.approx(info_p["potential"])
+    discounted_gap, t, steps = 0.0, 0, 0
+    while True:
+        _, r_p, term_p, trunc_p, info_p = plain.step(0)
+        _, r_s, term_s, trunc_s, info_s = shaped.step(0)
+        assert (term_p, trunc_p, info_p["poses"]) == (term_s, trunc_s, info_s["poses"])
+        phi_next = info_s["potential"]
+        assert r_s - r_p == pytest.approx(gamma * phi_next - phi, abs=1e-9)
+        discounted_gap += gamma**t * (r_s - r_p)
+        phi, t, steps = phi_next, t + 1, steps + 1
+        if term_s or trunc_s:
+            break
+    assert term_s and phi == 0.0 and steps > 5
+    # telescoping: the discounted shaped return is the unshaped one minus phi(s0)
+    assert discounted_gap == pytest.approx(-shaped.reset(seed=5)[1]["potential"], rel=1e-9)
+
+
+@pytest.mark.parametrize("value", [0.0, 1.5, True, "0.9"])
+def test_a_bad_shaping_gamma_is_named(value):
+    with pytest.raises(ValueError, match="shaping_gamma"):
+        MarsExploreEnv(map=rooms_map(), preset="map3", shaping_gamma=value)
+
+
+@pytest.fixture(scope="module")
+def saved_selector(tmp_path_factory, set_model):
+    _, model = set_model
+    path = tmp_path_factory.mktemp("selector") / "sel.zip"
+    model.save(path)
+    path.with_suffix(".json").write_text(json.dumps({"max_markers": 16, "observation": "v2", "marker_features": []}))
+    return path
+
+
+def test_the_agent_builds_the_env_its_model_reads(saved_selector):
+    agent = PPOAgent(saved_selector)
+    env = agent.make_env(map=rooms_map(), preset="map3")
+    assert env.max_markers == 16 and env.observer.name == "v2"
+    obs, info = env.reset(seed=0)
+    agent.reset(env, obs, info, seed=0)
+    assert env.action_masks()[agent.act(env, obs, info)]
+    with pytest.raises(ValueError, match="max_markers=16"):
+        agent.make_env(map=rooms_map(), max_markers=32)
+
+
+@pytest.mark.parametrize("options, named", [({"max_markers": 32}, "max_markers"),
+                                            ({"observation": "v1", "max_markers": 16}, "observation"),
+                                            ({"max_markers": 16, "marker_features": ("path_distance",)},
+                                             "marker_features")])
+def test_an_env_made_otherwise_is_refused_naming_the_setting(saved_selector, options, named):
+    agent = PPOAgent(saved_selector)
+    env = MarsExploreEnv(map=rooms_map(), preset="map3", **options)
+    obs, info = env.reset(seed=0)
+    with pytest.raises(ValueError, match=f"trained with {named}="):
+        agent.reset(env, obs, info, seed=0)
+    with pytest.raises(ValueError, match=f"trained with {named}="):
+        agent.act(env, obs, info)
