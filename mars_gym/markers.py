@@ -19,7 +19,7 @@ from .knowledge import OCCUPIED, UNKNOWN
 from .raster import paint_add, paint_set
 
 __all__ = ["MarkerList", "unknown_around", "add_from_scan", "remove_known", "remove_at", "can_host",
-           "remove_unhostable"]
+           "remove_unhostable", "cluster_labels"]
 
 
 @njit
@@ -177,3 +177,40 @@ class MarkerList:
             new = np.zeros(size, dtype=old.dtype)
             new[: old.shape[0]] = old
             setattr(self, name, new)
+
+
+@njit
+def cluster_labels(xs, ys, link):
+    """Cluster of every marker: markers chained by links shorter than ``link`` share a label (the
+    smallest index among them). A breadth-first search over a grid hash of cell ``link``."""
+    n = xs.shape[0]
+    cell_x = np.floor(xs / link).astype(np.int64)
+    cell_y = np.floor(ys / link).astype(np.int64)
+    key = cell_y * 1_000_003 + cell_x
+    order = np.argsort(key)
+    sorted_key = key[order]
+    label = np.full(n, -1, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    l2 = link * link
+    for s in range(n):
+        if label[s] >= 0:
+            continue
+        label[s] = s
+        head = 0
+        tail = 1
+        queue[0] = s
+        while head < tail:
+            cur = queue[head]
+            head += 1
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    k = (cell_y[cur] + dy) * 1_000_003 + cell_x[cur] + dx
+                    j = np.searchsorted(sorted_key, k)
+                    while j < n and sorted_key[j] == k:
+                        m = order[j]
+                        j += 1
+                        if label[m] < 0 and (xs[m] - xs[cur]) ** 2 + (ys[m] - ys[cur]) ** 2 < l2:
+                            label[m] = s
+                            queue[tail] = m
+                            tail += 1
+    return label

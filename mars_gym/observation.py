@@ -22,6 +22,7 @@ from gymnasium import spaces
 
 from ._jit import njit
 from .knowledge import UNKNOWN
+from .markers import cluster_labels
 from .selection import TURN_WEIGHT
 
 __all__ = ["OBSERVATIONS", "make_observation", "feature_names", "MarkerObservation", "MarkerListObservation",
@@ -190,51 +191,6 @@ def _near_counts(xs, ys, all_x, all_y, radius):
     return out
 
 
-@njit
-def _cluster_sizes(all_x, all_y, link, which):
-    """Size of the cluster (markers chained by links shorter than ``link``) of the markers at
-    indices ``which``. A breadth-first search from each, over a grid hash of cell ``link``."""
-    n = all_x.shape[0]
-    cell_x = np.floor(all_x / link).astype(np.int64)
-    cell_y = np.floor(all_y / link).astype(np.int64)
-    key = cell_y * 1_000_003 + cell_x
-    order = np.argsort(key)
-    sorted_key = key[order]
-    label = np.full(n, -1, dtype=np.int64)
-    size = np.zeros(n, dtype=np.int64)
-    queue = np.empty(n, dtype=np.int64)
-    l2 = link * link
-    out = np.empty(which.shape[0])
-    for w in range(which.shape[0]):
-        s = which[w]
-        if label[s] < 0:
-            label[s] = s
-            head = 0
-            tail = 1
-            queue[0] = s
-            while head < tail:
-                cur = queue[head]
-                head += 1
-                for dy in range(-1, 2):
-                    for dx in range(-1, 2):
-                        k = (cell_y[cur] + dy) * 1_000_003 + cell_x[cur] + dx
-                        j = np.searchsorted(sorted_key, k)
-                        while j < n and sorted_key[j] == k:
-                            m = order[j]
-                            j += 1
-                            if label[m] >= 0:
-                                continue
-                            ddx = all_x[m] - all_x[cur]
-                            ddy = all_y[m] - all_y[cur]
-                            if ddx * ddx + ddy * ddy < l2:
-                                label[m] = s
-                                queue[tail] = m
-                                tail += 1
-            size[s] = tail
-        out[w] = size[label[s]]
-    return out
-
-
 class MarkerObservation:
     """Observation ``"v2"``: the K markers with the lowest time to reach (driving plus
     ``TURN_WEIGHT`` x turning poses, ties by id) as rows of features in the robot's units, a mask,
@@ -321,7 +277,8 @@ class MarkerObservation:
             clock.lap("unknown_near")
             rows[:n, 7] = _near_counts(xs, ys, view.x, view.y, cfg.max_range) / NEAR_SCALE
             clock.lap("markers_near")
-            rows[:n, 8] = _cluster_sizes(view.x, view.y, CLUSTER_LINK_GAMMAS * cfg.gamma_px, order) / CLUSTER_SCALE
+            labels = cluster_labels(view.x, view.y, CLUSTER_LINK_GAMMAS * cfg.gamma_px)
+            rows[:n, 8] = np.bincount(labels, minlength=n_all)[labels[order]] / CLUSTER_SCALE
             clock.lap("cluster_size")
             rows[:n, 9] = view.age[order] / range_poses / AGE_RANGES
             previous = explorer.previous_target_xy

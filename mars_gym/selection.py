@@ -162,3 +162,15 @@ def select(rule: str, view, rng: np.random.Generator, rho: int = 3, mu: float = 
         # no marker has free access: A3 lines 3-7, as in select_index
     i = select_index(rule, view.born, view.ids, view.distance, view.free_access, rng, rho, mu, time_to_reach)
     return int(view.ids[i])
+
+
+def ttr_among(view, indices: np.ndarray, turn_weight: float = TURN_WEIGHT) -> int:
+    """The id of the marker ``ttr`` picks among ``indices`` of a ``MarkerView`` (not empty): the
+    free-access one soonest reached, else the one soonest reached. The region decision setting
+    of the env chooses so inside the region the agent chose."""
+    indices = np.asarray(indices)
+    if indices.size == 0:
+        raise ValueError("ttr_among: no marker to choose from")
+    order = indices[np.lexsort((indices, view.time_to_reach(turn_weight)[indices]))]
+    found = _first_free(view, order)
+    return int(view.ids[found if found >= 0 else order[0]])

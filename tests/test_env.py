@@ -340,3 +340,32 @@ def test_render_without_a_mode_warns_and_a_missing_pygame_is_named(monkeypatch):
     monkeypatch.setitem(sys.modules, "pygame", None)  # as if not installed
     with pytest.raises(gym.error.DependencyNotInstalled, match="needs pygame"):
         human.reset(seed=0)
+
+
+def test_a_region_decision_holds_until_the_chosen_cluster_is_gone():
+    from mars_gym.markers import cluster_labels
+    from mars_gym.observation import CLUSTER_LINK_GAMMAS
+
+    env = make_env(decision="region", action_type="marker", observation="none")
+    env.reset(seed=2)
+    link = CLUSTER_LINK_GAMMAS * env.config.gamma_px
+    steps, targets = 0, 0
+    while True:
+        view = env.marker_view()
+        labels = cluster_labels(view.x, view.y, link)
+        chosen = 0
+        region = view.ids[labels == labels[chosen]]
+        _, _, terminated, truncated, info = env.step(int(view.ids[chosen]))
+        steps, targets = steps + 1, targets + info["targets"]
+        assert info["targets"] >= 1
+        if terminated or truncated:
+            break
+        assert not np.isin(env.marker_view().ids, region).any(), "a step ends only when its region is done"
+    assert terminated and targets > steps and info["decisions"] == targets
+
+
+@pytest.mark.parametrize("kwargs, named", [({"decision": "cluster"}, "decision must be one of"),
+                                           ({"decision": "region", "action_type": "goal"}, "needs slot or marker")])
+def test_a_bad_decision_setting_is_named(kwargs, named):
+    with pytest.raises(ValueError, match=named):
+        make_env(**kwargs)

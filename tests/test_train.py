@@ -111,3 +111,14 @@ def test_ppo_agent_reloads_evaluates_and_never_picks_a_masked_marker(tiny_model)
 def test_missing_model_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="no model at"):
         agents.make("ppo", model_path=tmp_path / "nothing.zip")
+
+
+def test_a_run_goes_on_only_under_its_own_config_or_one_with_stages_appended():
+    from mars_gym.training.train import resume_problem
+
+    saved = {"env": {"max_markers": 8}, "ppo": {"gamma": 0.99}, "curriculum": [{"timesteps": 10, "envs": [{}]}]}
+    longer = {**saved, "curriculum": saved["curriculum"] + [{"timesteps": 5, "envs": [{"size": [90, 90]}]}]}
+    assert resume_problem(saved, saved) is None and resume_problem(saved, longer) is None
+    assert "'ppo'" in resume_problem(saved, {**saved, "ppo": {"gamma": 0.9}})
+    changed = {**saved, "curriculum": [{"timesteps": 20, "envs": [{}]}]}
+    assert "changes the run's stages" in resume_problem(saved, changed)

@@ -2,7 +2,7 @@
 
     python eval/eval.py [--maps NAME|PATH|DIR ...] [--agents NAME[:KEY=VALUE,...] ...] [--seeds N]
                         [--preset P] [--set KEY=VALUE ...] [--planner a5|astar ...] [--prune on|off]
-                        [--reference NAME] [--jobs J] [--backend pool|ray [--address ADDR]]
+                        [--decision target|region] [--reference NAME] [--jobs J] [--backend pool|ray [--address ADDR]]
                         [--out DIR] [--quick]
 
 Defaults: maps map1, map2 and map3; each map's robot by the one rule of
@@ -31,6 +31,7 @@ import agents
 from mars_gym import __version__
 from mars_gym.config import default_preset_name, parse_overrides, preset_names
 from mars_gym.config import preset as make_preset
+from mars_gym.envs.mars_explore import DECISIONS
 from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
 from mars_gym.files import write_atomic
 from mars_gym.world import MapError, World
@@ -55,8 +56,11 @@ def expected_poses(world: World, cfg) -> float:
     return float(world.free.sum()) / (cfg.max_range * cfg.speed_px)
 
 
-def settings_key(preset: str, overrides: dict, prune: bool) -> str:
-    text = json.dumps({"preset": preset, "set": overrides, "prune": prune}, sort_keys=True)
+def settings_key(preset: str, overrides: dict, prune: bool, decision: str = "target") -> str:
+    settings = {"preset": preset, "set": overrides, "prune": prune}
+    if decision != "target":  # keys of runs made before the setting existed stay valid
+        settings["decision"] = decision
+    text = json.dumps(settings, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
@@ -108,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--planner", nargs="+", choices=PLANNERS, default=[DEFAULT_PLANNER],
                         help="path finder(s) of the MARS agents (default a5, the paper's; one run each, "
                              "labelled NAME@astar for A*)")
+    parser.add_argument("--decision", choices=DECISIONS, default="target",
+                        help="how long a marker-choosing agent's choice holds: one target (default, "
+                             "Algorithm 1) or the chosen marker's region (the env's decision setting)")
     parser.add_argument("--prune", choices=("on", "off"), default="on" if PRUNE_DEFAULT else "off",
                         help="drop markers that G shows the robot cannot reach (default: the env's, "
                              f"{'on' if PRUNE_DEFAULT else 'off'}; off is the paper's behaviour)")
@@ -145,13 +152,14 @@ def build_tasks(args) -> tuple[list[dict], dict[str, World], list[str]]:
         cfg = make_preset(name, **overrides)  # bad keys or values fail here
         Explorer(entry.world, cfg).start_candidates()  # a map no robot fits fails here, naming both
         cost = expected_poses(entry.world, cfg)
-        key = settings_key(name, overrides, prune)
+        key = settings_key(name, overrides, prune, args.decision)
         for spec in specs:
             variants = [("", {})]
             if args.completion_check and spec.name in MARS_AGENTS:
                 variants.append(("+cc", {"completion_check": True}))
             if spec.name in MARS_AGENTS:  # the others plan their own way (A* to point goals)
-                variants = [(sfx + ("" if planner == DEFAULT_PLANNER else f"@{planner}"), {**env, "planner": planner})
+                variants = [(sfx + ("" if planner == DEFAULT_PLANNER else f"@{planner}"),
+                             {**env, "planner": planner, "decision": args.decision})
                             for planner in dict.fromkeys(args.planner) for sfx, env in variants]
             for suffix, env in variants:
                 label = spec.label + suffix

@@ -13,12 +13,17 @@ import numpy as np
 
 from ..config import RobotConfig, default_preset_name, preset
 from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView
-from ..observation import make_observation
+from ..markers import cluster_labels
+from ..observation import CLUSTER_LINK_GAMMAS, make_observation
 from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
+from ..selection import ttr_among
 from ..world import World, load_map
 from .action import make_action
 
-__all__ = ["MarsExploreEnv"]
+__all__ = ["MarsExploreEnv", "DECISIONS"]
+
+#: how long an agent's choice holds: one target (Algorithm 1), or the chosen marker's cluster
+DECISIONS = ("target", "region")
 
 MapSpec = str | os.PathLike | np.ndarray | World
 
@@ -93,6 +98,10 @@ class MarsExploreEnv(gym.Env):
     ``info["target_end"]`` says how (``state.END_REACHED`` 1, ``END_REMOVED`` 2 by A4,
     ``END_ABANDONED`` 3 after replans, paths or the pose cap, ``END_PRUNED`` 4 by the pruning
     rule). A target pursued for ``target_pose_cap`` poses is abandoned and its spot blocked.
+    With ``decision="region"`` a step holds the agent's choice for the chosen marker's region:
+    its cluster at the time of the choice (markers chained by links under 1.5 gamma, the
+    observation's ``cluster_size``); when a target ends, the next is the region's marker ``ttr``
+    picks, until none of the region's markers is left (``info["targets"]`` counts them).
 
     ## Arguments
     - ``map``: a built-in name (``map1``, ``map2``, ``map3``), a path to a PNG or ROS YAML, a grey
@@ -124,6 +133,9 @@ class MarsExploreEnv(gym.Env):
     - ``end_on_empty``: an empty marker list ends the episode (default True, the paper's rule);
       False for agents that decide themselves when they are done (goal actions, ``GOAL_DONE``).
     - ``action_type``: ``"slot"`` (default), ``"marker"`` or ``"goal"``, see Action Space.
+    - ``decision``: ``"target"`` (default, Algorithm 1: the agent is asked at every target's end)
+      or ``"region"`` (the choice holds for the chosen marker's cluster, see Episode End; slot
+      and marker actions only). Every agent compared must run under the same setting.
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (a pygame window, drawn after
       every step; pygame is an optional extra and a display is needed).
 
@@ -134,7 +146,8 @@ class MarsExploreEnv(gym.Env):
     §9), ``accuracy`` (% of known cells right), ``path_px`` (distance driven), ``markers_created``,
     ``markers_abandoned``, ``markers_alive``, ``decisions`` (targets set), ``map`` (the map's name)
     and ``potential`` (phi of the shaping, see Rewards). ``step`` adds ``invalid_action`` (an empty
-    slot was asked for) and ``target_end``, how the step's target ended: ``state.END_REACHED`` 1,
+    slot was asked for), ``targets`` (targets the step set: 1, more with ``decision="region"``)
+    and ``target_end``, how the step's (last) target ended: ``state.END_REACHED`` 1,
     ``END_REMOVED`` 2 (A4 removed it), ``END_ABANDONED`` 3 (replans, paths or the pose cap ran out;
     its spot is blocked), ``END_PRUNED`` 4 (the pruning rule dropped it), 0 when the step had no
     target.
@@ -177,6 +190,7 @@ class MarsExploreEnv(gym.Env):
         observation: str = "v2",
         marker_features: tuple[str, ...] = (),
         action_type: str = "slot",
+        decision: str = "target",
         render_mode: str | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -194,6 +208,12 @@ class MarsExploreEnv(gym.Env):
                                           or not 0.0 < shaping_gamma <= 1.0):
             raise ValueError(f"shaping_gamma must be a number in (0, 1] or None, got {shaping_gamma!r}")
         self.shaping_gamma = None if shaping_gamma is None else float(shaping_gamma)
+        if decision not in DECISIONS:
+            raise ValueError(f"decision must be one of {list(DECISIONS)}, got {decision!r}")
+        if decision == "region" and action_type == "goal":
+            raise ValueError("decision='region' holds a marker's region: it needs slot or marker actions, "
+                             "not action_type='goal'")
+        self.decision = decision
         self.render_mode = render_mode
         self.plan_on = plan_on
         self.end_on_empty = bool(end_on_empty)
@@ -307,14 +327,25 @@ class MarsExploreEnv(gym.Env):
     def _step_to(self, marker_id: int | None, invalid: bool, goal: tuple[float, float] | None = None):
         ex = self.explorer
         k0 = ex.poses
+        targets = 0
         if not ex.done and (marker_id is not None or goal is not None):
-            if goal is not None:
-                ex.set_goal(*goal)
-            else:
-                ex.set_target(marker_id)
-            # Algorithm 1: the target is kept until it ends (reached, removed, abandoned, pruned);
-            # the explorer's pose cap per target bounds the step, the episode budget truncates it
-            ex.advance(max(1, self.max_episode_poses - ex.poses))
+            region = self._region_of(marker_id) if self.decision == "region" and goal is None else None
+            while True:
+                if goal is not None:
+                    ex.set_goal(*goal)
+                else:
+                    ex.set_target(marker_id)
+                targets += 1
+                # Algorithm 1: the target is kept until it ends (reached, removed, abandoned, pruned);
+                # the explorer's pose cap per target bounds the step, the episode budget truncates it
+                ex.advance(max(1, self.max_episode_poses - ex.poses))
+                if region is None or ex.done or ex.poses >= self.max_episode_poses:
+                    break
+                view = ex.markers()
+                left = np.flatnonzero(np.isin(view.ids, region))
+                if left.size == 0:
+                    break
+                marker_id = ttr_among(view, left)
         used = ex.poses - k0
         terminated = ex.done
         truncated = not terminated and ex.poses >= self.max_episode_poses
@@ -330,10 +361,20 @@ class MarsExploreEnv(gym.Env):
         info = self._info(step_poses=used, exact=self._terminal)
         info["invalid_action"] = invalid
         info["target_end"] = ex.target_end
+        info["targets"] = targets
         info["potential"] = potential
         if self.render_mode == "human":
             self.render()
         return self._obs, float(reward), bool(terminated), bool(truncated), info
+
+    def _region_of(self, marker_id: int) -> np.ndarray:
+        """Ids of the markers in the cluster of ``marker_id`` now (links under 1.5 gamma)."""
+        view = self.explorer.markers()
+        at = np.flatnonzero(view.ids == marker_id)
+        if at.size == 0:
+            return np.array([marker_id], dtype=np.int64)  # set_target names the bad id
+        labels = cluster_labels(view.x, view.y, CLUSTER_LINK_GAMMAS * self.config.gamma_px)
+        return view.ids[labels == labels[at[0]]].copy()
 
     def uncovered_charge(self) -> float:
         """Poses charged for the observable free space still unknown (design §13)."""

@@ -1,10 +1,10 @@
-"""Learning curve of a training run: eval return and poses against timesteps (docs/).
+"""Learning curve of a training run: the validation ratio of poses to the rule against env steps.
 
-    python train/plot_curve.py runs/ppo_unknown [runs/ppo_base ...] --out docs/learning_curve.png
+    python train/plot_curve.py runs/ppo [runs/other ...] --out docs/learning_curve.png
 
-Reads each run's evaluations.npz (MaskableEvalCallback). The return is -(poses after the initial
-rotation) / reward_scale minus the charge for uncovered space, so -return x reward_scale is the
-poses an episode cost, uncovered space included ("pose cost").
+Reads each run's validation.csv (train.py): the geometric mean, over the paired validation
+episodes, of the policy's poses over the rule's (``ttr``), the worst episode's ratio and the
+share of episodes won; the best model of each run is marked.
 """
 
 from __future__ import annotations
@@ -14,11 +14,10 @@ import io
 import sys
 from pathlib import Path
 
-import numpy as np
-import yaml
-
 from mars_gym import __version__
 from mars_gym.files import write_atomic
+
+from .train import read_validation
 
 
 def main(argv=None) -> int:
@@ -26,8 +25,9 @@ def main(argv=None) -> int:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("runs", nargs="+")
     parser.add_argument("--out", default="docs/learning_curve.png")
-    parser.add_argument("--reference", type=float, default=None, help="a pose cost to draw, e.g. MSP's")
-    parser.add_argument("--reference-label", default="MSP")
+    parser.add_argument("--reference", type=float, action="append", default=[],
+                        help="a ratio to draw (e.g. MSP's poses over ttr's on the validation episodes)")
+    parser.add_argument("--reference-label", action="append", default=[])
     args = parser.parse_args(argv)
     import matplotlib
 
@@ -36,22 +36,28 @@ def main(argv=None) -> int:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for run in map(Path, args.runs):
-        data = np.load(run / "evaluations.npz")
-        cfg = yaml.safe_load((run / "config.yaml").read_text())
-        scale = float(cfg["env"].get("reward_scale", 1000.0))
-        steps = data["timesteps"]
-        ret = data["results"].mean(axis=1)
-        std = data["results"].std(axis=1)
-        label = f"{run.name} ({', '.join(cfg['env'].get('marker_features') or ['base'])})"
-        axes[0].plot(steps, ret, marker="o", label=label)
-        axes[0].fill_between(steps, ret - std, ret + std, alpha=0.2)
-        axes[1].plot(steps, -ret * scale, marker="o", label=label)
-    if args.reference is not None:
-        axes[1].axhline(args.reference, color="k", linestyle="--", label=args.reference_label)
-    axes[0].set_title("eval return (held-out generated maps)")
-    axes[1].set_title("pose cost = -return x reward_scale")
+        rows = read_validation(run)
+        if not rows:
+            print(f"error: {run} has no validation.csv rows", file=sys.stderr)
+            return 2
+        steps = [int(r["timesteps"]) for r in rows]
+        ratio = [float(r["ratio"]) for r in rows]
+        worst = [float(r["worst"]) for r in rows]
+        wins = [int(r["wins"]) / int(r["episodes"]) for r in rows]
+        line, = axes[0].plot(steps, ratio, marker="o", label=f"{run.name}: geometric mean")
+        axes[0].plot(steps, worst, linestyle=":", color=line.get_color(), label=f"{run.name}: worst episode")
+        best = [(s, r) for s, r, row in zip(steps, ratio, rows) if row["best"] == "1"]
+        if best:
+            axes[0].plot(*best[-1], marker="*", markersize=14, color=line.get_color(), linestyle="none",
+                         label=f"{run.name}: best model")
+        axes[1].plot(steps, wins, marker="o", color=line.get_color(), label=run.name)
+    axes[0].axhline(1.0, color="k", linestyle="--", label="the rule (ttr)")
+    for value, label in zip(args.reference, args.reference_label + [""] * len(args.reference)):
+        axes[0].axhline(value, color="grey", linestyle="-.", label=label or f"{value}")
+    axes[0].set_title("validation: poses / ttr's poses (paired episodes)")
+    axes[1].set_title("validation: share of episodes with fewer poses than ttr")
     for ax in axes:
-        ax.set_xlabel("timesteps")
+        ax.set_xlabel("env steps (decisions) of PPO after the warm start")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()

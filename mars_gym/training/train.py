@@ -588,6 +588,18 @@ def run_validation(model, cfg: dict, run: Path, baseline: list[dict]) -> dict:
     return result
 
 
+def resume_problem(saved: dict, cfg: dict) -> str | None:
+    """Why a run made with ``saved`` cannot go on under ``cfg`` (None when it can): everything
+    must be the same, except that ``cfg`` may append stages to the curriculum (a longer run)."""
+    for key in sorted(set(saved) | set(cfg)):
+        if key != "curriculum" and saved.get(key) != cfg.get(key):
+            return f"the run was made with another {key!r}"
+    done = saved.get("curriculum") or []
+    if cfg["curriculum"][: len(done)] != done:
+        return "the curriculum given changes the run's stages (only stages appended are allowed)"
+    return None
+
+
 # --- export and main ------------------------------------------------------------------------------
 def export(run: Path, cfg: dict, target: Path) -> None:
     """Copy the best model (else the final one) and its env settings to ``target`` (atomically)."""
@@ -643,10 +655,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {run} holds a started run; pass --resume to go on, or choose another --run", file=sys.stderr)
         return 2
     if args.resume and (run / "config.yaml").is_file():
-        saved = yaml.safe_load((run / "config.yaml").read_text())
-        if saved != cfg:
-            print(f"error: {run}/config.yaml differs from the config given; resume with --config "
-                  f"{run}/config.yaml", file=sys.stderr)
+        problem = resume_problem(yaml.safe_load((run / "config.yaml").read_text()), cfg)
+        if problem:
+            print(f"error: {run}/config.yaml: {problem}; resume with --config {run}/config.yaml, or give a "
+                  "config that only appends curriculum stages", file=sys.stderr)
             return 2
     run.mkdir(parents=True, exist_ok=True)
     write_atomic(run / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
