@@ -35,6 +35,9 @@ class Agent:
     #: True for agents that plan before they move (routes): their reset time is the PT column;
     #: for online agents PT is 0 and everything they do counts as navigation time (design §9)
     plans_ahead = False
+    #: what else the agent is made of, beyond its name and parameters (a learned model's digest);
+    #: eval.py records it and runs again when it changes
+    identity: dict[str, Any] = {}
 
     def __init__(self, seed: int | None = None):
         self.rng = np.random.default_rng(seed)

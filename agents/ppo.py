@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import importlib.resources
 import json
 from pathlib import Path
@@ -71,6 +72,8 @@ class PPOAgent(Agent):
         from sb3_contrib import MaskablePPO
 
         self.model = MaskablePPO.load(self.model_path, device="cpu")
+        # eval.py keys runs by it: a retrained model is a new agent, its runs are made again
+        self.identity = {"model_sha1": hashlib.sha1(self.model_path.read_bytes()).hexdigest()[:12]}
         self.deterministic = bool(deterministic)
         self.name = "ppo"
         self._checked = None

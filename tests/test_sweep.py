@@ -276,3 +276,26 @@ def test_the_interval_resamples_maps_then_seeds():
     assert hi2 - lo2 > hi - lo
     one_seed = [Paired(p.map, (0,), p.agent[:1], p.reference[:1]) for p in pairs]
     assert ratio_summary(one_seed).ci95 is None
+
+
+def test_a_new_model_of_an_agent_is_run_again_and_replaces_the_old_runs(tmp_path, monkeypatch, capsys):
+    version = {"model_sha1": "aaaa"}
+
+    def versioned(**kw):
+        agent = agents.make("msp", **kw)
+        agent.identity = dict(version)
+        return agent
+
+    monkeypatch.setitem(agents._REGISTRY, "learned", versioned)
+    path = tmp_path / "office.png"
+    write_png(path, generate("office", 90, 120, 6, "map3"))
+    out = tmp_path / "res"
+    args = ["--maps", str(path), "--preset", "map3", "--agents", "learned", "--seeds", "1", "--jobs", "0",
+            "--out", str(out)]
+    assert cli.main(args) == 0 and _rows(out)[0]["agent_params"] == '{"model_sha1": "aaaa"}'
+    assert cli.main(args) == 0 and "1 already in" in capsys.readouterr().out
+    version["model_sha1"] = "bbbb"
+    assert cli.main(args) == 0
+    printed = capsys.readouterr().out
+    assert "made by another version of an agent" in printed and "0 already in" in printed
+    assert [r["agent_params"] for r in _rows(out)] == ['{"model_sha1": "bbbb"}']

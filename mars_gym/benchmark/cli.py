@@ -208,6 +208,15 @@ def _sweep(args) -> int:
         return rank.get(run_key(r), len(rank))
 
     rows.sort(key=sweep_order)
+    # a run of this sweep's map, robot, agent label and seed made with other agent params (a
+    # retrained model: the identity in agent_params) is superseded: it is dropped and run again
+    unlike = lambda key: key[:3] + key[4:]  # noqa: E731 - the run key without the agent params
+    current = {unlike(k): k[3] for k in rank}
+    kept = [r for r in rows if current.get(unlike(run_key(r)), run_key(r)[3]) == run_key(r)[3]]
+    if len(kept) < len(rows):
+        print(f"{len(rows) - len(kept)} runs in {runs_path} were made by another version of an agent "
+              f"(its parameters or model): they are run again")
+    rows = kept
     done = {run_key(r) for r in rows if not r.get("error")}
     rows = [r for r in rows if not (r.get("error") and run_key(r) in rank)]  # failed runs of this sweep rerun
     todo = [t for t in tasks if run_key(t) not in done]

@@ -39,6 +39,9 @@ class MapEntry:
 class AgentSpec:
     name: str
     params: dict
+    #: what else makes the agent itself (``Agent.identity``: a learned selector's model digest),
+    #: recorded in ``agent_params`` and part of the run key, so that a new model is run again
+    identity: dict = field(default_factory=dict)
 
     @property
     def label(self) -> str:
@@ -48,7 +51,8 @@ class AgentSpec:
 
     @property
     def params_json(self) -> str:
-        return json.dumps(self.params, sort_keys=True) if self.params else ""
+        both = {**self.params, **self.identity}
+        return json.dumps(both, sort_keys=True) if both else ""
 
 
 def parse_agent(text: str) -> AgentSpec:
@@ -64,8 +68,8 @@ def parse_agent(text: str) -> AgentSpec:
         params[key] = parse_value(value)
     if name not in agents.names():
         raise ValueError(f"--agents: unknown agent {name!r}; known agents: {agents.names()}")
-    agents.make(name, seed=0, **params)  # a bad parameter fails here, naming the agent
-    return AgentSpec(name, params)
+    agent = agents.make(name, seed=0, **params)  # a bad parameter fails here, naming the agent
+    return AgentSpec(name, params, dict(getattr(agent, "identity", None) or {}))
 
 
 def expand_maps(specs: list[str]) -> list[MapEntry]:
@@ -121,8 +125,9 @@ def _distinct_label(path: Path, clashing: list[Path]) -> str:
 
 def run_key(row: dict) -> tuple:
     """What makes two runs the same run: the map's contents, robot, agent (with its parameters,
-    completion check and planner), seed and settings."""
-    return row["map_digest"], row["preset"], row["agent"], str(row["seed"]), row["settings"]
+    completion check and planner, and its model if it learned one), seed and settings."""
+    return (row["map_digest"], row["preset"], row["agent"], row["agent_params"] or "", str(row["seed"]),
+            row["settings"])
 
 
 def run_task(task: dict, world: World | None = None) -> dict:

@@ -34,6 +34,12 @@ curriculum:
       - {size: [450, 800]}
       - {preset: map2, style: map2, size: [400, 600], robot: {}}
       - {preset: map1, style: map1, size: [600, 900], robot: {}}
+  - timesteps: 250000        # added when the first three had run (train.py --resume takes appended stages)
+    envs:
+      - {}
+      - {size: [450, 800]}
+      - {robot: {m2p: 5}}
+      - {preset: map2, style: map2, size: [400, 600], robot: {}}
 warm_start:                 # behaviour cloning of a scripted rule, DAgger, a value pre-fit, then PPO
   rule: ttr
   episodes: 8               # expert episodes (stage 1's envs, in turn)

@@ -1,0 +1,89 @@
+"""Where training time goes: MaskablePPO on one env of the training config, under cProfile.
+
+    python -m mars_gym.training.profile [--config CONFIG.yaml] [--steps 4096] [--model warm_start.zip]
+
+Runs ``--steps`` env steps of ``learn`` in this process (one env, no workers, so every second is
+seen) and splits the wall time into the simulator (``Explorer.advance``: poses, LiDAR, markers,
+planning), the observation, the env's other work, the policy's forward passes while collecting,
+the PPO update and the rest (SB3's buffers and callbacks). With ``--model`` the policy starts
+from that model (a warm start behaves like the trained policy; a fresh policy wanders).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import sys
+import time
+from pathlib import Path
+
+from mars_gym import __version__
+
+#: (row, file suffix, function name) whose cumulative time makes each row
+PARTS = (
+    ("simulator (Explorer.advance)", "explorer.py", "advance"),
+    ("observation (observe)", "observation.py", "observe"),
+    ("env step, all of it", "mars_explore.py", "step"),
+    ("policy forward while collecting", "policies.py", "forward"),
+    ("PPO update (train)", "ppo_mask.py", "train"),
+    ("learn, all of it", "ppo_mask.py", "learn"),
+)
+
+
+def cumulative(stats: pstats.Stats, suffix: str, name: str) -> float:
+    """Cumulative seconds of the outermost calls of ``name`` in files ending with ``suffix``."""
+    return sum(entry[3] for (file, _, func), entry in stats.stats.items() if file.endswith(suffix) and func == name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="profile", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--config", default=None, help="training config (default the shipped ppo.yaml)")
+    parser.add_argument("--steps", type=int, default=4096)
+    parser.add_argument("--model", default=None, help="start from this model (e.g. a run's warm_start.zip)")
+    args = parser.parse_args(argv)
+    import torch as th
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from .policy import MarkerSetPolicy
+    from .train import DEFAULT_CONFIG, _policy_kwargs, env_kwargs, load_config, make_env_fn
+
+    th.set_num_threads(1)
+    cfg = load_config(Path(args.config) if args.config else DEFAULT_CONFIG)
+    venv = DummyVecEnv([make_env_fn(env_kwargs(cfg), 0, int(cfg.get("seed", 0)))])
+    ppo = {**cfg["ppo"], "n_steps": min(int(cfg["ppo"]["n_steps"]) * 4, args.steps)}
+    if args.model:
+        model = MaskablePPO.load(args.model, env=venv, device="cpu", custom_objects={"n_steps": ppo["n_steps"]})
+    else:
+        model = MaskablePPO(MarkerSetPolicy, venv, device="cpu", seed=0, policy_kwargs=_policy_kwargs(cfg), **ppo)
+    model.learn(ppo["n_steps"])  # compile the kernels outside the profile
+    profiler = cProfile.Profile()
+    t0 = time.perf_counter()
+    profiler.enable()
+    model.learn(args.steps, reset_num_timesteps=False)
+    profiler.disable()
+    wall = time.perf_counter() - t0
+    stats = pstats.Stats(profiler)
+    seconds = {row: cumulative(stats, suffix, name) for row, suffix, name in PARTS}
+    env_other = seconds["env step, all of it"] - seconds["simulator (Explorer.advance)"] - \
+        seconds["observation (observe)"]
+    rest = wall - seconds["env step, all of it"] - seconds["policy forward while collecting"] - \
+        seconds["PPO update (train)"]
+    rows = [("simulator (Explorer.advance)", seconds["simulator (Explorer.advance)"]),
+            ("observation (observe)", seconds["observation (observe)"]),
+            ("env, the rest (info, rewards, Monitor)", env_other),
+            ("policy forward while collecting", seconds["policy forward while collecting"]),
+            ("PPO update (train)", seconds["PPO update (train)"]),
+            ("SB3 and the rest", rest)]
+    print(f"{args.steps} env steps in {wall:.1f} s under cProfile: {args.steps / wall:.0f} decisions/s, "
+          f"one process (no workers)")
+    print("| part | s | share |\n|---|---|---|")
+    for row, s in rows:
+        print(f"| {row} | {s:.1f} | {100 * s / wall:.0f} % |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
