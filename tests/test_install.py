@@ -17,7 +17,11 @@ obs, info = env.reset(seed=0)
 assert env.unwrapped.config.name == "map1" and info["map"] == "map1"
 assert mars_gym.builtin_map_names() == ["map1", "map2", "map3"]
 ppo = agents.make("ppo")
-assert str(ppo.model_path).startswith({where!r}) and ppo.env_options["max_markers"] == 16
+assert str(ppo.model_path).startswith({where!r}) and ppo.env_options["max_markers"] == 32
+ppo_env = ppo.make_env(map="map2")
+obs, info = ppo_env.reset(seed=0)
+ppo.reset(ppo_env, obs, info, seed=0)
+assert ppo_env.action_masks()[ppo.act(ppo_env, obs, info)]
 assert DEFAULT_CONFIG.is_file() and str(DEFAULT_CONFIG).startswith({where!r})
 print("ok")
 """

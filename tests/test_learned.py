@@ -141,3 +141,17 @@ def test_an_env_made_otherwise_is_refused_naming_the_setting(saved_selector, opt
         agent.reset(env, obs, info, seed=0)
     with pytest.raises(ValueError, match=f"trained with {named}="):
         agent.act(env, obs, info)
+
+
+def test_the_shipped_model_loads_into_a_default_env_and_its_json_says_what_it_reads():
+    import gymnasium as gym
+
+    from agents.ppo import DEFAULT_MODEL
+
+    meta = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())
+    env = gym.make("MarsExplore-v0")
+    assert (meta["max_markers"], meta["observation"], meta["marker_features"]) == (
+        env.unwrapped.max_markers, env.unwrapped.observer.name, [])
+    model = MaskablePPO.load(DEFAULT_MODEL, env=env, device="cpu")  # SB3 checks the spaces
+    assert isinstance(model.policy, MarkerSetPolicy)
+    assert meta["trained_on"]["robots"] and meta["validation"]["ratio_to_rule"] < 1.0

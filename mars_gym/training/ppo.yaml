@@ -34,7 +34,7 @@ curriculum:
       - {size: [450, 800]}
       - {preset: map2, style: map2, size: [400, 600], robot: {}}
       - {preset: map1, style: map1, size: [600, 900], robot: {}}
-  - timesteps: 250000        # added when the first three had run (train.py --resume takes appended stages)
+  - timesteps: 200000        # added when the first three had run (train.py --resume takes appended stages)
     envs:
       - {}
       - {size: [450, 800]}
