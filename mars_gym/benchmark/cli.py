@@ -38,7 +38,7 @@ from mars_gym.world import MapError, World
 
 from .backends import BACKENDS, run_here, run_pool, run_ray
 from .report import figure7, read_runs, summary_markdown, write_runs
-from .sweep import expand_maps, parse_agent, run_key
+from .sweep import expand_maps, parse_agent, run_key, run_slot
 
 __all__ = ["main"]
 
@@ -210,9 +210,8 @@ def _sweep(args) -> int:
     rows.sort(key=sweep_order)
     # a run of this sweep's map, robot, agent label and seed made with other agent params (a
     # retrained model: the identity in agent_params) is superseded: it is dropped and run again
-    unlike = lambda key: key[:3] + key[4:]  # noqa: E731 - the run key without the agent params
-    current = {unlike(k): k[3] for k in rank}
-    kept = [r for r in rows if current.get(unlike(run_key(r)), run_key(r)[3]) == run_key(r)[3]]
+    current = {run_slot(t): run_key(t) for t in tasks}
+    kept = [r for r in rows if current.get(run_slot(r), run_key(r)) == run_key(r)]
     if len(kept) < len(rows):
         print(f"{len(rows) - len(kept)} runs in {runs_path} were made by another version of an agent "
               f"(its parameters or model): they are run again")

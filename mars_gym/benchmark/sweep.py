@@ -17,7 +17,7 @@ import agents
 from mars_gym.config import parse_value
 from mars_gym.world import MapError, World, builtin_map_names
 
-__all__ = ["MapEntry", "AgentSpec", "expand_maps", "parse_agent", "run_key", "run_task", "BUILTIN_SET"]
+__all__ = ["MapEntry", "AgentSpec", "expand_maps", "parse_agent", "run_key", "run_slot", "run_task", "BUILTIN_SET"]
 
 BUILTIN_SET = "built-in"
 FILES_SET = "files"
@@ -123,11 +123,16 @@ def _distinct_label(path: Path, clashing: list[Path]) -> str:
     return "/".join(parts)
 
 
+def run_slot(row: dict) -> tuple:
+    """Where a run stands in a sweep: the map's contents, robot, agent label (with its
+    completion check and planner), seed and settings. One version of the agent fills it."""
+    return row["map_digest"], row["preset"], row["agent"], str(row["seed"]), row["settings"]
+
+
 def run_key(row: dict) -> tuple:
-    """What makes two runs the same run: the map's contents, robot, agent (with its parameters,
-    completion check and planner, and its model if it learned one), seed and settings."""
-    return (row["map_digest"], row["preset"], row["agent"], row["agent_params"] or "", str(row["seed"]),
-            row["settings"])
+    """What makes two runs the same run: its slot and the agent's parameters and identity (its
+    model, if it learned one), ``agent_params``."""
+    return (*run_slot(row), row["agent_params"] or "")
 
 
 def run_task(task: dict, world: World | None = None) -> dict:

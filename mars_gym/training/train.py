@@ -280,11 +280,18 @@ def agreement(policy, obs: dict, masks: np.ndarray, acts) -> float:
 
     hits = 0
     with th.no_grad():
-        for start in range(0, acts.shape[0], 1024):
-            batch = {k: v[start : start + 1024] for k, v in obs.items()}
-            dist = policy.get_distribution(batch, action_masks=masks[start : start + 1024])
-            hits += int((dist.distribution.probs.argmax(dim=1) == acts[start : start + 1024]).sum())
+        for part, batch in _chunks(obs, acts.shape[0]):
+            dist = policy.get_distribution(batch, action_masks=masks[part])
+            hits += int((dist.distribution.probs.argmax(dim=1) == acts[part]).sum())
     return hits / max(1, acts.shape[0])
+
+
+def _chunks(obs: dict, n: int, size: int = 1024):
+    """(slice, observations of that slice) over ``n`` stacked observations: forward passes in
+    pieces, not all at once."""
+    for start in range(0, n, size):
+        part = slice(start, start + size)
+        yield part, {k: v[part] for k, v in obs.items()}
 
 
 def collect_returns(policy, kwargs: dict, episodes: int, seed: int, gamma: float):
@@ -328,9 +335,8 @@ def fit_value(model, obs_list, returns, epochs: int, batch_size: int = 256, lr: 
     obs = _stack(obs_list)
     target = th.as_tensor(returns)
     with th.no_grad():
-        features = th.cat([policy.extract_features({k: v[s : s + 1024] for k, v in obs.items()},
-                                                   policy.vf_features_extractor)
-                           for s in range(0, target.shape[0], 1024)])
+        features = th.cat([policy.extract_features(batch, policy.vf_features_extractor)
+                           for _, batch in _chunks(obs, target.shape[0])])
     params = list(policy.mlp_extractor.critic.parameters()) + list(policy.value_net.parameters())
     optimizer = th.optim.Adam(params, lr=lr)
     gen = th.Generator().manual_seed(seed)
@@ -343,9 +349,11 @@ def fit_value(model, obs_list, returns, epochs: int, batch_size: int = 256, lr: 
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
+    from stable_baselines3.common.utils import explained_variance
+
     with th.no_grad():
         pred = value(features)
-    return float(1.0 - th.var(target - pred) / th.var(target).clamp_min(1e-12))
+    return float(explained_variance(pred.numpy(), target.numpy()))
 
 
 def warm_start(model, cfg: dict, run: Path, seed: int) -> dict:
@@ -355,36 +363,32 @@ def warm_start(model, cfg: dict, run: Path, seed: int) -> dict:
     first = [env_kwargs(cfg, env) for env in stages(cfg)[0][2]]
     report: dict = {"rule": rule, "rounds": []}
     t0 = time.perf_counter()
-    data = None
+    obs_all, masks_all, acts_all = [], [], []  # every round's labels, aggregated (DAgger)
     for round_ in range(int(ws["dagger_rounds"]) + 1):
         episodes = int(ws["episodes"]) if round_ == 0 else int(ws["dagger_episodes"])
         policy = None if round_ == 0 else model.policy
         if episodes == 0:
             continue
         t_round = time.perf_counter()
-        new = [[], [], [], 0]
+        before, driven = len(obs_all), 0
         for i in range(episodes):  # one episode per env of stage 1, in turn
             o, m, a, d = collect_demos(first[i % len(first)], 1, seed + 1000 * round_ + i, rule, policy,
                                        rng_seed=seed + i)
-            new[0] += o
-            new[1] += list(m)
-            new[2] += list(a)
-            new[3] += d
-        if not new[0]:
+            obs_all += o
+            masks_all += list(m)
+            acts_all += list(a)
+            driven += d
+        labels = len(obs_all) - before
+        if not labels:
             continue
-        if data is None:
-            data = [new[0], list(new[1]), list(new[2])]
-        else:
-            for j in range(3):
-                data[j] += new[j]
-        demos = (data[0], np.array(data[1]), np.array(data[2], dtype=np.int64))
+        demos = (obs_all, np.array(masks_all), np.array(acts_all, dtype=np.int64))
         agree = behaviour_clone(model, demos, int(ws["epochs"]), seed=seed + round_)
         report["rounds"].append({"round": round_, "driver": rule if policy is None else "policy",
-                                 "episodes": episodes, "decisions": new[3], "labels": len(new[0]),
-                                 "labels_total": len(data[0]), "agreement": agree,
+                                 "episodes": episodes, "decisions": driven, "labels": labels,
+                                 "labels_total": len(obs_all), "agreement": agree,
                                  "seconds": time.perf_counter() - t_round})
         print(f"[warm start] round {round_} ({'rule' if policy is None else 'policy'} drives): "
-              f"{len(new[0])} labels of {new[3]} decisions, {len(data[0])} in all; "
+              f"{labels} labels of {driven} decisions, {len(obs_all)} in all; "
               f"policy agrees with {rule} on {100 * agree:.1f} %", flush=True)
     if int(ws["value_episodes"]) > 0:
         t_value = time.perf_counter()
