@@ -13,7 +13,7 @@ from mars_gym.observation import feature_names
 
 from .base import Agent
 
-__all__ = ["PPOAgent", "DEFAULT_MODEL", "greedy_slot", "model_env_options"]
+__all__ = ["PPOAgent", "DEFAULT_MODEL", "model_env_options"]
 
 #: the shipped model, package data of ``agents`` (``importlib.resources``), beside its JSON
 DEFAULT_MODEL = Path(str(importlib.resources.files("agents") / "models" / "ppo_selector.zip"))
@@ -28,19 +28,6 @@ def model_env_options(meta: dict) -> dict:
             "observation": str(meta.get("observation", "v1")),
             "marker_features": feature_names(meta.get("marker_features") or ()),
             "action_type": "slot"}
-
-
-def greedy_slot(policy, obs: dict, masks: np.ndarray) -> int:
-    """The most likely unmasked slot, from the policy's logits directly: what
-    ``predict(deterministic=True)`` returns, without its per-call checks and copies, so that a
-    decision costs the network's forward pass and not SB3's overhead."""
-    import torch
-
-    with torch.no_grad():
-        tensors = {k: torch.as_tensor(np.asarray(v, dtype=np.float32)).unsqueeze(0) for k, v in obs.items()}
-        latent = policy.mlp_extractor.forward_actor(policy.extract_features(tensors, policy.pi_features_extractor))
-        logits = policy.action_net(latent)[0].numpy()
-    return int(np.argmax(np.where(masks, logits, -np.inf)))
 
 
 class PPOAgent(Agent):
@@ -110,7 +97,7 @@ class PPOAgent(Agent):
             self.check_env(env)
         masks = np.asarray(env.unwrapped.action_masks(), dtype=bool)
         if self.deterministic:
-            action = greedy_slot(self.model.policy, obs, masks)
+            action = self.model.policy.greedy_slot(obs, masks)
         else:
             action, _ = self.model.predict(obs, action_masks=masks, deterministic=False)
             action = int(np.asarray(action).reshape(()))

@@ -166,12 +166,12 @@ def measure_decisions(preset_name: str, decisions: int = 300, seed: int = 0) -> 
     ex = Explorer(preset_name, preset_name)
     ex.reset(rng=np.random.default_rng(seed))
     observer = MarkerObservation(32, ("path_distance",))
-    observer.observe(ex, 10**9, {})  # compile the kernels
+    observer.observe(ex, 10**9, timings={})  # compile the kernels
     timings: dict[str, float] = {}
     rng = np.random.default_rng(seed)
     count = 0
     while count < decisions and not ex.done:
-        observer.observe(ex, 10**9, timings)
+        observer.observe(ex, 10**9, timings=timings)
         count += 1
         ex.set_target(select("proximity", ex.markers(), rng))
         ex.advance(10**9)

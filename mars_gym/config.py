@@ -114,29 +114,31 @@ class RobotConfig:
             return int(self.stall_poses)
         return int(math.ceil(3 * 2 * math.pi / self.turn_rate + 3 * self.obstacle_dist / self.speed_px))
 
-    def kernel_params(self, planner_index: int, stop_when_empty: bool, target_pose_cap: int,
-                      prune: bool) -> np.ndarray:
-        """The robot's parameters in px and poses, packed for the pose-loop kernels (indexed by the
-        ``P_*`` names of ``mars_gym.state``), with the explorer's options that the loop reads."""
-        p = np.zeros(state.N_PARAM, dtype=np.float64)
-        p[state.P_RANGE] = self.max_range
-        p[state.P_OBSTACLE] = self.obstacle_dist
-        p[state.P_RADIUS] = self.radius
-        p[state.P_SPEED] = self.speed_px
-        p[state.P_WHEEL_BASE] = self.wheel_base_px
-        p[state.P_REACH] = self.reach_px
-        p[state.P_TURN_IN_PLACE] = math.radians(self.turn_in_place_deg)
-        p[state.P_CONE] = math.radians(self.obstacle_cone_deg)
-        p[state.P_STALL] = self.stall_limit
-        p[state.P_MAX_PLANS] = self.max_plans
-        p[state.P_SEARCH_STEP] = self.search_step
-        p[state.P_PLANNER] = planner_index
-        p[state.P_WAYPOINT_REACH] = max(1.0, 2.0 * self.speed_px)
-        p[state.P_EVADE_POSES] = math.ceil(self.obstacle_dist / self.speed_px)
-        p[state.P_STOP_EMPTY] = 1.0 if stop_when_empty else 0.0
-        p[state.P_TARGET_CAP] = target_pose_cap
-        p[state.P_PRUNE] = 1.0 if prune else 0.0
-        return p
+    def loop_config(self, planner_index: int, end_on_empty: bool, target_pose_cap: int,
+                    prune: bool) -> np.recarray:
+        """The robot's settings in px and poses as the pose-loop kernels read them (a
+        ``state.LOOP_CONFIG`` record: ``cfg.max_range``, ``cfg.radius``, ...), with the explorer's
+        options that the loop reads; an array of one record, ``[0]`` the record."""
+        records = state.new_loop_config()
+        cfg = records[0]
+        cfg.max_range = self.max_range
+        cfg.obstacle_dist = self.obstacle_dist
+        cfg.radius = self.radius
+        cfg.speed = self.speed_px
+        cfg.wheel_base = self.wheel_base_px
+        cfg.reach = self.reach_px
+        cfg.turn_in_place = math.radians(self.turn_in_place_deg)
+        cfg.cone = math.radians(self.obstacle_cone_deg)
+        cfg.stall_limit = self.stall_limit
+        cfg.max_plans = self.max_plans
+        cfg.search_step = self.search_step
+        cfg.planner = planner_index
+        cfg.waypoint_reach = max(1.0, 2.0 * self.speed_px)
+        cfg.evade_poses = math.ceil(self.obstacle_dist / self.speed_px)
+        cfg.end_on_empty = 1 if end_on_empty else 0
+        cfg.target_pose_cap = target_pose_cap
+        cfg.prune_unreachable = 1 if prune else 0
+        return records
 
     def replace(self, **overrides) -> RobotConfig:
         """A copy with some fields changed; unknown names are an error that lists the known ones."""

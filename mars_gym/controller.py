@@ -1,45 +1,56 @@
 """Moving towards the target: Algorithm A1 with obstacle avoidance and target abandonment
 (Sec. 4.4, 4.5; design §7).
 
-Each pose the controller picks the wheel speeds (px per pose):
-- during the initial 360 deg rotation, vR = -vL = vM;
-- with free access to the target, it aims straight at it and drops any planned path;
-- without, it plans once (A5, or A* where A5 finds nothing or after a stall), drives to the
-  waypoints one by one, and when they are used up goes straight for the target;
-- it turns in place while the heading error is large, else steers proportionally at up to vM.
+Each pose the controller picks the wheel speeds (px per pose) in three steps, each a kernel of its
+own that a test can call:
+- ``evade``: an evasion in progress (Sec. 4.4) runs on. Obstacle avoidance (a reading <= mOd
+  within +-25 deg on a collision course, or a next step that would touch a known obstacle of G) is
+  a safety net: the evasion turns towards the freer side until the way ahead is clear, then drives
+  on for mOd before it aims again, so that it cannot alternate "turn away" and "turn back" in place
+  (design §7's deadlock);
+- ``plan``: which point to drive to. With free access to the target, the target itself (any
+  planned path is dropped); without, it plans once (A5, or A* where A5 finds nothing or after a
+  stall), drives to the waypoints one by one, and when they are used up goes straight for the
+  target. A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with
+  A*; after ``max_plans`` such replans the target is abandoned (``track_progress``). With the
+  pruning rule on (``prune_unreachable``, beyond the paper) a marker for which A* finds no path,
+  and not even a search through unknown cells finds one (``planning.could_reach``), is dropped at
+  once instead;
+- ``steer``: turn in place while the heading error is large, else steer proportionally at up to
+  vM; a way ahead that is blocked starts an evasion.
 
-Obstacle avoidance (a reading <= mOd within +-25 deg on a collision course, or a next step that
-would touch a known obstacle of G) is a safety net: the
-evasion turns towards the freer side until the way ahead is clear, then drives on for mOd before it
-aims again, so that it cannot alternate "turn away" and "turn back" in place (design §7's deadlock).
-A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with A*; after
-``max_plans`` such replans the target is abandoned. With the pruning rule on (``prune_unreachable``,
-beyond the paper) a marker for which A* finds no path, and not even a search through unknown
-cells finds one (``planning.could_reach``), is dropped at once instead.
+``choose_wheel_speeds`` runs them in that order. ``st`` and ``cfg`` are the loop's state and
+settings records (``mars_gym.state``); a step that ends the target returns its ``END_*`` code.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 
-from . import state
 from ._jit import njit
 from .planning import astar, could_reach, pathfind_a5
 from .robot import obstacle_within
 from .selection import free_access
+from .state import END_ABANDONED, END_NONE, END_PRUNED, END_REACHED
 
-__all__ = ["choose_wheel_speeds", "front_blocked", "ACT_MOVE", "ACT_ABANDON", "ACT_REACHED", "ACT_UNREACHABLE"]
+__all__ = ["Path", "no_path", "choose_wheel_speeds", "evade", "plan", "track_progress", "steer", "front_blocked",
+           "evade_direction"]
 
-ACT_MOVE = 0
-ACT_ABANDON = 1
-ACT_REACHED = 2
-ACT_UNREACHABLE = 3  # the pruning rule: no way at all leads within reach of the target (could_reach)
 SOFT_COST = 2.0  # A*: extra cost per step on cells closer than mOd to a known obstacle
 # paths planned for one target, of any outcome, before it is abandoned: x max_plans. No target
 # needed more than 3 in an MSP run on map2 or an A3 run on map1; a cycling one needs them without end
 ROUTES_PER_PLAN = 3
+
+#: the waypoints of the current plan (px); ``st.path_pos`` is the next one
+Path = namedtuple("Path", "x y")
+
+
+@njit
+def no_path():
+    return Path(np.empty(0, dtype=np.float64), np.empty(0, dtype=np.float64))
 
 
 @njit
@@ -75,154 +86,149 @@ def evade_direction(readings, rel_angles):
 
 
 @njit
-def _plan(ints, floats, params, grid, d2, x, y, px, py):
-    """A5 (with A* where it fails) or A*; returns (wx, wy, ok) and sets PATH_ENDS_AT_TARGET."""
-    r = params[state.P_RADIUS]
-    # A5 needs a marker (a point goal has no pose that saw it)
-    if params[state.P_PLANNER] == 0 and ints[state.FORCE_ASTAR] == 0 and ints[state.TARGET_ID] >= 0:
-        wx, wy, ok = pathfind_a5(px, py, ints[state.K], ints[state.TARGET_BORN], int(params[state.P_SEARCH_STEP]),
-                                 grid, d2, r * r)
-        if ok and wx.shape[0] > 0:  # an empty A5 path (target seen from here) gives way to A*
-            ints[state.A5_PLANS] += 1
-            ints[state.PATH_ENDS_AT_TARGET] = 0
-            return wx, wy, True
-    ints[state.ASTAR_PLANS] += 1
-    mod = params[state.P_OBSTACLE]
-    wx, wy, ok = astar(grid, d2, x, y, floats[state.TX], floats[state.TY], params[state.P_REACH], (r + 1.0) * (r + 1.0),
-                       r * r, mod * mod, SOFT_COST)
-    ints[state.PATH_ENDS_AT_TARGET] = 1
-    return wx, wy, ok
-
-
-@njit
-def _check_stall(ints, floats, params, path_x, path_y):
-    """After ``stall_limit`` poses without progress, plan again with A* (the path is dropped);
-    after ``max_plans`` such replans, abandon. Returns (path_x, path_y, abandon)."""
-    if ints[state.STALL] <= params[state.P_STALL]:
-        return path_x, path_y, False
-    ints[state.PLANS] += 1
-    if ints[state.PLANS] > params[state.P_MAX_PLANS]:
-        return path_x, path_y, True
-    ints[state.FORCE_ASTAR] = 1
-    ints[state.DIRECT] = 0
-    ints[state.STALL] = 0
-    ints[state.EVADE_PHASE] = 0
-    ints[state.PATH_POS] = 0
-    floats[state.BEST_DIST] = np.inf
-    return np.empty(0, dtype=np.float64), np.empty(0, dtype=np.float64), False
-
-
-@njit
 def _turn(speed, direction):
     return -speed * direction, speed * direction
 
 
 @njit
-def choose_wheel_speeds(ints, floats, params, grid, d2, x, y, theta, readings, rel_angles, px, py,
-                        path_x, path_y):
-    """Wheel speeds for the next pose; returns (vL, vR, action, path_x, path_y)."""
-    speed = params[state.P_SPEED]
-    if ints[state.ROTATING] != 0:
-        return -speed, speed, ACT_MOVE, path_x, path_y
-    radius = params[state.P_RADIUS]
-    mod = params[state.P_OBSTACLE]
-    cone = params[state.P_CONE]
-    # --- evasion in progress; it makes no progress towards the goal, so its poses count as stalled
-    if ints[state.EVADE_PHASE] != 0:
-        ints[state.STALL] += 1
-        path_x, path_y, abandon = _check_stall(ints, floats, params, path_x, path_y)
-        if abandon:
-            return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-    if ints[state.EVADE_PHASE] == 1:
-        if front_blocked(readings, rel_angles, cone, mod, radius):
-            vl, vr = _turn(speed, ints[state.EVADE_DIR])
-            return vl, vr, ACT_MOVE, path_x, path_y
-        ints[state.EVADE_PHASE] = 2
-        ints[state.EVADE_TIMER] = int(params[state.P_EVADE_POSES])
-    if ints[state.EVADE_PHASE] == 2:
-        if (front_blocked(readings, rel_angles, cone, mod, radius)
-                or _forward_blocked(grid, x, y, theta, speed, speed, radius)):
-            ints[state.EVADE_PHASE] = 1
-            vl, vr = _turn(speed, ints[state.EVADE_DIR])
-            return vl, vr, ACT_MOVE, path_x, path_y
-        if ints[state.EVADE_TIMER] > 0:
-            ints[state.EVADE_TIMER] -= 1
-            return speed, speed, ACT_MOVE, path_x, path_y
-        ints[state.EVADE_PHASE] = 0
-    # --- which goal: the target, or the next waypoint of a planned path
-    tx = floats[state.TX]
-    ty = floats[state.TY]
-    if free_access(grid, d2, x, y, tx, ty, params[state.P_REACH], mod, radius):
-        if path_x.shape[0] > 0:
-            path_x = np.empty(0, dtype=np.float64)
-            path_y = np.empty(0, dtype=np.float64)
-        ints[state.PATH_POS] = 0
-        gx = tx
-        gy = ty
-    else:
-        if ints[state.PATH_POS] >= path_x.shape[0] and ints[state.DIRECT] == 0:
-            # every plan counts here, successful or not: a path that is driven to its end, then
-            # lost (free access comes and goes by a wall) and planned again resets the stall count
-            # each time, and would cycle for ever (design §7: abandoned after a few plans)
-            ints[state.ROUTES] += 1
-            if ints[state.ROUTES] > ROUTES_PER_PLAN * params[state.P_MAX_PLANS]:
-                return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-            path_x, path_y, ok = _plan(ints, floats, params, grid, d2, x, y, px, py)
-            ints[state.PATH_POS] = 0
-            ints[state.FORCE_ASTAR] = 0
-            floats[state.BEST_DIST] = np.inf
-            ints[state.STALL] = 0
-            if (not ok and params[state.P_PRUNE] != 0 and ints[state.TARGET_ID] >= 0
-                    and ints[state.PATH_ENDS_AT_TARGET] != 0
-                    and not could_reach(grid, d2, x, y, floats[state.TX], floats[state.TY], params[state.P_REACH],
-                                        radius)):
-                # no path at all, not even through unknown cells with only the robot's radius
-                # clear, leads within reach of the marker: G shows it can never be reached
-                return 0.0, 0.0, ACT_UNREACHABLE, path_x, path_y
-            if not ok:
-                ints[state.PLANS] += 1
-                ints[state.DIRECT] = 1
-                if ints[state.PLANS] > params[state.P_MAX_PLANS]:
-                    return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-            elif path_x.shape[0] == 0:
-                ints[state.DIRECT] = 1
-        # pop waypoints already reached
-        while ints[state.PATH_POS] < path_x.shape[0]:
-            wx = path_x[ints[state.PATH_POS]]
-            wy = path_y[ints[state.PATH_POS]]
-            if math.hypot(wx - x, wy - y) > params[state.P_WAYPOINT_REACH]:
-                break
-            ints[state.PATH_POS] += 1
-            floats[state.BEST_DIST] = np.inf
-            ints[state.STALL] = 0
-            if ints[state.PATH_POS] >= path_x.shape[0]:
-                if ints[state.PATH_ENDS_AT_TARGET] != 0:
-                    return 0.0, 0.0, ACT_REACHED, path_x, path_y
-                ints[state.DIRECT] = 1
-        if ints[state.PATH_POS] < path_x.shape[0]:
-            gx = path_x[ints[state.PATH_POS]]
-            gy = path_y[ints[state.PATH_POS]]
-        else:
-            gx = tx
-            gy = ty
-    # --- progress towards the goal; replan, then abandon, when there is none
+def _new_path(st, cfg, grid, d2, x, y, px, py):
+    """A5 (with A* where it fails) or A*; returns (path, ok) and sets ``st.path_ends_at_target``."""
+    r = cfg.radius
+    # A5 needs a marker (a point goal has no pose that saw it)
+    if cfg.planner == 0 and st.force_astar == 0 and st.target_id >= 0:
+        wx, wy, ok = pathfind_a5(px, py, st.poses, st.target_born, cfg.search_step, grid, d2, r * r)
+        if ok and wx.shape[0] > 0:  # an empty A5 path (target seen from here) gives way to A*
+            st.a5_plans += 1
+            st.path_ends_at_target = 0
+            return Path(wx, wy), True
+    st.astar_plans += 1
+    mod = cfg.obstacle_dist
+    wx, wy, ok = astar(grid, d2, x, y, st.tx, st.ty, cfg.reach, (r + 1.0) * (r + 1.0), r * r, mod * mod, SOFT_COST)
+    st.path_ends_at_target = 1
+    return Path(wx, wy), ok
+
+
+@njit
+def _check_stall(st, cfg, path):
+    """After ``stall_limit`` poses without progress, plan again with A* (the path is dropped);
+    after ``max_plans`` such replans, abandon. Returns (path, abandon)."""
+    if st.stall <= cfg.stall_limit:
+        return path, False
+    st.plans += 1
+    if st.plans > cfg.max_plans:
+        return path, True
+    st.force_astar = 1
+    st.direct = 0
+    st.stall = 0
+    st.evade_phase = 0
+    st.path_pos = 0
+    st.best_dist = np.inf
+    return no_path(), False
+
+
+@njit
+def evade(st, cfg, grid, x, y, theta, readings, rel_angles):
+    """Sec. 4.4: run on an evasion in progress. Returns (evading, v_left, v_right); when not
+    evading (none in progress, or it just ended) the wheel speeds are unset."""
+    speed = cfg.speed
+    radius = cfg.radius
+    mod = cfg.obstacle_dist
+    if st.evade_phase == 1:  # turning away until the way ahead is clear
+        if front_blocked(readings, rel_angles, cfg.cone, mod, radius):
+            vl, vr = _turn(speed, st.evade_dir)
+            return True, vl, vr
+        st.evade_phase = 2
+        st.evade_timer = cfg.evade_poses
+    if st.evade_phase == 2:  # driving along the free side for mOd
+        if front_blocked(readings, rel_angles, cfg.cone, mod, radius) or _forward_blocked(
+                grid, x, y, theta, speed, speed, radius):
+            st.evade_phase = 1
+            vl, vr = _turn(speed, st.evade_dir)
+            return True, vl, vr
+        if st.evade_timer > 0:
+            st.evade_timer -= 1
+            return True, speed, speed
+        st.evade_phase = 0
+    return False, 0.0, 0.0
+
+
+@njit
+def plan(st, cfg, grid, d2, x, y, px, py, path):
+    """Which point to drive to now: the target where it has free access, else the next waypoint of
+    a plan (made here when none is left). Returns (gx, gy, end, path); ``end`` is ``END_NONE``
+    unless the target ends here (reached at a path's end, abandoned, or pruned)."""
+    tx = st.tx
+    ty = st.ty
+    if free_access(grid, d2, x, y, tx, ty, cfg.reach, cfg.obstacle_dist, cfg.radius):
+        if path.x.shape[0] > 0:
+            path = no_path()
+        st.path_pos = 0
+        return tx, ty, END_NONE, path
+    if st.path_pos >= path.x.shape[0] and st.direct == 0:
+        # every plan counts here, successful or not: a path that is driven to its end, then
+        # lost (free access comes and goes by a wall) and planned again resets the stall count
+        # each time, and would cycle for ever (design §7: abandoned after a few plans)
+        st.routes += 1
+        if st.routes > ROUTES_PER_PLAN * cfg.max_plans:
+            return tx, ty, END_ABANDONED, path
+        path, ok = _new_path(st, cfg, grid, d2, x, y, px, py)
+        st.path_pos = 0
+        st.force_astar = 0
+        st.best_dist = np.inf
+        st.stall = 0
+        if (not ok and cfg.prune_unreachable != 0 and st.target_id >= 0 and st.path_ends_at_target != 0
+                and not could_reach(grid, d2, x, y, tx, ty, cfg.reach, cfg.radius)):
+            # no path at all, not even through unknown cells with only the robot's radius
+            # clear, leads within reach of the marker: G shows it can never be reached
+            return tx, ty, END_PRUNED, path
+        if not ok:
+            st.plans += 1
+            st.direct = 1
+            if st.plans > cfg.max_plans:
+                return tx, ty, END_ABANDONED, path
+        elif path.x.shape[0] == 0:
+            st.direct = 1
+    # pop waypoints already reached
+    while st.path_pos < path.x.shape[0]:
+        wx = path.x[st.path_pos]
+        wy = path.y[st.path_pos]
+        if math.hypot(wx - x, wy - y) > cfg.waypoint_reach:
+            break
+        st.path_pos += 1
+        st.best_dist = np.inf
+        st.stall = 0
+        if st.path_pos >= path.x.shape[0]:
+            if st.path_ends_at_target != 0:
+                return tx, ty, END_REACHED, path
+            st.direct = 1
+    if st.path_pos < path.x.shape[0]:
+        return path.x[st.path_pos], path.y[st.path_pos], END_NONE, path
+    return tx, ty, END_NONE, path
+
+
+@njit
+def track_progress(st, cfg, x, y, gx, gy, path):
+    """Progress towards the goal (gx, gy); replan, then abandon, when there is none.
+    Returns (path, abandon)."""
     dist = math.hypot(gx - x, gy - y)
-    if dist < floats[state.BEST_DIST] - 1.0:
-        floats[state.BEST_DIST] = dist
-        ints[state.STALL] = 0
+    if dist < st.best_dist - 1.0:
+        st.best_dist = dist
+        st.stall = 0
     else:
-        ints[state.STALL] += 1
-    path_x, path_y, abandon = _check_stall(ints, floats, params, path_x, path_y)
-    if abandon:
-        return 0.0, 0.0, ACT_ABANDON, path_x, path_y
-    # --- steering
+        st.stall += 1
+    return _check_stall(st, cfg, path)
+
+
+@njit
+def steer(st, cfg, grid, x, y, theta, gx, gy, readings, rel_angles):
+    """Wheel speeds towards (gx, gy): in place while the heading error exceeds the turn-in-place
+    angle, else proportional at up to vM; a blocked way ahead starts an evasion instead."""
+    speed = cfg.speed
     err = math.atan2(gy - y, gx - x) - theta
     err = math.atan2(math.sin(err), math.cos(err))
-    if abs(err) > params[state.P_TURN_IN_PLACE]:
-        vl, vr = _turn(speed, 1 if err > 0 else -1)
-        return vl, vr, ACT_MOVE, path_x, path_y
-    wheel_base = params[state.P_WHEEL_BASE]
-    diff = 0.5 * err * wheel_base
+    if abs(err) > cfg.turn_in_place:
+        return _turn(speed, 1 if err > 0 else -1)
+    diff = 0.5 * err * cfg.wheel_base
     if diff > speed:
         diff = speed
     elif diff < -speed:
@@ -230,11 +236,35 @@ def choose_wheel_speeds(ints, floats, params, grid, d2, x, y, theta, readings, r
     base = speed - 0.5 * abs(diff)
     v_left = base - 0.5 * diff
     v_right = base + 0.5 * diff
-    if (front_blocked(readings, rel_angles, cone, mod, radius)
-            or _forward_blocked(grid, x, y, theta, v_left, v_right, radius)):
-        ints[state.EVADE_PHASE] = 1
-        ints[state.EVADE_DIR] = evade_direction(readings, rel_angles)
-        ints[state.EVADES] += 1
-        vl, vr = _turn(speed, ints[state.EVADE_DIR])
-        return vl, vr, ACT_MOVE, path_x, path_y
-    return v_left, v_right, ACT_MOVE, path_x, path_y
+    if front_blocked(readings, rel_angles, cfg.cone, cfg.obstacle_dist, cfg.radius) or _forward_blocked(
+            grid, x, y, theta, v_left, v_right, cfg.radius):
+        st.evade_phase = 1
+        st.evade_dir = evade_direction(readings, rel_angles)
+        st.evades += 1
+        return _turn(speed, st.evade_dir)
+    return v_left, v_right
+
+
+@njit
+def choose_wheel_speeds(st, cfg, grid, d2, x, y, theta, readings, rel_angles, px, py, path):
+    """Wheel speeds for the next pose: returns (v_left, v_right, end, path); ``end`` is
+    ``END_NONE`` while the target lives (then the robot drives), else how it ended."""
+    if st.rotating != 0:
+        return -cfg.speed, cfg.speed, END_NONE, path
+    if st.evade_phase != 0:
+        # an evasion makes no progress towards the goal, so its poses count as stalled
+        st.stall += 1
+        path, abandon = _check_stall(st, cfg, path)
+        if abandon:
+            return 0.0, 0.0, END_ABANDONED, path
+    evading, v_left, v_right = evade(st, cfg, grid, x, y, theta, readings, rel_angles)
+    if evading:
+        return v_left, v_right, END_NONE, path
+    gx, gy, end, path = plan(st, cfg, grid, d2, x, y, px, py, path)
+    if end != END_NONE:
+        return 0.0, 0.0, end, path
+    path, abandon = track_progress(st, cfg, x, y, gx, gy, path)
+    if abandon:
+        return 0.0, 0.0, END_ABANDONED, path
+    v_left, v_right = steer(st, cfg, grid, x, y, theta, gx, gy, readings, rel_angles)
+    return v_left, v_right, END_NONE, path

@@ -20,7 +20,7 @@ import numpy as np
 from . import state
 from ._jit import njit
 from .config import RobotConfig, preset
-from .controller import ACT_ABANDON, ACT_MOVE, ACT_UNREACHABLE, choose_wheel_speeds, evade_direction
+from .controller import choose_wheel_speeds, evade_direction, no_path
 from .knowledge import (
     D2_FAR,
     FREE,
@@ -42,6 +42,17 @@ from .planning import reachable_cells
 from .raster import disk_offsets, largest_component, paint_add, paint_set
 from .robot import collides, step
 from .selection import free_access_all
+from .state import (
+    END_ABANDONED,
+    END_NONE,
+    END_PRUNED,
+    END_REACHED,
+    END_REMOVED,
+    EV_BUDGET,
+    EV_DECISION,
+    EV_DONE,
+    EV_GROW,
+)
 from .world import MapError, World, load_map, observable_mask
 
 __all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "default_target_pose_cap"]
@@ -51,35 +62,36 @@ PLAN_ON = ("knowledge", "truth")
 
 
 @njit
-def _drop_target(ints, mx, my, mborn, mid, near_count, blocked, gamma_x, gamma_y, blocked_x, blocked_y, end):
+def _drop_target(st, markers, near_count, blocked, offsets, end):
     """The target leaves M (visited or abandoned) and its spot is blocked for new markers."""
-    n = ints[state.N_MARKERS]
+    n = st.n_markers
     for i in range(n):
-        if mid[i] == ints[state.TARGET_ID]:
-            paint_set(blocked, mx[i], my[i], blocked_x, blocked_y, 1)
-            ints[state.N_MARKERS] = remove_at(i, mx, my, mborn, mid, n, near_count, gamma_x, gamma_y)
+        if markers.id[i] == st.target_id:
+            paint_set(blocked, markers.x[i], markers.y[i], offsets.blocked_x, offsets.blocked_y, 1)
+            st.n_markers = remove_at(i, markers.x, markers.y, markers.born, markers.id, n, near_count,
+                                     offsets.gamma_x, offsets.gamma_y)
             break
-    _end_target(ints, end)
+    _end_target(st, end)
 
 
 @njit
-def _end_target(ints, end):
+def _end_target(st, end):
     """Book the poses the target took under how it ended; no target afterwards."""
-    ints[state.TARGET_ID] = -1
-    ints[state.TARGET_END] = end
-    if end == state.END_REACHED:
-        ints[state.REACHED] += 1
-        ints[state.POSES_REACHED] += ints[state.TARGET_POSES]
-    elif end == state.END_REMOVED:
-        ints[state.REMOVED_TARGETS] += 1
-        ints[state.POSES_REMOVED] += ints[state.TARGET_POSES]
-    elif end == state.END_PRUNED:
-        ints[state.PRUNED] += 1
-        ints[state.POSES_PRUNED] += ints[state.TARGET_POSES]
+    st.target_id = -1
+    st.target_end = end
+    if end == END_REACHED:
+        st.reached += 1
+        st.poses_reached += st.target_poses
+    elif end == END_REMOVED:
+        st.removed_targets += 1
+        st.poses_removed += st.target_poses
+    elif end == END_PRUNED:
+        st.pruned += 1
+        st.poses_pruned += st.target_poses
     else:
-        ints[state.ABANDONED] += 1
-        ints[state.POSES_ABANDONED] += ints[state.TARGET_POSES]
-    ints[state.TARGET_POSES] = 0
+        st.abandoned += 1
+        st.poses_abandoned += st.target_poses
+    st.target_poses = 0
 
 
 #: the rasters of the pose loop: the ground truth and its clearance, G and its squared distance to
@@ -101,100 +113,90 @@ Coverage = namedtuple("Coverage", "tally counts unknown_blocks block_size")
 
 
 @njit
-def run_poses(rasters, markers, poses, scan_buffers, ints, floats, params, path_x, path_y, offsets, coverage,
-              max_poses):
-    """Simulate up to ``max_poses`` poses; returns (event, path_x, path_y).
+def run_poses(st, cfg, rasters, markers, poses, scan_buffers, path, offsets, coverage, max_poses):
+    """Simulate up to ``max_poses`` poses; returns (event, path).
 
-    ``ints``, ``floats`` and ``params`` are the episode's integer and float state and the robot's
-    packed parameters, indexed by the names of ``mars_gym.state``. The scan updates G (``grid``,
-    ``d2``); the controller plans on ``plan_grid`` / ``plan_d2``.
+    ``st`` and ``cfg`` are the episode's state and the robot's settings (records of
+    ``mars_gym.state``). The scan updates G (``rasters.grid``, ``d2``); the controller plans on
+    ``plan_grid`` / ``plan_d2``.
     """
     truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked = rasters
     mx, my, mborn, mid = markers
     px, py, pth = poses
     readings, end_x, end_y, beam_free, rel_angles = scan_buffers
-    obstacle_x, obstacle_y, obstacle_d2, gamma_x, gamma_y, blocked_x, blocked_y, reach_x, reach_y = offsets
     tally, counts, unknown_blocks, block_size = coverage
     n_beams = rel_angles.shape[0]
-    radius = params[state.P_RADIUS]
+    radius = cfg.radius
     for _ in range(max_poses):
-        k = ints[state.K]
-        if k + 2 > px.shape[0] or ints[state.N_MARKERS] + n_beams > mx.shape[0]:
-            return state.EV_GROW, path_x, path_y
+        k = st.poses
+        if k + 2 > px.shape[0] or st.n_markers + n_beams > mx.shape[0]:
+            return EV_GROW, path
         x = px[k]
         y = py[k]
         theta = pth[k]
-        cap = params[state.P_TARGET_CAP]
-        if ints[state.TARGET_ID] != -1 and cap > 0 and ints[state.TARGET_POSES] >= cap:
+        cap = cfg.target_pose_cap
+        if st.target_id != -1 and cap > 0 and st.target_poses >= cap:
             # Algorithm 1 keeps a target until it ends; one pursued this long is abandoned
-            ints[state.CAPPED] += 1
-            _drop_target(ints, mx, my, mborn, mid, near_count, blocked, gamma_x, gamma_y, blocked_x, blocked_y,
-                         state.END_ABANDONED)
-            return state.EV_DECISION, path_x, path_y
-        v_left, v_right, action, path_x, path_y = choose_wheel_speeds(
-            ints, floats, params, plan_grid, plan_d2, x, y, theta, readings, rel_angles, px, py, path_x, path_y)
-        if action != ACT_MOVE:
-            end = state.END_REACHED
-            if action == ACT_ABANDON:
-                end = state.END_ABANDONED
-            elif action == ACT_UNREACHABLE:
-                end = state.END_PRUNED
-            _drop_target(ints, mx, my, mborn, mid, near_count, blocked, gamma_x, gamma_y, blocked_x, blocked_y, end)
-            return state.EV_DECISION, path_x, path_y
-        nx, ny, ntheta, blocked_step = step(truth, edt, x, y, theta, v_left, v_right,
-                                            params[state.P_WHEEL_BASE], radius)
+            st.capped += 1
+            _drop_target(st, markers, near_count, blocked, offsets, END_ABANDONED)
+            return EV_DECISION, path
+        v_left, v_right, end, path = choose_wheel_speeds(st, cfg, plan_grid, plan_d2, x, y, theta, readings,
+                                                         rel_angles, px, py, path)
+        if end != END_NONE:
+            _drop_target(st, markers, near_count, blocked, offsets, end)
+            return EV_DECISION, path
+        nx, ny, ntheta, blocked_step = step(truth, edt, x, y, theta, v_left, v_right, cfg.wheel_base, radius)
         if blocked_step:
-            ints[state.BLOCKED_STEPS] += 1
-            if ints[state.EVADE_PHASE] != 1:
-                if ints[state.EVADE_PHASE] == 0:
-                    ints[state.EVADES] += 1
-                    ints[state.EVADE_DIR] = evade_direction(readings, rel_angles)
-                ints[state.EVADE_PHASE] = 1
+            st.blocked_steps += 1
+            if st.evade_phase != 1:
+                if st.evade_phase == 0:
+                    st.evades += 1
+                    st.evade_dir = evade_direction(readings, rel_angles)
+                st.evade_phase = 1
         k += 1
-        if ints[state.TARGET_ID] != -1 and ints[state.ROTATING] == 0:
-            ints[state.TARGET_POSES] += 1
+        if st.target_id != -1 and st.rotating == 0:
+            st.target_poses += 1
         px[k] = nx
         py[k] = ny
         pth[k] = ntheta
-        floats[state.PATH_PX] += math.hypot(nx - x, ny - y)
-        new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, params[state.P_RANGE], readings, end_x,
-                             end_y, beam_free, obstacle_x, obstacle_y, obstacle_d2, tally, counts, unknown_blocks,
-                             block_size)
-        reached = math.hypot(floats[state.TX] - nx, floats[state.TY] - ny) <= params[state.P_REACH]
-        if ints[state.TARGET_ID] != -1 and reached:
-            _drop_target(ints, mx, my, mborn, mid, near_count, blocked, gamma_x, gamma_y, blocked_x, blocked_y,
-                         state.END_REACHED)
-        n, removed = remove_known(grid, mx, my, mborn, mid, ints[state.N_MARKERS], near_count, gamma_x, gamma_y,
-                                  ints[state.TARGET_ID], nx, ny, params[state.P_RANGE] + 3.0)
+        st.path_px += math.hypot(nx - x, ny - y)
+        new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, cfg.max_range, readings, end_x,
+                             end_y, beam_free, offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally,
+                             counts, unknown_blocks, block_size)
+        reached = math.hypot(st.tx - nx, st.ty - ny) <= cfg.reach
+        if st.target_id != -1 and reached:
+            _drop_target(st, markers, near_count, blocked, offsets, END_REACHED)
+        n, removed = remove_known(grid, mx, my, mborn, mid, st.n_markers, near_count, offsets.gamma_x,
+                                  offsets.gamma_y, st.target_id, nx, ny, cfg.max_range + 3.0)
         if removed:
-            _end_target(ints, state.END_REMOVED)
-        n2, next_id = add_from_scan(grid, end_x, end_y, beam_free, k, mx, my, mborn, mid, n,
-                                    ints[state.NEXT_ID], near_count, blocked, gamma_x, gamma_y)
-        ints[state.CREATED] += n2 - n
-        if params[state.P_PRUNE] != 0 and (new_obstacles > 0 or n2 > n):
+            _end_target(st, END_REMOVED)
+        n2, next_id = add_from_scan(grid, end_x, end_y, beam_free, k, mx, my, mborn, mid, n, st.next_id,
+                                    near_count, blocked, offsets.gamma_x, offsets.gamma_y)
+        st.created += n2 - n
+        if cfg.prune_unreachable != 0 and (new_obstacles > 0 or n2 > n):
             # only new obstacles can make a spot unreachable, and only near the scan
             n2, dropped, count = remove_unhostable(
-                grid, d2, mx, my, mborn, mid, n2, near_count, gamma_x, gamma_y, blocked, blocked_x, blocked_y,
-                ints[state.TARGET_ID], nx, ny,
-                params[state.P_RANGE] + params[state.P_REACH] + params[state.P_OBSTACLE] + 3.0,
-                reach_x, reach_y, radius * radius - 0.5)  # d2 is integral: clearance >= radius
-            ints[state.PRUNED] += count
+                grid, d2, mx, my, mborn, mid, n2, near_count, offsets.gamma_x, offsets.gamma_y, blocked,
+                offsets.blocked_x, offsets.blocked_y, st.target_id, nx, ny,
+                cfg.max_range + cfg.reach + cfg.obstacle_dist + 3.0,
+                offsets.reach_x, offsets.reach_y, radius * radius - 0.5)  # d2 is integral: clearance >= radius
+            st.pruned += count
             if dropped:
-                ints[state.PRUNED] -= 1  # counted again as the target's end
-                _end_target(ints, state.END_PRUNED)
-        ints[state.N_MARKERS] = n2
-        ints[state.NEXT_ID] = next_id
-        ints[state.K] = k
-        if ints[state.ROTATING] != 0:
-            floats[state.ROT_ACCUM] += abs(v_right - v_left) / params[state.P_WHEEL_BASE]
-            if floats[state.ROT_ACCUM] < 2.0 * math.pi - 1e-9:
+                st.pruned -= 1  # counted again as the target's end
+                _end_target(st, END_PRUNED)
+        st.n_markers = n2
+        st.next_id = next_id
+        st.poses = k
+        if st.rotating != 0:
+            st.rot_accum += abs(v_right - v_left) / cfg.wheel_base
+            if st.rot_accum < 2.0 * math.pi - 1e-9:
                 continue
-            ints[state.ROTATING] = 0
-        if n2 == 0 and params[state.P_STOP_EMPTY] != 0:
-            return state.EV_DONE, path_x, path_y
-        if ints[state.TARGET_ID] == -1:
-            return state.EV_DECISION, path_x, path_y
-    return state.EV_BUDGET, path_x, path_y
+            st.rotating = 0
+        if n2 == 0 and cfg.end_on_empty != 0:
+            return EV_DONE, path
+        if st.target_id == -1:
+            return EV_DECISION, path
+    return EV_BUDGET, path
 
 
 #: the pruning rule's default (``prune_unreachable``); see docs/design.md
@@ -297,7 +299,7 @@ class Explorer:
     """
 
     def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
-                 completion_check: bool = False, plan_on: str = "knowledge", stop_when_empty: bool = True,
+                 completion_check: bool = False, plan_on: str = "knowledge", end_on_empty: bool = True,
                  target_pose_cap: int | None = None, prune_unreachable: bool = PRUNE_DEFAULT):
         self.world = load_map(world)
         self.config = preset(config) if isinstance(config, str) else config
@@ -315,7 +317,7 @@ class Explorer:
         self.prune_unreachable = bool(prune_unreachable)
         self.target_pose_cap = int(target_pose_cap) if target_pose_cap is not None else default_target_pose_cap(
             self.world.shape, self.config)
-        self.stop_when_empty = bool(stop_when_empty)
+        self.end_on_empty = bool(end_on_empty)
         self.completion_check = bool(completion_check)
         cfg = self.config
         self.rel_angles = beam_angles(cfg.n_beams, cfg.scan_deg)
@@ -328,8 +330,8 @@ class Explorer:
                                *disk_offsets(cfg.gamma_px / 2.0)[:2], rx[nearest_first], ry[nearest_first])
         #: side (px) of the squares whose unknown cells ``unknown_blocks`` counts: a third of mS
         self.block_size = max(1, int(math.ceil(cfg.max_range / 3.0)))
-        self.params = cfg.kernel_params(planner_index=PLANNERS.index(planner), stop_when_empty=self.stop_when_empty,
-                                        target_pose_cap=self.target_pose_cap, prune=self.prune_unreachable)
+        self._loop_config = cfg.loop_config(planner_index=PLANNERS.index(planner), end_on_empty=self.end_on_empty,
+                                           target_pose_cap=self.target_pose_cap, prune=self.prune_unreachable)
         self._truth_plan_maps: tuple[np.ndarray, np.ndarray] | None = None
         #: (n, fn): fn(explorer) is called after every n-th pose (recording, live view); the
         #: kernel then runs in chunks of n poses, which changes nothing in the poses themselves
@@ -394,23 +396,19 @@ class Explorer:
         self.end_x = np.zeros(n_beams, dtype=np.int64)
         self.end_y = np.zeros(n_beams, dtype=np.int64)
         self.beam_free = np.zeros(n_beams, dtype=np.bool_)
-        self.ints = np.zeros(state.N_INT, dtype=np.int64)
-        self.floats = np.zeros(state.N_FLOAT, dtype=np.float64)
-        self.ints[state.TARGET_ID] = -1
-        self.ints[state.ROTATING] = 1
-        self.path_x = np.empty(0)
-        self.path_y = np.empty(0)
+        self._loop_state = state.new_loop_state()
+        self.path = no_path()
         self.completion_markers = 0
         self._last_target_xy: tuple[float, float] | None = None
         self._done = False
         self._started = True
         self.last_event = self.advance(10 * int(math.ceil(2 * math.pi / cfg.turn_rate)) + 10)
-        if self.ints[state.ROTATING]:
+        if self.loop_state.rotating:
             raise RuntimeError("the initial rotation did not complete")  # cannot happen: no budget left
 
     # --- the loop -------------------------------------------------------------------------------
     def _grow(self) -> None:
-        k = int(self.ints[state.K])
+        k = self.poses
         if k + 2 > self.px.shape[0]:
             size = 2 * self.px.shape[0]
             for name in ("px", "py", "pth"):
@@ -418,7 +416,7 @@ class Explorer:
                 new = np.zeros(size)
                 new[: old.shape[0]] = old
                 setattr(self, name, new)
-        self.marker_list.ensure(int(self.ints[state.N_MARKERS]) + self.rel_angles.shape[0] + 1)
+        self.marker_list.ensure(self.n_markers + self.rel_angles.shape[0] + 1)
 
     def advance(self, max_poses: int) -> int:
         """Simulate until a decision is needed, the map is done, or ``max_poses`` poses passed.
@@ -430,20 +428,21 @@ class Explorer:
             return state.EV_DONE
         remaining = int(max_poses)
         while True:
-            k0 = int(self.ints[state.K])
+            k0 = self.poses
             chunk = remaining
             if self.pose_hook is not None:  # stop at every n-th pose for the observer
                 chunk = min(remaining, self.pose_hook[0] - k0 % self.pose_hook[0])
             m = self.marker_list
-            event, self.path_x, self.path_y = run_poses(
+            event, self.path = run_poses(
+                self._loop_state[0], self._loop_config[0],
                 Rasters(self.world.truth_u8, self.world.edt, self.grid, self.d2, *self._plan_maps(), self.near_count,
                         self.blocked),
                 MarkerColumns(m.x, m.y, m.born, m.id), PoseLog(self.px, self.py, self.pth),
                 ScanBuffers(self.readings, self.end_x, self.end_y, self.beam_free, self.rel_angles),
-                self.ints, self.floats, self.params, self.path_x, self.path_y, self.offsets,
+                self.path, self.offsets,
                 Coverage(self._tally, self.counts, self.unknown_blocks, self.block_size), chunk)
-            remaining -= int(self.ints[state.K]) - k0
-            if self.pose_hook is not None and int(self.ints[state.K]) != k0 and self.poses % self.pose_hook[0] == 0:
+            remaining -= self.poses - k0
+            if self.pose_hook is not None and self.poses != k0 and self.poses % self.pose_hook[0] == 0:
                 self.pose_hook[1](self)
             if event == state.EV_BUDGET and remaining > 0:
                 continue  # only the observer's chunk ended
@@ -452,7 +451,7 @@ class Explorer:
                 continue
             if event == state.EV_DONE and self.completion_check and self._add_frontier_markers() > 0:
                 event = state.EV_DECISION
-            if (event == state.EV_DECISION and self.stop_when_empty and self.ints[state.TARGET_ID] == -1
+            if (event == state.EV_DECISION and self.end_on_empty and self.target_id == -1
                     and self.n_markers == 0):
                 event = state.EV_DONE  # the last target was dropped and nothing is left
                 if self.completion_check and self._add_frontier_markers() > 0:
@@ -493,13 +492,13 @@ class Explorer:
                 continue
             n = self.n_markers
             m.ensure(n + 1)
-            m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self.ints[state.NEXT_ID]
+            m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self.loop_state.next_id
             paint_add(self.near_count, int(cx), int(cy), self.offsets.gamma_x, self.offsets.gamma_y, 1)
-            self.ints[state.N_MARKERS] += 1
-            self.ints[state.NEXT_ID] += 1
+            self.loop_state.n_markers += 1
+            self.loop_state.next_id += 1
             added += 1
         self.completion_markers += added
-        self.ints[state.CREATED] += added
+        self.loop_state.created += added
         return added
 
     def set_target(self, marker_id: int) -> None:
@@ -534,23 +533,21 @@ class Explorer:
         self._aim(state.GOAL_ID, self.poses, float(x), float(y))
 
     def _aim(self, target_id: int, born: int, x: float, y: float) -> None:
-        ints, floats = self.ints, self.floats
-        if ints[state.TARGET_ID] != -1:  # a target was alive: the core allows a switch, the env never asks for one
-            ints[state.POSES_SWITCHED] += ints[state.TARGET_POSES]
-        ints[state.TARGET_POSES] = 0
+        st = self.loop_state
+        if st.target_id != -1:  # a target was alive: the core allows a switch, the env never asks for one
+            st.poses_switched += st.target_poses
+        st.target_poses = 0
         self._last_target_xy = (float(x), float(y))
-        ints[state.TARGET_ID] = target_id
-        ints[state.TARGET_BORN] = born
-        floats[state.TX] = x
-        floats[state.TY] = y
-        floats[state.BEST_DIST] = np.inf
-        for field in (state.PATH_POS, state.PATH_ENDS_AT_TARGET, state.DIRECT, state.PLANS, state.STALL,
-                      state.FORCE_ASTAR, state.ROUTES):
-            ints[field] = 0
-        ints[state.TARGET_END] = state.END_NONE  # the new target has not ended
-        ints[state.DECISIONS] += 1
-        self.path_x = np.empty(0)
-        self.path_y = np.empty(0)
+        st.target_id = target_id
+        st.target_born = born
+        st.tx = x
+        st.ty = y
+        st.best_dist = np.inf
+        for field in ("path_pos", "path_ends_at_target", "direct", "plans", "stall", "force_astar", "routes"):
+            setattr(st, field, 0)
+        st.target_end = state.END_NONE  # the new target has not ended
+        st.decisions += 1
+        self.path = no_path()
 
     def finish(self) -> None:
         """End the episode at the agent's word (goal-driven agents that find nothing left to do)."""
@@ -566,29 +563,40 @@ class Explorer:
 
     # --- read-only views ------------------------------------------------------------------------
     @property
+    def loop_state(self) -> np.record:
+        """The episode's scalar state as the pose loop keeps it (a ``state.LOOP_STATE`` record:
+        pose index, target, plan, evasion, counters). Tests may set a field; agents only read."""
+        return self._loop_state[0]
+
+    @property
+    def loop_config(self) -> np.record:
+        """The robot's settings as the pose loop reads them (a ``state.LOOP_CONFIG`` record)."""
+        return self._loop_config[0]
+
+    @property
     def done(self) -> bool:
         return self._done
 
     @property
     def poses(self) -> int:
-        return int(self.ints[state.K])
+        return int(self.loop_state.poses)
 
     @property
     def n_markers(self) -> int:
-        return int(self.ints[state.N_MARKERS])
+        return int(self.loop_state.n_markers)
 
     @property
     def target_id(self) -> int:
-        return int(self.ints[state.TARGET_ID])
+        return int(self.loop_state.target_id)
 
     @property
     def target_end(self) -> int:
-        """How the last target ended: state.END_REACHED, END_REMOVED or END_ABANDONED (0: not yet)."""
-        return int(self.ints[state.TARGET_END])
+        """How the last target ended: a ``state.END_*`` code (``END_NONE``: not yet)."""
+        return int(self.loop_state.target_end)
 
     @property
     def target_xy(self) -> tuple[float, float] | None:
-        return (float(self.floats[state.TX]), float(self.floats[state.TY])) if self.target_id != -1 else None
+        return (float(self.loop_state.tx), float(self.loop_state.ty)) if self.target_id != -1 else None
 
     @property
     def previous_target_xy(self) -> tuple[float, float] | None:
@@ -622,8 +630,8 @@ class Explorer:
     @property
     def plan(self) -> np.ndarray:
         """The waypoints still to drive, (n, 2)."""
-        pos = int(self.ints[state.PATH_POS])
-        return np.stack([self.path_x[pos:], self.path_y[pos:]], axis=1)
+        pos = int(self.loop_state.path_pos)
+        return np.stack([self.path.x[pos:], self.path.y[pos:]], axis=1)
 
     def markers(self) -> MarkerView:
         """The whole marker list as a read-only view (valid until the next pose)."""
@@ -650,7 +658,7 @@ class Explorer:
         costs nothing per step. Accuracy needs a pass over the map against the ground truth: with
         ``exact=False`` the last exact value is reported (the env does so between reset and the
         last step; G only ever takes values read from the ground truth, so it cannot change)."""
-        ints = self.ints
+        st = self.loop_state
         if exact:
             self._accuracy = accuracy(self.grid, self.world.free)
         known = int(self.counts[0])
@@ -660,24 +668,24 @@ class Explorer:
             "completeness_reachable": 100.0 * int(self.counts[2]) / max(1, self._n_reachable),
             "accuracy": self._accuracy,
             "known_fraction": known / self.grid.size,
-            "path_px": float(self.floats[state.PATH_PX]),
-            "markers_created": int(ints[state.CREATED]),
-            "markers_abandoned": int(ints[state.ABANDONED]),
-            "targets_capped": int(ints[state.CAPPED]),
-            "markers_pruned": int(ints[state.PRUNED]),
-            "poses_reached": int(ints[state.POSES_REACHED]),
-            "poses_removed": int(ints[state.POSES_REMOVED]),
-            "poses_abandoned": int(ints[state.POSES_ABANDONED]),
-            "poses_pruned": int(ints[state.POSES_PRUNED]),
-            "poses_switched": int(ints[state.POSES_SWITCHED]),
-            "markers_reached": int(ints[state.REACHED]),
-            "targets_removed": int(ints[state.REMOVED_TARGETS]),
+            "path_px": float(st.path_px),
+            "markers_created": int(st.created),
+            "markers_abandoned": int(st.abandoned),
+            "targets_capped": int(st.capped),
+            "markers_pruned": int(st.pruned),
+            "poses_reached": int(st.poses_reached),
+            "poses_removed": int(st.poses_removed),
+            "poses_abandoned": int(st.poses_abandoned),
+            "poses_pruned": int(st.poses_pruned),
+            "poses_switched": int(st.poses_switched),
+            "markers_reached": int(st.reached),
+            "targets_removed": int(st.removed_targets),
             "markers_alive": self.n_markers,
             "completion_markers": int(self.completion_markers),
-            "decisions": int(ints[state.DECISIONS]),
-            "blocked_steps": int(ints[state.BLOCKED_STEPS]),
-            "evasions": int(ints[state.EVADES]),
-            "a5_plans": int(ints[state.A5_PLANS]),
-            "astar_plans": int(ints[state.ASTAR_PLANS]),
+            "decisions": int(st.decisions),
+            "blocked_steps": int(st.blocked_steps),
+            "evasions": int(st.evades),
+            "a5_plans": int(st.a5_plans),
+            "astar_plans": int(st.astar_plans),
             "done": bool(self._done),
         }

@@ -14,6 +14,7 @@ Kept apart from the env so that variants can be swapped in by one keyword (``obs
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -23,10 +24,11 @@ from gymnasium import spaces
 from ._jit import njit
 from .knowledge import UNKNOWN
 from .markers import cluster_labels
-from .selection import TURN_WEIGHT
+from .selection import soonest_first
 
-__all__ = ["OBSERVATIONS", "make_observation", "feature_names", "MarkerObservation", "MarkerListObservation",
-           "NoObservation", "V2_FEATURES", "V2_EXTRAS", "V2_ROBOT", "BASE_FEATURES", "EXTRA_FEATURES", "ROBOT_FEATURES"]
+__all__ = ["OBSERVATIONS", "make_observation", "feature_names", "ObservationType", "Slots", "MarkerObservation",
+           "MarkerListObservation", "NoObservation", "V2_FEATURES", "V2_EXTRAS", "V2_ROBOT", "BASE_FEATURES",
+           "EXTRA_FEATURES", "ROBOT_FEATURES"]
 
 OBSERVATIONS = ("v2", "v1", "none")
 
@@ -37,7 +39,57 @@ ROBOT_FEATURES = ("x", "y", "cos_theta", "sin_theta", "known", "markers_alive", 
 AGE_SCALE_TURNS = 20  # age is divided by the poses of this many full turns in place
 
 
-class MarkerListObservation:
+class ObservationType:
+    """What a marker selector sees (HighwayEnv's ``ObservationType``): its space, the order in
+    which markers fill the K slots, and the observation of one step."""
+
+    name = ""
+    features: tuple[str, ...] = ()
+
+    def __init__(self, max_markers: int, extra: tuple[str, ...] = ()):
+        self.max_markers = int(max_markers)
+
+    def space(self) -> spaces.Dict:
+        raise NotImplementedError
+
+    def slot_order(self, view) -> np.ndarray:
+        """Indices into ``view`` (a ``MarkerView``) of the markers in the slots, slot by slot: the
+        K reached soonest (driving plus ``TURN_WEIGHT`` x turning poses), ties by id."""
+        return soonest_first(view)[: self.max_markers]
+
+    def observe(self, explorer, max_episode_poses: int, slots: Slots | None = None) -> dict[str, np.ndarray]:
+        """The observation now; ``slots`` is the step's slot order (made here when not given)."""
+        raise NotImplementedError
+
+
+class Slots:
+    """The markers of one step's slots: the env makes one per step and hands it to the observer
+    and the action type, so the order is computed once (on first use: the scripted agents' envs
+    never ask for it)."""
+
+    def __init__(self, explorer, observer: ObservationType):
+        self._explorer = explorer
+        self._observer = observer
+
+    @functools.cached_property
+    def view(self):
+        """The ``MarkerView`` the order indexes."""
+        return self._explorer.markers()
+
+    @functools.cached_property
+    def order(self) -> np.ndarray:
+        """Indices into ``view``, slot by slot."""
+        return self._observer.slot_order(self.view)
+
+    @functools.cached_property
+    def ids(self) -> np.ndarray:
+        """Marker ids, slot by slot (read-only)."""
+        ids = self.view.ids[self.order]
+        ids.setflags(write=False)
+        return ids
+
+
+class MarkerListObservation(ObservationType):
     """Observation ``"v1"``: the K nearest markers (ties by id) as rows of features, a mask and
     robot state; positions divided by the map diagonal.
 
@@ -53,11 +105,10 @@ class MarkerListObservation:
         unknown = sorted(set(extra) - set(EXTRA_FEATURES))
         if unknown:
             raise ValueError(f"unknown marker feature(s) {unknown}; known extras: {list(EXTRA_FEATURES)}")
-        self.max_markers = int(max_markers)
+        super().__init__(max_markers)
         self.extra = tuple(f for f in EXTRA_FEATURES if f in extra)
         self.features = BASE_FEATURES + self.extra
         self.n_features = len(self.features)
-        self.slot_ids = np.empty(0, dtype=np.int64)
 
     def space(self) -> spaces.Dict:
         k, f = self.max_markers, self.n_features
@@ -67,19 +118,18 @@ class MarkerListObservation:
             "robot": spaces.Box(-1.0, 1.0, shape=(len(ROBOT_FEATURES),), dtype=np.float32),
         })
 
-    def slots(self, explorer) -> np.ndarray:
-        """Marker ids per slot, as of the last observation."""
-        return self.slot_ids
+    def slot_order(self, view) -> np.ndarray:
+        """The K nearest markers, ties by id."""
+        return np.lexsort((view.ids, view.distance))[: self.max_markers]
 
-    def observe(self, explorer, max_episode_poses: int) -> dict[str, np.ndarray]:
+    def observe(self, explorer, max_episode_poses: int, slots: Slots | None = None) -> dict[str, np.ndarray]:
+        slots = slots or Slots(explorer, self)
         k = self.max_markers
         cfg = explorer.config
-        view = explorer.markers()
+        view, order = slots.view, slots.order
         x, y, theta = explorer.pose
         h, w = explorer.world.shape
         diag = math.hypot(h, w)
-        order = np.lexsort((view.ids, view.distance))[:k]
-        self.slot_ids = view.ids[order]
         n = order.shape[0]
         rows = np.zeros((k, self.n_features), dtype=np.float64)
         if n:
@@ -191,7 +241,7 @@ def _near_counts(xs, ys, all_x, all_y, radius):
     return out
 
 
-class MarkerObservation:
+class MarkerObservation(ObservationType):
     """Observation ``"v2"``: the K markers with the lowest time to reach (driving plus
     ``TURN_WEIGHT`` x turning poses, ties by id) as rows of features in the robot's units, a mask,
     and robot state. Every value lies in [-1, 1]; empty slots are all zero. T below is the poses
@@ -230,11 +280,11 @@ class MarkerObservation:
         if unknown:
             raise ValueError(f"unknown marker feature(s) {unknown} for observation 'v2'; known extras: "
                              f"{list(V2_EXTRAS)}")
-        self.max_markers = int(max_markers)
+        super().__init__(max_markers)
         self.extra = tuple(f for f in V2_EXTRAS if f in extra)
         self.features = V2_FEATURES + self.extra
         self.n_features = len(self.features)
-        self.slot_ids = np.empty(0, dtype=np.int64)
+        self.column = {name: i for i, name in enumerate(self.features)}
         self._field = None  # (x, y, field) of the last path distance field
 
     def space(self) -> spaces.Dict:
@@ -245,18 +295,16 @@ class MarkerObservation:
             "robot": spaces.Box(-1.0, 1.0, shape=(len(V2_ROBOT),), dtype=np.float32),
         })
 
-    def slots(self, explorer) -> np.ndarray:
-        return self.slot_ids
-
-    def observe(self, explorer, max_episode_poses: int, timings: dict | None = None) -> dict[str, np.ndarray]:
+    def observe(self, explorer, max_episode_poses: int, slots: Slots | None = None,
+                timings: dict | None = None) -> dict[str, np.ndarray]:
         """The observation now; ``timings``, when given, accumulates seconds per feature (the bench)."""
         clock = _Clock(timings)
+        slots = slots or Slots(explorer, self)
         k = self.max_markers
         cfg = explorer.config
-        view = explorer.markers()
+        view, order = slots.view, slots.order
         n_all = len(view)
-        order = np.lexsort((view.ids, view.time_to_reach(TURN_WEIGHT)))[:k]
-        self.slot_ids = view.ids[order]
+        col = self.column
         clock.lap("slots")
         n = order.shape[0]
         rows = np.zeros((k, self.n_features), dtype=np.float64)
@@ -264,34 +312,35 @@ class MarkerObservation:
         if n:
             xs, ys = view.x[order], view.y[order]
             bearing = view.bearing[order]
-            rows[:n, 0] = 1.0
-            rows[:n, 1] = view.distance[order] / cfg.max_range / DRIVE_RANGES
-            rows[:n, 2] = view.turn_poses[order] / range_poses
-            rows[:n, 3] = np.cos(bearing)
-            rows[:n, 4] = np.sin(bearing)
+            rows[:n, col["presence"]] = 1.0
+            rows[:n, col["drive"]] = view.distance[order] / cfg.max_range / DRIVE_RANGES
+            rows[:n, col["turn"]] = view.turn_poses[order] / range_poses
+            rows[:n, col["cos_bearing"]] = np.cos(bearing)
+            rows[:n, col["sin_bearing"]] = np.sin(bearing)
             clock.lap("drive, turn, bearing")
-            rows[:n, 5] = view.free_access_of(order)
+            rows[:n, col["free_access"]] = view.free_access_of(order)
             clock.lap("free_access")
             h, w = explorer.grid.shape
-            rows[:n, 6] = _unknown_near(explorer.unknown_blocks, explorer.block_size, h, w, xs, ys, UNKNOWN_BLOCKS)
+            rows[:n, col["unknown_near"]] = _unknown_near(explorer.unknown_blocks, explorer.block_size, h, w, xs, ys,
+                                                          UNKNOWN_BLOCKS)
             clock.lap("unknown_near")
-            rows[:n, 7] = _near_counts(xs, ys, view.x, view.y, cfg.max_range) / NEAR_SCALE
+            rows[:n, col["markers_near"]] = _near_counts(xs, ys, view.x, view.y, cfg.max_range) / NEAR_SCALE
             clock.lap("markers_near")
             labels = cluster_labels(view.x, view.y, CLUSTER_LINK_GAMMAS * cfg.gamma_px)
-            rows[:n, 8] = np.bincount(labels, minlength=n_all)[labels[order]] / CLUSTER_SCALE
+            rows[:n, col["cluster_size"]] = np.bincount(labels, minlength=n_all)[labels[order]] / CLUSTER_SCALE
             clock.lap("cluster_size")
-            rows[:n, 9] = view.age[order] / range_poses / AGE_RANGES
+            rows[:n, col["age"]] = view.age[order] / range_poses / AGE_RANGES
             previous = explorer.previous_target_xy
             if previous is None:
-                rows[:n, 10] = -1.0
+                rows[:n, col["angle_to_previous"]] = -1.0
             else:
                 x, y = explorer.position
                 to_prev = math.atan2(previous[1] - y, previous[0] - x)
                 diff = np.arctan2(ys - y, xs - x) - to_prev
-                rows[:n, 10] = np.abs(np.arctan2(np.sin(diff), np.cos(diff))) / math.pi
+                rows[:n, col["angle_to_previous"]] = np.abs(np.arctan2(np.sin(diff), np.cos(diff))) / math.pi
             clock.lap("age, angle_to_previous")
             if "path_distance" in self.extra:
-                rows[:n, 11] = self._path_distance(explorer, xs, ys) / cfg.max_range / DRIVE_RANGES
+                rows[:n, col["path_distance"]] = self._path_distance(explorer, xs, ys) / cfg.max_range / DRIVE_RANGES
                 clock.lap("path_distance")
         mask = np.zeros(k, dtype=np.float32)
         mask[:n] = 1.0
@@ -362,28 +411,24 @@ class _Clock:
             self.t = now
 
 
-class NoObservation:
+class NoObservation(ObservationType):
     """Observation ``"none"``: one constant zero, for agents that never read it. Slot actions
-    still work: ``slots`` orders the markers as ``"v2"`` does, when a slot is asked for."""
+    still work: the slots hold the markers in ``"v2"``'s order, computed when a slot is asked for."""
 
     name = "none"
 
     def __init__(self, max_markers: int, extra: tuple[str, ...] = ()):
         if extra:
             raise ValueError(f"observation 'none' takes no marker features, got {list(extra)}")
-        self.max_markers = int(max_markers)
-        self.features = ()
-        self._zero = {"none": np.zeros(1, dtype=np.float32)}
+        super().__init__(max_markers)
+        self._zero = np.zeros(1, dtype=np.float32)
 
     def space(self) -> spaces.Dict:
-        return spaces.Dict({"none": spaces.Box(0.0, 0.0, shape=(1,), dtype=np.float32)})
+        # [0, 1], not [0, 0]: Gymnasium warns of a Box whose bounds are equal
+        return spaces.Dict({"none": spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)})
 
-    def slots(self, explorer) -> np.ndarray:
-        view = explorer.markers()
-        return view.ids[np.lexsort((view.ids, view.time_to_reach(TURN_WEIGHT)))[: self.max_markers]]
-
-    def observe(self, explorer, max_episode_poses: int) -> dict[str, np.ndarray]:
-        return {"none": self._zero["none"].copy()}
+    def observe(self, explorer, max_episode_poses: int, slots: Slots | None = None) -> dict[str, np.ndarray]:
+        return {"none": self._zero.copy()}
 
 
 def feature_names(extra) -> tuple[str, ...]:

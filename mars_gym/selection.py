@@ -26,7 +26,8 @@ from ._jit import njit
 from .knowledge import FREE
 from .lidar import dda_next, dda_start
 
-__all__ = ["segment_clear", "free_access", "free_access_all", "RULES", "TURN_WEIGHT", "select", "select_index"]
+__all__ = ["segment_clear", "free_access", "free_access_all", "RULES", "TURN_WEIGHT", "select", "select_index",
+           "ttr_among", "soonest_first"]
 
 
 @njit
@@ -171,6 +172,16 @@ def ttr_among(view, indices: np.ndarray, turn_weight: float = TURN_WEIGHT) -> in
     indices = np.asarray(indices)
     if indices.size == 0:
         raise ValueError("ttr_among: no marker to choose from")
-    order = indices[np.lexsort((indices, view.time_to_reach(turn_weight)[indices]))]
+    order = soonest_first(view, indices, turn_weight)
     found = _first_free(view, order)
     return int(view.ids[found if found >= 0 else order[0]])
+
+
+def soonest_first(view, indices: np.ndarray | None = None, turn_weight: float = TURN_WEIGHT) -> np.ndarray:
+    """Indices of a ``MarkerView``'s markers (all, or those of ``indices``) by time to reach,
+    soonest first, ties by id: the order of ``ttr`` and of the observation's slots."""
+    cost = view.time_to_reach(turn_weight)
+    if indices is None:
+        return np.lexsort((view.ids, cost))
+    indices = np.asarray(indices)
+    return indices[np.lexsort((view.ids[indices], cost[indices]))]

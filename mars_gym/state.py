@@ -1,85 +1,122 @@
-"""Index names of the explorer's state vectors, shared by the controller and explorer kernels.
+"""The pose loop's scalar state and settings, by name (Algorithm 1's k, target, counters).
 
-The pose loop runs in one compiled kernel; its scalar state lives in two small arrays, ``ints``
-(int64: pose index, target, counters) and ``floats`` (float64: target position, distances), and
-the robot's parameters in a third, ``params`` (packed by ``RobotConfig.kernel_params``), so that a
-call carries everything across poses without a Python object: ``ints[state.TARGET_ID]`` is the
-current target. Python code reads them through ``Explorer``'s properties. The arrays of the
-loop travel in named bundles (``explorer.Rasters``, ``MarkerColumns``, ``PoseLog``,
-``ScanBuffers``, ``Offsets``, ``Coverage``).
+The pose loop runs in one compiled kernel. Its scalar state is one numpy record of dtype
+``LOOP_STATE`` and the robot's settings one record of dtype ``LOOP_CONFIG``; numba compiles a
+record's field access to a load at a fixed offset and passes records by reference, so the kernels
+read and write ``st.target_id``, ``st.poses``, ``cfg.max_range`` and every change is seen by the
+caller, with nothing boxed between poses. ``new_loop_state`` and ``RobotConfig.loop_config`` make
+them (each an array of one record, kept so that it pickles); Python code reads the same fields
+(``explorer.loop_state.poses``). The arrays of the loop
+travel in named bundles (``explorer.Rasters``, ``MarkerColumns``, ``PoseLog``, ``ScanBuffers``,
+``Offsets``, ``Coverage``).
+
+How a target ends is one code set, ``END_*``: the controller returns it (``END_NONE``: keep
+driving) and the explorer books it.
 """
 
-# int64 state
-K = 0  # index of the current pose (poses taken so far)
-N_MARKERS = 1
-NEXT_ID = 2
-TARGET_ID = 3  # -1: no target; GOAL_ID: a point goal that is no marker
-TARGET_BORN = 4  # pose index that saw the target (z of A5)
-PATH_POS = 5  # next waypoint
-PATH_ENDS_AT_TARGET = 6  # the path's end counts as reaching the target (A*)
-DIRECT = 7  # a planned path was driven: go straight to the target
-EVADE_PHASE = 8  # 0 none, 1 turning away, 2 driving along the free side
-EVADE_TIMER = 9
-EVADE_DIR = 10
-PLANS = 11  # replans forced by a stall or a failed plan, for the current target
-STALL = 12  # poses without progress towards the current goal
-ROTATING = 13  # the initial 360 deg rotation is running
-CREATED = 14
-ABANDONED = 15
-REACHED = 16
-REMOVED_TARGETS = 17  # targets removed by A4 before they were reached
-BLOCKED_STEPS = 18
-DECISIONS = 19
-FORCE_ASTAR = 20  # the next plan uses A* (after a stall)
-A5_PLANS = 21
-ASTAR_PLANS = 22
-EVADES = 23
-TARGET_END = 24  # how the last target ended: 1 reached, 2 removed by A4, 3 abandoned
-ROUTES = 25  # paths planned for the current target, of any outcome
-TARGET_POSES = 26  # poses spent on the current target so far
-CAPPED = 27  # targets abandoned because they were pursued for the pose cap
-POSES_REACHED = 28  # poses spent on targets that ended reached ...
-POSES_REMOVED = 29  # ... removed by A4 ...
-POSES_ABANDONED = 30  # ... abandoned (replans, paths or the pose cap) ...
-POSES_PRUNED = 31  # ... dropped as unreachable by the pruning rule ...
-POSES_SWITCHED = 32  # ... or given up by set_target choosing another while they lived
-PRUNED = 33  # markers dropped as unreachable (the pruning rule), targets or not
-N_INT = 34
+import numpy as np
 
-# float64 state
-TX = 0
-TY = 1
-BEST_DIST = 2
-ROT_ACCUM = 3
-PATH_PX = 4
-N_FLOAT = 5
+__all__ = ["LOOP_STATE", "LOOP_CONFIG", "new_loop_state", "new_loop_config", "GOAL_ID",
+           "END_NONE", "END_REACHED", "END_REMOVED", "END_ABANDONED", "END_PRUNED",
+           "EV_DECISION", "EV_DONE", "EV_BUDGET", "EV_GROW"]
 
-# float64 parameters
-P_RANGE = 0
-P_OBSTACLE = 1
-P_RADIUS = 2
-P_SPEED = 3  # px per pose at vM
-P_WHEEL_BASE = 4
-P_REACH = 5
-P_TURN_IN_PLACE = 6  # rad
-P_CONE = 7  # rad
-P_STALL = 8
-P_MAX_PLANS = 9
-P_SEARCH_STEP = 10
-P_PLANNER = 11  # 0 A5 (A* fallback), 1 A*
-P_WAYPOINT_REACH = 12
-P_EVADE_POSES = 13
-P_STOP_EMPTY = 14  # an empty marker list ends the episode (MARS); 0 for goal-driven agents
-P_TARGET_CAP = 15  # poses one target may take before it is abandoned (Algorithm 1's commitment)
-P_PRUNE = 16  # 1: drop markers that G shows the robot cannot reach (beyond the paper)
-N_PARAM = 17
+_I = np.int64
+_F = np.float64
+
+#: the episode's scalar state (one record per explorer)
+LOOP_STATE = np.dtype([
+    ("poses", _I),  # k: the index of the current pose (poses taken so far)
+    ("n_markers", _I),
+    ("next_id", _I),
+    ("target_id", _I),  # -1: no target; GOAL_ID: a point goal that is no marker
+    ("target_born", _I),  # pose index that saw the target (z of A5)
+    ("tx", _F),  # the target's position (px)
+    ("ty", _F),
+    ("target_end", _I),  # how the last target ended: an END_* code
+    ("target_poses", _I),  # poses spent on the current target so far
+    ("rotating", _I),  # the initial 360 deg rotation is running
+    ("rot_accum", _F),  # heading turned so far in it (rad)
+    # following a plan
+    ("path_pos", _I),  # next waypoint
+    ("path_ends_at_target", _I),  # the path's end counts as reaching the target (A*)
+    ("direct", _I),  # a planned path was driven: go straight to the target
+    ("force_astar", _I),  # the next plan uses A* (after a stall)
+    ("plans", _I),  # replans forced by a stall or a failed plan, for the current target
+    ("routes", _I),  # paths planned for the current target, of any outcome
+    ("stall", _I),  # poses without progress towards the current goal
+    ("best_dist", _F),  # closest the robot has come to the current goal (px)
+    # evasion (Sec. 4.4)
+    ("evade_phase", _I),  # 0 none, 1 turning away, 2 driving along the free side
+    ("evade_timer", _I),
+    ("evade_dir", _I),
+    # counters for metrics()
+    ("path_px", _F),  # distance driven (px)
+    ("created", _I),
+    ("reached", _I),
+    ("removed_targets", _I),  # targets removed by A4 before they were reached
+    ("abandoned", _I),
+    ("capped", _I),  # targets abandoned because they were pursued for the pose cap
+    ("pruned", _I),  # markers dropped as unreachable (the pruning rule), targets or not
+    ("poses_reached", _I),  # poses spent on targets that ended reached ...
+    ("poses_removed", _I),  # ... removed by A4 ...
+    ("poses_abandoned", _I),  # ... abandoned (replans, paths or the pose cap) ...
+    ("poses_pruned", _I),  # ... dropped as unreachable by the pruning rule ...
+    ("poses_switched", _I),  # ... or given up by set_target choosing another while they lived
+    ("blocked_steps", _I),
+    ("decisions", _I),
+    ("a5_plans", _I),
+    ("astar_plans", _I),
+    ("evades", _I),
+], align=True)
+
+#: the robot's settings in px and poses, with the explorer's options that the loop reads
+LOOP_CONFIG = np.dtype([
+    ("max_range", _F),  # mS (px)
+    ("obstacle_dist", _F),  # mOd (px)
+    ("radius", _F),
+    ("speed", _F),  # px per pose at vM
+    ("wheel_base", _F),
+    ("reach", _F),  # a target within this distance is reached (px)
+    ("turn_in_place", _F),  # heading error above which the robot turns in place (rad)
+    ("cone", _F),  # half-angle of the obstacle cone (rad)
+    ("stall_limit", _I),  # poses without progress before a replan
+    ("max_plans", _I),
+    ("search_step", _I),  # A5's pose step
+    ("planner", _I),  # 0 A5 (A* fallback), 1 A*
+    ("waypoint_reach", _F),
+    ("evade_poses", _I),  # poses driven along the free side after an evasion turn
+    ("end_on_empty", _I),  # an empty marker list ends the episode (MARS); 0 for goal-driven agents
+    ("target_pose_cap", _I),  # poses one target may take before it is abandoned (0: no cap)
+    ("prune_unreachable", _I),  # 1: drop markers that G shows the robot cannot reach (beyond the paper)
+], align=True)
+
+
+def _records(dtype: np.dtype) -> np.recarray:
+    """One zeroed record in an array of one. ``[0]`` of it is a view that numba takes by reference
+    and Python reads and writes by attribute; the array is what is kept and pickled (a record
+    unpickled alone would be a copy whose attributes can no longer be set)."""
+    return np.zeros(1, dtype=dtype).view(np.recarray)
+
+
+def new_loop_state() -> np.recarray:
+    """A fresh episode state: no target, no marker, the initial rotation to run (``[0]``: the record)."""
+    states = _records(LOOP_STATE)
+    states[0].target_id = -1
+    states[0].rotating = 1
+    return states
+
+
+def new_loop_config() -> np.recarray:
+    """Settings all zero, to fill (``[0]``: the record); ``RobotConfig.loop_config`` fills one."""
+    return _records(LOOP_CONFIG)
+
 
 GOAL_ID = -2
 
-# target ends
-END_NONE = 0  # no target has ended (yet)
+# how a target ends (returned by the controller, booked by the explorer)
+END_NONE = 0  # it has not (yet): keep driving
 END_REACHED = 1
-END_REMOVED = 2
+END_REMOVED = 2  # by A4: its region was seen before it was reached
 END_ABANDONED = 3
 END_PRUNED = 4  # G shows that the robot cannot reach it (the pruning rule)
 

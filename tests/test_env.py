@@ -138,7 +138,7 @@ def test_empty_slot_falls_back_to_slot_0_and_flags_it():
     mask = env.action_masks()
     empty = int(np.flatnonzero(~mask)[0])
     view = env.unwrapped.marker_view()
-    first = int(np.flatnonzero(view.ids == int(env.observer.slot_ids[0]))[0])
+    first = int(np.flatnonzero(view.ids == int(env.slot_ids()[0]))[0])
     _, _, _, _, info = env.step(empty)
     assert info["invalid_action"] is True
     # the empty slot fell back to slot 0's marker: that is where the robot was sent

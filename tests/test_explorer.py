@@ -198,9 +198,9 @@ def test_a_target_is_abandoned_after_three_times_max_plans_paths(routes_so_far, 
     assert ex.config.max_plans == 3
     target = _far_target_without_free_access(ex)
     ex.set_target(target)
-    ex.ints[state.ROUTES] = routes_so_far
-    before = int(ex.ints[state.ABANDONED])
+    ex.loop_state.routes = routes_so_far
+    before = int(ex.loop_state.abandoned)
     ex.advance(1)  # the first pose plans a path to the target
     assert (ex.target_end == state.END_ABANDONED) == abandoned
-    assert int(ex.ints[state.ABANDONED]) - before == int(abandoned)
+    assert int(ex.loop_state.abandoned) - before == int(abandoned)
     assert (target in ex.markers().ids) != abandoned

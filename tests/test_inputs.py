@@ -83,7 +83,7 @@ def test_run_cli_refuses_a_log_it_would_misname_and_keeps_the_map_origin(tmp_pat
 
 
 def test_a_partial_training_config_runs_over_the_defaults_and_a_typo_fails_first(tmp_path):
-    from mars_gym.training import train
+    from mars_gym.training import config as train
     partial = tmp_path / "partial.yaml"
     partial.write_text("curriculum: [{timesteps: 64, envs: [{}, {size: [150, 200]}]}]\nenv: {max_markers: 8}\n"
                        "ppo: {n_steps: 32}\n")

@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHECK = """
 import mars_gym, agents, gymnasium as gym
-from mars_gym.training.train import DEFAULT_CONFIG
+from mars_gym.training.config import DEFAULT_CONFIG
 assert mars_gym.__file__.startswith({where!r}), mars_gym.__file__
 env = gym.make("MarsExplore-v0")
 obs, info = env.reset(seed=0)

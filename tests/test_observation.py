@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mars_gym import Explorer
-from mars_gym.observation import V2_FEATURES, V2_ROBOT, make_observation
+from mars_gym.observation import V2_FEATURES, V2_ROBOT, Slots, make_observation
 from mars_gym.selection import TURN_WEIGHT
 
 from .conftest import rooms_map
@@ -20,7 +20,8 @@ def explorer():
 def test_v2_rows_are_the_k_soonest_reached_markers_in_order(explorer):
     k = 6
     builder = make_observation("v2", k)
-    obs = builder.observe(explorer, 100_000)
+    slots = Slots(explorer, builder)
+    obs = builder.observe(explorer, 100_000, slots)
     assert builder.space().contains(obs)
     rows = obs["markers"].reshape(k, len(V2_FEATURES))
     view = explorer.markers()
@@ -28,7 +29,7 @@ def test_v2_rows_are_the_k_soonest_reached_markers_in_order(explorer):
     assert obs["mask"].tolist() == [1.0] * n + [0.0] * (k - n) and np.all(rows[n:] == 0)
     cost = view.time_to_reach(TURN_WEIGHT)
     expected = np.lexsort((view.ids, cost))[:n]  # lowest time to reach, ties by id
-    assert builder.slot_ids.tolist() == view.ids[expected].tolist()
+    assert slots.ids.tolist() == view.ids[expected].tolist()
     assert np.all(rows[:n, V2_FEATURES.index("presence")] == 1)
     drive = rows[:n, V2_FEATURES.index("drive")]
     assert drive == pytest.approx(np.minimum(1.0, view.distance[expected] / explorer.config.max_range / 8), abs=1e-6)

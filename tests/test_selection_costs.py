@@ -173,7 +173,7 @@ def _direct_features(env, obs):
     x, y, theta = ex.pose
     range_poses = cfg.max_range / cfg.speed_px
     ids = list(view.ids)
-    slot_ids = env.observer.slot_ids
+    slot_ids = env.slot_ids()
     rows = np.zeros((k, len(V2_FEATURES)))
     for s, mid in enumerate(slot_ids):
         i = ids.index(mid)
@@ -243,7 +243,7 @@ def test_path_distance_extra_is_the_bounded_field_at_the_marker():
     field = geodesic_distance(passable_mask(ex.grid, ex.d2, x, y, cfg.radius), int(x), int(y))
     view = ex.markers()
     reach = int(math.ceil(cfg.reach_px))
-    for s, mid in enumerate(env.observer.slot_ids):
+    for s, mid in enumerate(env.slot_ids()):
         i = list(view.ids).index(mid)
         mx, my = int(view.x[i]), int(view.y[i])
         best = field[max(0, my - reach): my + reach + 1, max(0, mx - reach): mx + reach + 1].min()

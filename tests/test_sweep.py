@@ -1,6 +1,7 @@
 """eval.py's answers: runs keyed by map contents, agent parameters, failures, signals, backends."""
 
 import csv
+import dataclasses
 import os
 import signal
 import subprocess
@@ -126,7 +127,7 @@ def test_every_entry_point_gives_a_map_the_same_robot(tmp_path):
     assert gym.make("MarsExplore-v0", map=str(copy)).unwrapped.config.name == "map2"
     tasks, _, _ = cli.build_tasks(cli.build_parser().parse_args(
         ["--maps", str(ROOT / "mars_gym" / "maps" / "map3.png"), str(copy), "--agents", "msp", "--seeds", "1"]))
-    assert {t["map"]: t["preset"] for t in tasks} == {"map3": "map3", "map1": "map2"}
+    assert {t.map: t.preset for t in tasks} == {"map3": "map3", "map1": "map2"}
     run = subprocess.run([sys.executable, "-m", "mars_gym", "run", "--map", str(copy), "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0 and "preset map2" in run.stdout
@@ -299,3 +300,21 @@ def test_a_new_model_of_an_agent_is_run_again_and_replaces_the_old_runs(tmp_path
     printed = capsys.readouterr().out
     assert "made by another version of an agent" in printed and "0 already in" in printed
     assert [r["agent_params"] for r in _rows(out)] == ['{"model_sha1": "bbbb"}']
+
+
+def test_the_sweep_gives_marker_settings_to_agents_by_their_action_type_not_their_name(monkeypatch):
+    # an agent added with agents.register() that picks markers gets the completion check, planner
+    # and decision variants as the built-in MARS rules do; a goal-driven one gets none of them
+    from agents.mars import MarsAgent
+
+    monkeypatch.setitem(agents._REGISTRY, "my-rule", lambda **kw: MarsAgent("proximity", **kw))
+    args = cli.build_parser().parse_args(["--maps", "map1", "--agents", "my-rule", "frontier", "--seeds", "1",
+                                          "--completion-check", "--planner", "a5", "astar"])
+    tasks, _, labels = cli.build_tasks(args)
+    assert labels == ["my-rule", "my-rule+cc", "my-rule@astar", "my-rule+cc@astar", "frontier"]
+    by_label = {t.agent: t for t in tasks}
+    assert by_label["my-rule+cc@astar"].env == {"completion_check": True, "decision": "target", "planner": "astar",
+                                                "prune_unreachable": False}
+    assert by_label["frontier"].env == {"prune_unreachable": False}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        by_label["frontier"].seed = 3

@@ -114,7 +114,7 @@ def test_missing_model_is_a_clear_error(tmp_path):
 
 
 def test_a_run_goes_on_only_under_its_own_config_or_one_with_stages_appended():
-    from mars_gym.training.train import resume_problem
+    from mars_gym.training.config import resume_problem
 
     saved = {"env": {"max_markers": 8}, "ppo": {"gamma": 0.99}, "curriculum": [{"timesteps": 10, "envs": [{}]}]}
     longer = {**saved, "curriculum": saved["curriculum"] + [{"timesteps": 5, "envs": [{"size": [90, 90]}]}]}

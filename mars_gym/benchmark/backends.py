@@ -17,14 +17,14 @@ from multiprocessing import get_context
 
 from mars_gym.world import World
 
-from .sweep import run_task
+from .sweep import RunTask, run_task
 
 __all__ = ["BACKENDS", "run_here", "run_pool", "run_ray"]
 
 BACKENDS = ("pool", "ray")
 
 
-def run_here(tasks: list[dict], on_row: Callable[[dict, dict], None]) -> None:
+def run_here(tasks: list[RunTask], on_row: Callable[[RunTask, dict], None]) -> None:
     """Run ``tasks`` one after another in this process (``--jobs 0``: for a debugger or profiler)."""
     for t in tasks:
         on_row(t, run_task(t))
@@ -53,7 +53,7 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
         proc.join(timeout=5)
 
 
-def run_pool(tasks: list[dict], jobs: int, on_row: Callable[[dict, dict], None]) -> None:
+def run_pool(tasks: list[RunTask], jobs: int, on_row: Callable[[RunTask, dict], None]) -> None:
     """Run ``tasks`` on ``jobs`` worker processes, longest first as given."""
     pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_worker_init)
     try:
@@ -68,7 +68,7 @@ def run_pool(tasks: list[dict], jobs: int, on_row: Callable[[dict, dict], None])
     pool.shutdown(wait=True)
 
 
-def run_ray(tasks: list[dict], worlds: dict[str, World], on_row: Callable[[dict, dict], None],
+def run_ray(tasks: list[RunTask], worlds: dict[str, World], on_row: Callable[[RunTask, dict], None],
             address: str | None = None, jobs: int | None = None) -> None:
     """Run ``tasks`` as Ray tasks: on the cluster at ``address``, or on a local Ray of ``jobs`` CPUs.
 
@@ -85,7 +85,7 @@ def run_ray(tasks: list[dict], worlds: dict[str, World], on_row: Callable[[dict,
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
         refs = {digest: ray.put(world) for digest, world in worlds.items()}
-        pending = {remote.remote(t, refs[t["map_digest"]]): t for t in tasks}
+        pending = {remote.remote(t, refs[t.map_digest]): t for t in tasks}
         try:
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)

@@ -19,6 +19,7 @@ the failures and exits with status 1. Ctrl-C stops it cleanly (the finished runs
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import os
@@ -38,12 +39,11 @@ from mars_gym.world import MapError, World
 
 from .backends import BACKENDS, run_here, run_pool, run_ray
 from .report import figure7, read_runs, summary_markdown, write_runs
-from .sweep import expand_maps, parse_agent, run_key, run_slot
+from .sweep import RunTask, expand_maps, parse_agent, run_key, run_slot
 
 __all__ = ["main"]
 
 DEFAULT_MAPS = ["map1", "map2", "map3"]
-MARS_AGENTS = ("mst", "msp", "msa", "a3", "random", "ttr", "ppo")  # they choose markers: cc and planner apply
 DEFAULT_PLANNER = "a5"
 DEFAULT_REFERENCE = "msp"
 QUICK_SEEDS = 1
@@ -123,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def build_tasks(args) -> tuple[list[dict], dict[str, World], list[str]]:
+def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
     """Every run of the sweep, checked: maps load, the robot fits each, agents take their parameters."""
     maps = expand_maps(args.maps)
     overrides = parse_overrides(args.set)
@@ -154,22 +154,24 @@ def build_tasks(args) -> tuple[list[dict], dict[str, World], list[str]]:
         cost = expected_poses(entry.world, cfg)
         key = settings_key(name, overrides, prune, args.decision)
         for spec in specs:
+            # the marker-choosing settings go to the agents that choose markers and leave them open
             variants = [("", {})]
-            if args.completion_check and spec.name in MARS_AGENTS:
+            if args.completion_check and spec.takes("completion_check"):
                 variants.append(("+cc", {"completion_check": True}))
-            if spec.name in MARS_AGENTS:  # the others plan their own way (A* to point goals)
-                variants = [(sfx + ("" if planner == DEFAULT_PLANNER else f"@{planner}"),
-                             {**env, "planner": planner, "decision": args.decision})
+            if spec.takes("decision"):
+                variants = [(sfx, {**env, "decision": args.decision}) for sfx, env in variants]
+            if spec.takes("planner"):
+                variants = [(sfx + ("" if planner == DEFAULT_PLANNER else f"@{planner}"), {**env, "planner": planner})
                             for planner in dict.fromkeys(args.planner) for sfx, env in variants]
             for suffix, env in variants:
                 label = spec.label + suffix
                 labels.append(label)
                 for seed in range(seeds):
-                    tasks.append({"map": entry.label, "map_digest": entry.digest, "map_set": entry.map_set,
-                                  "path": entry.source, "preset": name, "agent": label, "agent_name": spec.name,
-                                  "params": spec.params, "agent_params": spec.params_json,
-                                  "env": {**env, "prune_unreachable": prune}, "seed": seed, "settings": key,
-                                  "overrides": overrides, "cost": cost})
+                    tasks.append(RunTask(map=entry.label, map_digest=entry.digest, map_set=entry.map_set,
+                                         path=entry.source, preset=name, agent=label, agent_name=spec.name,
+                                         params=spec.params, agent_params=spec.params_json,
+                                         env={**env, "prune_unreachable": prune}, seed=seed, settings=key,
+                                         overrides=overrides, cost=cost))
     labels = list(dict.fromkeys(labels))
     if args.reference != DEFAULT_REFERENCE and args.reference not in labels:
         raise ValueError(f"--reference {args.reference!r}: not an agent of this sweep ({labels})")
@@ -202,7 +204,7 @@ def _sweep(args) -> int:
 
     # runs.csv lists this sweep's runs in the order of --maps, agents and seeds, whatever order
     # they finish in; rows of other sweeps in the same folder follow, as they were
-    rank = {run_key(t): i for i, t in enumerate(tasks)}
+    rank = {t.key(): i for i, t in enumerate(tasks)}
 
     def sweep_order(r):
         return rank.get(run_key(r), len(rank))
@@ -210,7 +212,7 @@ def _sweep(args) -> int:
     rows.sort(key=sweep_order)
     # a run of this sweep's map, robot, agent label and seed made with other agent params (a
     # retrained model: the identity in agent_params) is superseded: it is dropped and run again
-    current = {run_slot(t): run_key(t) for t in tasks}
+    current = {t.slot(): t.key() for t in tasks}
     kept = [r for r in rows if current.get(run_slot(r), run_key(r)) == run_key(r)]
     if len(kept) < len(rows):
         print(f"{len(rows) - len(kept)} runs in {runs_path} were made by another version of an agent "
@@ -218,13 +220,10 @@ def _sweep(args) -> int:
     rows = kept
     done = {run_key(r) for r in rows if not r.get("error")}
     rows = [r for r in rows if not (r.get("error") and run_key(r) in rank)]  # failed runs of this sweep rerun
-    todo = [t for t in tasks if run_key(t) not in done]
+    todo = [dataclasses.replace(t, image=t.seed == 0) for t in tasks if t.key() not in done]
     # longest first (a stable sort keeps the agents' order within a map): with a pool, a long
     # run started last leaves the other workers idle at the end
-    todo.sort(key=lambda t: -t["cost"])
-    for t in todo:
-        if t["seed"] == 0:
-            t["image"] = True
+    todo.sort(key=lambda t: -t.cost)
     print(f"{len(tasks)} runs: {len(tasks) - len(todo)} already in {runs_path}, {len(todo)} to do, "
           f"{args.jobs if args.backend == 'pool' or not args.address else 'cluster'} jobs ({args.backend})")
     t0 = time.perf_counter()
@@ -236,16 +235,16 @@ def _sweep(args) -> int:
         bar = None
     failures: list[dict] = []
 
-    def on_row(task: dict, row: dict) -> None:
+    def on_row(task: RunTask, row: dict) -> None:
         image = row.pop("image_png", None)
         if image is not None:
-            write_atomic(out / "maps" / f"{_file_name(task['map'])}_{_file_name(task['agent'])}.png", image)
+            write_atomic(out / "maps" / f"{_file_name(task.map)}_{_file_name(task.agent)}.png", image)
         rows.append(row)
         rows.sort(key=sweep_order)
         write_runs(runs_path, rows)
         if row["error"]:
             failures.append(row)
-        text = (f"{task['map']} {task['agent']} s{task['seed']}: "
+        text = (f"{task.map} {task.agent} s{task.seed}: "
                 + (f"FAILED: {row['error']}" if row["error"] else f"{row['poses']} poses"))
         if bar:
             if row["error"]:

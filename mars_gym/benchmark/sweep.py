@@ -17,7 +17,8 @@ import agents
 from mars_gym.config import parse_value
 from mars_gym.world import MapError, World, builtin_map_names
 
-__all__ = ["MapEntry", "AgentSpec", "expand_maps", "parse_agent", "run_key", "run_slot", "run_task", "BUILTIN_SET"]
+__all__ = ["MapEntry", "AgentSpec", "RunTask", "expand_maps", "parse_agent", "run_key", "run_slot", "run_task",
+           "BUILTIN_SET"]
 
 BUILTIN_SET = "built-in"
 FILES_SET = "files"
@@ -42,6 +43,20 @@ class AgentSpec:
     #: what else makes the agent itself (``Agent.identity``: a learned selector's model digest),
     #: recorded in ``agent_params`` and part of the run key, so that a new model is run again
     identity: dict = field(default_factory=dict)
+    #: the env settings the agent fixes itself (``Agent.env_options``: its action type and the like)
+    env_options: dict = field(default_factory=dict)
+
+    @property
+    def chooses_marker(self) -> bool:
+        """It decides by picking a marker (its action type says so), as Algorithm 1 does."""
+        from mars_gym.envs.action import make_action
+
+        return make_action(self.env_options.get("action_type", "slot")).chooses_marker
+
+    def takes(self, setting: str) -> bool:
+        """Whether a sweep's marker-choosing ``setting`` (``completion_check``, ``planner``,
+        ``decision``) applies to this agent: it picks markers and does not fix the setting itself."""
+        return self.chooses_marker and setting not in self.env_options
 
     @property
     def label(self) -> str:
@@ -69,7 +84,7 @@ def parse_agent(text: str) -> AgentSpec:
     if name not in agents.names():
         raise ValueError(f"--agents: unknown agent {name!r}; known agents: {agents.names()}")
     agent = agents.make(name, seed=0, **params)  # a bad parameter fails here, naming the agent
-    return AgentSpec(name, params, dict(getattr(agent, "identity", None) or {}))
+    return AgentSpec(name, params, dict(getattr(agent, "identity", None) or {}), dict(agent.env_options))
 
 
 def expand_maps(specs: list[str]) -> list[MapEntry]:
@@ -123,6 +138,38 @@ def _distinct_label(path: Path, clashing: list[Path]) -> str:
     return "/".join(parts)
 
 
+@dataclass(frozen=True)
+class RunTask:
+    """One run of a sweep: a map, a robot, an agent with its env settings, a seed."""
+
+    map: str  # the map's label
+    map_digest: str  # its contents
+    map_set: str
+    path: str  # a built-in name or a file, for a worker to load
+    preset: str
+    agent: str  # the agent's label: name, parameters, variant suffixes (+cc, @astar)
+    agent_name: str
+    params: dict  # the agent's parameters
+    agent_params: str  # params and identity as JSON: part of the run key
+    env: dict  # env keywords over the agent's own options
+    seed: int
+    settings: str  # the settings key (preset, overrides, prune, decision)
+    overrides: dict  # robot overrides
+    cost: float = 0.0  # a rough size, to start the longest first
+    image: bool = False  # also render the final map
+
+    def row(self) -> dict:
+        """The fields a runs.csv row keeps of its task."""
+        return {k: getattr(self, k) for k in ("map", "map_digest", "map_set", "preset", "agent", "agent_params",
+                                              "seed", "settings")}
+
+    def slot(self) -> tuple:
+        return run_slot(self.row())
+
+    def key(self) -> tuple:
+        return run_key(self.row())
+
+
 def run_slot(row: dict) -> tuple:
     """Where a run stands in a sweep: the map's contents, robot, agent label (with its
     completion check and planner), seed and settings. One version of the agent fills it."""
@@ -135,11 +182,10 @@ def run_key(row: dict) -> tuple:
     return (*run_slot(row), row["agent_params"] or "")
 
 
-def run_task(task: dict, world: World | None = None) -> dict:
+def run_task(task: RunTask, world: World | None = None) -> dict:
     """One run, in a worker: its runs.csv row. A run that raises gives a row with ``error`` set
     (and no results), so that the sweep records it and goes on."""
-    row = {k: task[k] for k in ("map", "map_digest", "map_set", "preset", "agent", "agent_params", "seed",
-                                "settings")}
+    row = task.row()
     try:
         row.update(_run(task, world))
         row["error"] = ""
@@ -149,20 +195,20 @@ def run_task(task: dict, world: World | None = None) -> dict:
     return row
 
 
-def _run(task: dict, world: World | None) -> dict:
+def _run(task: RunTask, world: World | None) -> dict:
     from mars_gym.envs import MarsExploreEnv
     from mars_gym.render import encode_png, render_frame
 
-    agent = agents.make(task["agent_name"], seed=task["seed"], **task["params"])
+    agent = agents.make(task.agent_name, seed=task.seed, **task.params)
     options = dict(agent.env_options)
-    options.update(task["env"])
-    world = world if world is not None else World.from_file(task["path"])
-    if world.digest() != task["map_digest"]:
-        raise MapError(f"map {task['path']!r} changed on disk since the sweep started")
-    env = MarsExploreEnv(map=world, preset=task["preset"], robot=task["overrides"], **options)
-    result = agents.run_episode(agent, env, seed=task["seed"])
+    options.update(task.env)
+    world = world if world is not None else World.from_file(task.path)
+    if world.digest() != task.map_digest:
+        raise MapError(f"map {task.path!r} changed on disk since the sweep started")
+    env = MarsExploreEnv(map=world, preset=task.preset, robot=task.overrides, **options)
+    result = agents.run_episode(agent, env, seed=task.seed)
     out = {"planner": env.planner, "prune": int(env.prune_unreachable)}
-    if task.get("image"):
+    if task.image:
         # the final map comes back as PNG bytes, for the sweep to write: a worker on another
         # machine of a cluster could not write into the sweep's folder
         out["image_png"] = encode_png(render_frame(env.unwrapped.explorer, scale=0.5))

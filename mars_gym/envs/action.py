@@ -45,6 +45,9 @@ def _as_int(action, space: spaces.Discrete) -> int:
 
 class ActionType:
     name = ""
+    #: the agent picks a marker (Algorithm 1's decision): the marker-choosing settings of a sweep
+    #: (completion check, planner, decision) apply to it
+    chooses_marker = True
 
     def space(self, env) -> spaces.Space:
         raise NotImplementedError
@@ -92,6 +95,7 @@ class GoalAction(ActionType):
     """A point goal (x, y) in pixels, inside the map; ``GOAL_DONE`` ends the episode."""
 
     name = "goal"
+    chooses_marker = False  # a point goal: the agent plans its own way (A* to its points)
 
     def space(self, env) -> spaces.Space:
         return spaces.Box(low=-1.0, high=np.inf, shape=(2,), dtype=np.float64)  # pixels, exactly

@@ -14,7 +14,7 @@ import numpy as np
 from ..config import RobotConfig, default_preset_name, preset
 from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView
 from ..markers import cluster_labels
-from ..observation import CLUSTER_LINK_GAMMAS, make_observation
+from ..observation import CLUSTER_LINK_GAMMAS, Slots, make_observation
 from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
 from ..selection import ttr_among
 from ..world import World, load_map
@@ -234,6 +234,7 @@ class MarsExploreEnv(gym.Env):
         self.action_type = make_action(action_type)
         self.action_space = self.action_type.space(self)
         self.explorer: Explorer | None = None
+        self._slots: Slots | None = None
         self._explorers: dict[int, Explorer] = {}
         self._terminal = False
         self._viewer = None
@@ -273,7 +274,7 @@ class MarsExploreEnv(gym.Env):
         else:
             explorer = Explorer(world, self.config, planner=self.planner,
                                 completion_check=self.completion_check, plan_on=self.plan_on,
-                                stop_when_empty=self.end_on_empty, target_pose_cap=self.target_pose_cap_arg,
+                                end_on_empty=self.end_on_empty, target_pose_cap=self.target_pose_cap_arg,
                                 prune_unreachable=self.prune_unreachable)
             if index >= 0:
                 self._explorers[index] = explorer
@@ -282,7 +283,8 @@ class MarsExploreEnv(gym.Env):
         self.explorer = explorer
         self.max_episode_poses = self._episode_budget(world)
         self._terminal = False
-        self._obs = self.observer.observe(explorer, self.max_episode_poses)
+        self._slots = Slots(explorer, self.observer)
+        self._obs = self.observer.observe(explorer, self.max_episode_poses, self._slots)
         self._potential = self.potential()
         if self.render_mode == "human":
             self.render()
@@ -302,9 +304,9 @@ class MarsExploreEnv(gym.Env):
 
     def slot_ids(self) -> np.ndarray:
         """The ids of the markers in the observation's slots, slot by slot (read-only)."""
-        ids = self.observer.slots(self.explorer).view()
-        ids.setflags(write=False)
-        return ids
+        if self._slots is None:
+            raise RuntimeError("call reset() before slot_ids()")
+        return self._slots.ids
 
     def knowledge_view(self) -> np.ndarray:
         """G, the knowledge map (150 unknown, 255 free, 0 occupied), read-only."""
@@ -357,7 +359,8 @@ class MarsExploreEnv(gym.Env):
             reward += self.shaping_gamma * potential - self._potential
         self._potential = potential
         self._terminal = terminated or truncated
-        self._obs = self.observer.observe(ex, self.max_episode_poses)
+        self._slots = Slots(ex, self.observer)  # the slot order of this step, for the observer and the action
+        self._obs = self.observer.observe(ex, self.max_episode_poses, self._slots)
         info = self._info(step_poses=used, exact=self._terminal)
         info["invalid_action"] = invalid
         info["target_end"] = ex.target_end
@@ -409,8 +412,10 @@ class MarsExploreEnv(gym.Env):
         return mask
 
     def marker_view(self) -> MarkerView:
-        """The whole marker list, read-only (for scripted policies)."""
-        return self.explorer.markers()
+        """The whole marker list, read-only (for scripted policies): the view the step's slots index."""
+        if self._slots is None:
+            raise RuntimeError("call reset() before marker_view()")
+        return self._slots.view
 
     def metrics(self) -> dict:
         return self.explorer.metrics()

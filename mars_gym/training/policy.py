@@ -17,6 +17,7 @@ action masks of the env set the empty slots' logits to -inf.
 
 from __future__ import annotations
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
@@ -143,6 +144,16 @@ class MarkerSetPolicy(MaskableActorCriticPolicy):
         self.action_net = SlotLogits(fx.n_slots, fx.embed_dim)
         # the optimizer of super()._build holds the replaced head's parameters: make it again
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def greedy_slot(self, obs: dict, masks) -> int:
+        """The most likely unmasked slot of one observation, from the logits directly: what
+        ``predict(deterministic=True)`` returns, without its per-call checks and copies, so that a
+        decision costs the network's forward pass and not SB3's overhead."""
+        with th.no_grad():
+            tensors = {k: th.as_tensor(np.asarray(v, dtype=np.float32)).unsqueeze(0) for k, v in obs.items()}
+            latent = self.mlp_extractor.forward_actor(self.extract_features(tensors, self.pi_features_extractor))
+            logits = self.action_net(latent)[0].numpy()
+        return int(np.argmax(np.where(np.asarray(masks, dtype=bool), logits, -np.inf)))
 
     def _get_constructor_parameters(self) -> dict:
         data = super()._get_constructor_parameters()

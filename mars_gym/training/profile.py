@@ -47,8 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    from .config import DEFAULT_CONFIG, env_kwargs, load_config, policy_kwargs
+    from .environments import make_env_fn
     from .policy import MarkerSetPolicy
-    from .train import DEFAULT_CONFIG, _policy_kwargs, env_kwargs, load_config, make_env_fn
 
     th.set_num_threads(1)
     cfg = load_config(Path(args.config) if args.config else DEFAULT_CONFIG)
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.model:
         model = MaskablePPO.load(args.model, env=venv, device="cpu", custom_objects={"n_steps": ppo["n_steps"]})
     else:
-        model = MaskablePPO(MarkerSetPolicy, venv, device="cpu", seed=0, policy_kwargs=_policy_kwargs(cfg), **ppo)
+        model = MaskablePPO(MarkerSetPolicy, venv, device="cpu", seed=0, policy_kwargs=policy_kwargs(cfg), **ppo)
     model.learn(ppo["n_steps"])  # compile the kernels outside the profile
     profiler = cProfile.Profile()
     t0 = time.perf_counter()

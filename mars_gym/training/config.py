@@ -1,0 +1,171 @@
+"""A training config: the shipped defaults (``ppo.yaml``), a user's file merged over them and
+checked key by key, the curriculum's stages, and the one function that turns a config into env
+keywords (``env_kwargs``)."""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+
+import yaml
+
+from mars_gym.mapgen import MapSampler
+from mars_gym.observation import feature_names
+
+__all__ = ["DEFAULT_CONFIG", "load_config", "check_config", "merge_config", "env_kwargs", "stages",
+           "total_timesteps", "worker_env", "resume_problem", "policy_kwargs"]
+
+#: the shipped hyperparameters and training env (package data); a config file gives the keys it changes
+DEFAULT_CONFIG = Path(str(importlib.resources.files("mars_gym.training") / "ppo.yaml"))
+
+#: tables whose keys go on to another library or the robot as they are: any key is allowed
+OPEN_TABLES = ("ppo", "policy", "env.robot")
+
+#: keys a curriculum entry may change
+STAGE_ENV_KEYS = ("families", "size", "style", "preset", "robot")
+
+
+def merge_config(base: dict, override: dict, where: str = "") -> dict:
+    """``override`` over ``base``, key by key into nested tables; outside ``OPEN_TABLES``, a key
+    that ``base`` lacks is a typo."""
+    out = dict(base)
+    for key, value in override.items():
+        name = f"{where}{key}"
+        if key not in base and where.rstrip(".") not in OPEN_TABLES:
+            raise ValueError(f"unknown key {name!r}; known: {sorted(base)}")
+        if isinstance(base.get(key), dict) and isinstance(value, dict):
+            out[key] = merge_config(base[key], value, f"{name}.")
+        else:
+            out[key] = value
+    return out
+
+
+def worker_env(cfg: dict, entry: dict | None = None) -> dict:
+    """The env section of one worker: the base ``env`` with a curriculum entry's keys over it."""
+    env = dict(cfg["env"])
+    for key, value in (entry or {}).items():
+        if key not in STAGE_ENV_KEYS:
+            raise ValueError(f"curriculum: unknown env key {key!r}; an entry may change {list(STAGE_ENV_KEYS)}")
+        env[key] = value
+    return env
+
+
+def env_kwargs(cfg: dict, env: dict | None = None, maps=None) -> dict:
+    """The ``MarsExploreEnv`` keywords that a config describes: its worker env section ``env``
+    (default the base ``env``) on ``maps`` (default the section's generated training maps, a
+    sampler over ``train_seeds``). The one place a config becomes an env: training, the warm start,
+    validation (on its own maps) and the export's model settings all read it."""
+    e = cfg["env"] if env is None else env
+    if maps is None:
+        lo, hi = e["train_seeds"]
+        maps = MapSampler(e["families"], tuple(e["size"]), e["style"], range(lo, hi))
+    return {
+        "map": maps,
+        "preset": e["preset"],
+        "robot": dict(e.get("robot") or {}),
+        "max_markers": int(e["max_markers"]),
+        "observation": str(e.get("observation", "v2")),
+        "marker_features": feature_names(e.get("marker_features") or ()),
+        "completion_check": bool(e.get("completion_check", True)),
+        "reward_scale": float(e.get("reward_scale", 1000.0)),
+        "shaping_gamma": float(cfg["ppo"]["gamma"]) if e.get("shaping", False) else None,
+    }
+
+
+def stages(cfg: dict) -> list[tuple[int, int, list[dict]]]:
+    """(first step, last step, worker env sections) of each curriculum stage."""
+    out, start = [], 0
+    for stage in cfg["curriculum"]:
+        end = start + int(stage["timesteps"])
+        out.append((start, end, [worker_env(cfg, entry) for entry in stage["envs"]]))
+        start = end
+    return out
+
+
+def total_timesteps(cfg: dict) -> int:
+    return stages(cfg)[-1][1]
+
+
+def load_config(path: Path) -> dict:
+    """A training config: the keys it gives over the defaults of ppo.yaml (``DEFAULT_CONFIG``), checked before
+    anything is made, so that a partial config runs and a bad one fails naming file and key."""
+    if not path.is_file():
+        raise ValueError(f"no config file {path}")
+    try:
+        given = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({exc})") from exc
+    if not isinstance(given, dict):
+        raise ValueError(f"{path}: a config is a mapping of keys, got {type(given).__name__}")
+    defaults = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    try:
+        cfg = merge_config(defaults, given)
+        check_config(cfg)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    return cfg
+
+
+def _positive_int(where: str, value) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{where!r} must be an integer >= 1, got {value!r}")
+    return value
+
+
+def check_config(cfg: dict) -> None:
+    """Every key that training reads, and every worker env built once (families, preset, robot)."""
+    from mars_gym.envs import MarsExploreEnv
+
+    _positive_int("checkpoint_freq", cfg["checkpoint_freq"])
+    for key in ("train_seeds", "size"):
+        value = cfg["env"][key]
+        if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, int) for v in value)):
+            raise ValueError(f"'env.{key}' must be a list of two integers, got {value!r}")
+    if not isinstance(cfg["curriculum"], list) or not cfg["curriculum"]:
+        raise ValueError("'curriculum' must be a list of stages")
+    workers = None
+    for i, stage in enumerate(cfg["curriculum"]):
+        if not isinstance(stage, dict) or set(stage) != {"timesteps", "envs"}:
+            raise ValueError(f"'curriculum[{i}]' must have exactly 'timesteps' and 'envs', got {stage!r}")
+        _positive_int(f"curriculum[{i}].timesteps", stage["timesteps"])
+        if not isinstance(stage["envs"], list) or not stage["envs"]:
+            raise ValueError(f"'curriculum[{i}].envs' must be a list of env entries")
+        if workers is not None and len(stage["envs"]) != workers:
+            raise ValueError(f"'curriculum[{i}].envs' has {len(stage['envs'])} workers, stage 0 has {workers}: "
+                             "every stage needs the same number")
+        workers = len(stage["envs"])
+    for _, _, envs in stages(cfg):
+        for env in envs:
+            MarsExploreEnv(**env_kwargs(cfg, env))
+    val = cfg["validation"]
+    seeds = val["map_seeds"]
+    if not (isinstance(seeds, list) and len(seeds) == 2 and seeds[1] > seeds[0]):
+        raise ValueError(f"'validation.map_seeds' must be [first, stop], got {seeds!r}")
+    lo, hi = cfg["env"]["train_seeds"]
+    if seeds[0] < hi and lo < seeds[1]:
+        raise ValueError(f"'validation.map_seeds' {seeds} overlap 'env.train_seeds' {[lo, hi]}")
+    for key in ("start_seeds", "freq"):
+        _positive_int(f"validation.{key}", val[key])
+    ws = cfg["warm_start"]
+    for key in ("episodes", "dagger_rounds", "dagger_episodes", "epochs", "value_episodes", "value_epochs"):
+        if not isinstance(ws[key], int) or ws[key] < 0:
+            raise ValueError(f"'warm_start.{key}' must be an integer >= 0, got {ws[key]!r}")
+
+
+def resume_problem(saved: dict, cfg: dict) -> str | None:
+    """Why a run made with ``saved`` cannot go on under ``cfg`` (None when it can): everything
+    must be the same, except that ``cfg`` may append stages to the curriculum (a longer run)."""
+    for key in sorted(set(saved) | set(cfg)):
+        if key != "curriculum" and saved.get(key) != cfg.get(key):
+            return f"the run was made with another {key!r}"
+    done = saved.get("curriculum") or []
+    if cfg["curriculum"][: len(done)] != done:
+        return "the curriculum given changes the run's stages (only stages appended are allowed)"
+    return None
+
+
+def policy_kwargs(cfg: dict) -> dict:
+    """``MarkerSetPolicy`` keywords of the config's ``policy`` table."""
+    p = dict(cfg.get("policy") or {})
+    critic_dim = int(p.pop("critic_dim", 128))
+    return {"features_extractor_kwargs": p, "critic_dim": critic_dim}
