@@ -115,29 +115,29 @@ class RobotConfig:
         return int(math.ceil(3 * 2 * math.pi / self.turn_rate + 3 * self.obstacle_dist / self.speed_px))
 
     def loop_config(self, planner_index: int, end_on_empty: bool, target_pose_cap: int,
-                    prune: bool) -> np.recarray:
+                    prune: bool) -> np.ndarray:
         """The robot's settings in px and poses as the pose-loop kernels read them (a
         ``state.LOOP_CONFIG`` record: ``cfg.max_range``, ``cfg.radius``, ...), with the explorer's
         options that the loop reads; an array of one record, ``[0]`` the record."""
         records = state.new_loop_config()
         cfg = records[0]
-        cfg.max_range = self.max_range
-        cfg.obstacle_dist = self.obstacle_dist
-        cfg.radius = self.radius
-        cfg.speed = self.speed_px
-        cfg.wheel_base = self.wheel_base_px
-        cfg.reach = self.reach_px
-        cfg.turn_in_place = math.radians(self.turn_in_place_deg)
-        cfg.cone = math.radians(self.obstacle_cone_deg)
-        cfg.stall_limit = self.stall_limit
-        cfg.max_plans = self.max_plans
-        cfg.search_step = self.search_step
-        cfg.planner = planner_index
-        cfg.waypoint_reach = max(1.0, 2.0 * self.speed_px)
-        cfg.evade_poses = math.ceil(self.obstacle_dist / self.speed_px)
-        cfg.end_on_empty = 1 if end_on_empty else 0
-        cfg.target_pose_cap = target_pose_cap
-        cfg.prune_unreachable = 1 if prune else 0
+        cfg["max_range"] = self.max_range
+        cfg["obstacle_dist"] = self.obstacle_dist
+        cfg["radius"] = self.radius
+        cfg["speed"] = self.speed_px
+        cfg["wheel_base"] = self.wheel_base_px
+        cfg["reach"] = self.reach_px
+        cfg["turn_in_place"] = math.radians(self.turn_in_place_deg)
+        cfg["cone"] = math.radians(self.obstacle_cone_deg)
+        cfg["stall_limit"] = self.stall_limit
+        cfg["max_plans"] = self.max_plans
+        cfg["search_step"] = self.search_step
+        cfg["planner"] = planner_index
+        cfg["waypoint_reach"] = max(1.0, 2.0 * self.speed_px)
+        cfg["evade_poses"] = math.ceil(self.obstacle_dist / self.speed_px)
+        cfg["end_on_empty"] = 1 if end_on_empty else 0
+        cfg["target_pose_cap"] = target_pose_cap
+        cfg["prune_unreachable"] = 1 if prune else 0
         return records
 
     def replace(self, **overrides) -> RobotConfig:

@@ -113,13 +113,15 @@ Coverage = namedtuple("Coverage", "tally counts unknown_blocks block_size")
 
 
 @njit
-def run_poses(st, cfg, rasters, markers, poses, scan_buffers, path, offsets, coverage, max_poses):
+def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offsets, coverage, max_poses):
     """Simulate up to ``max_poses`` poses; returns (event, path).
 
-    ``st`` and ``cfg`` are the episode's state and the robot's settings (records of
-    ``mars_gym.state``). The scan updates G (``rasters.grid``, ``d2``); the controller plans on
-    ``plan_grid`` / ``plan_d2``.
+    ``states`` and ``configs`` hold the episode's state and the robot's settings, one record each
+    (``mars_gym.state``; ``st`` and ``cfg`` below). The scan updates G (``rasters.grid``, ``d2``);
+    the controller plans on ``plan_grid`` / ``plan_d2``.
     """
+    st = states[0]
+    cfg = configs[0]
     truth, edt, grid, d2, plan_grid, plan_d2, near_count, blocked = rasters
     mx, my, mborn, mid = markers
     px, py, pth = poses
@@ -228,12 +230,12 @@ class MarkerView:
         self._poses = explorer.poses
         self._cx = m.x[:n].copy()
         self._cy = m.y[:n].copy()
-        self.ids = _readonly(m.id[:n])
-        self.x = _readonly(self._cx + 0.5)
-        self.y = _readonly(self._cy + 0.5)
-        self.born = _readonly(m.born[:n])  # pose index that placed it
-        self.age = _readonly(explorer.poses - m.born[:n])  # poses since then
-        self.distance = _readonly(np.hypot(self.x - x, self.y - y))  # Euclidean, robot to marker (px)
+        self.ids = _frozen_copy(m.id[:n])
+        self.x = _frozen_copy(self._cx + 0.5)
+        self.y = _frozen_copy(self._cy + 0.5)
+        self.born = _frozen_copy(m.born[:n])  # pose index that placed it
+        self.age = _frozen_copy(explorer.poses - m.born[:n])  # poses since then
+        self.distance = _frozen_copy(np.hypot(self.x - x, self.y - y))  # Euclidean, robot to marker (px)
         self._theta = explorer.pose[2]
         self._free = np.zeros(n, dtype=np.int8) - 1  # -1 unknown, 0 / 1
 
@@ -243,17 +245,17 @@ class MarkerView:
         """Angle from the robot's heading to the marker (rad, in [-pi, pi])."""
         x, y = self._explorer.position
         b = np.arctan2(self.y - y, self.x - x) - self._theta
-        return _readonly(np.arctan2(np.sin(b), np.cos(b)))
+        return _frozen_copy(np.arctan2(np.sin(b), np.cos(b)))
 
     @functools.cached_property
     def drive_poses(self) -> np.ndarray:
         """Poses to drive the straight line to the marker at top speed."""
-        return _readonly(self.distance / self._explorer.config.speed_px)
+        return _frozen_copy(self.distance / self._explorer.config.speed_px)
 
     @functools.cached_property
     def turn_poses(self) -> np.ndarray:
         """Poses to turn in place until the robot faces the marker."""
-        return _readonly(np.abs(self.bearing) / self._explorer.config.turn_rate)
+        return _frozen_copy(np.abs(self.bearing) / self._explorer.config.turn_rate)
 
     def time_to_reach(self, turn_weight: float) -> np.ndarray:
         """Driving plus weighted turning poses per marker: what the ``ttr`` rule minimises."""
@@ -279,10 +281,11 @@ class MarkerView:
 
     @property
     def free_access(self) -> np.ndarray:
-        return _readonly(self.free_access_of(np.arange(len(self))))
+        return _frozen_copy(self.free_access_of(np.arange(len(self))))
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
+def _frozen_copy(a: np.ndarray) -> np.ndarray:
+    """A read-only copy: a MarkerView must not change when the marker list does."""
     a = np.array(a, copy=True)
     a.setflags(write=False)
     return a
@@ -397,13 +400,14 @@ class Explorer:
         self.end_y = np.zeros(n_beams, dtype=np.int64)
         self.beam_free = np.zeros(n_beams, dtype=np.bool_)
         self._loop_state = state.new_loop_state()
+        self._st = state.fields_of(self._loop_state)
         self.path = no_path()
         self.completion_markers = 0
         self._last_target_xy: tuple[float, float] | None = None
         self._done = False
         self._started = True
         self.last_event = self.advance(10 * int(math.ceil(2 * math.pi / cfg.turn_rate)) + 10)
-        if self.loop_state.rotating:
+        if self._st.rotating:
             raise RuntimeError("the initial rotation did not complete")  # cannot happen: no budget left
 
     # --- the loop -------------------------------------------------------------------------------
@@ -434,7 +438,7 @@ class Explorer:
                 chunk = min(remaining, self.pose_hook[0] - k0 % self.pose_hook[0])
             m = self.marker_list
             event, self.path = run_poses(
-                self._loop_state[0], self._loop_config[0],
+                self._loop_state, self._loop_config,
                 Rasters(self.world.truth_u8, self.world.edt, self.grid, self.d2, *self._plan_maps(), self.near_count,
                         self.blocked),
                 MarkerColumns(m.x, m.y, m.born, m.id), PoseLog(self.px, self.py, self.pth),
@@ -492,13 +496,13 @@ class Explorer:
                 continue
             n = self.n_markers
             m.ensure(n + 1)
-            m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self.loop_state.next_id
+            m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self._st.next_id
             paint_add(self.near_count, int(cx), int(cy), self.offsets.gamma_x, self.offsets.gamma_y, 1)
-            self.loop_state.n_markers += 1
-            self.loop_state.next_id += 1
+            self._st.n_markers += 1
+            self._st.next_id += 1
             added += 1
         self.completion_markers += added
-        self.loop_state.created += added
+        self._st.created += added
         return added
 
     def set_target(self, marker_id: int) -> None:
@@ -533,7 +537,7 @@ class Explorer:
         self._aim(state.GOAL_ID, self.poses, float(x), float(y))
 
     def _aim(self, target_id: int, born: int, x: float, y: float) -> None:
-        st = self.loop_state
+        st = self._st
         if st.target_id != -1:  # a target was alive: the core allows a switch, the env never asks for one
             st.poses_switched += st.target_poses
         st.target_poses = 0
@@ -563,15 +567,15 @@ class Explorer:
 
     # --- read-only views ------------------------------------------------------------------------
     @property
-    def loop_state(self) -> np.record:
-        """The episode's scalar state as the pose loop keeps it (a ``state.LOOP_STATE`` record:
-        pose index, target, plan, evasion, counters). Tests may set a field; agents only read."""
-        return self._loop_state[0]
+    def loop_state(self) -> state.RecordFields:
+        """The episode's scalar state as the pose loop keeps it, by field (``state.LOOP_STATE``:
+        ``loop_state.target_id``, ``loop_state.poses``). Tests may set a field; agents only read."""
+        return self._st
 
     @property
-    def loop_config(self) -> np.record:
-        """The robot's settings as the pose loop reads them (a ``state.LOOP_CONFIG`` record)."""
-        return self._loop_config[0]
+    def loop_config(self) -> state.RecordFields:
+        """The robot's settings as the pose loop reads them (``state.LOOP_CONFIG``)."""
+        return state.fields_of(self._loop_config)
 
     @property
     def done(self) -> bool:
@@ -579,24 +583,24 @@ class Explorer:
 
     @property
     def poses(self) -> int:
-        return int(self.loop_state.poses)
+        return int(self._st.poses)
 
     @property
     def n_markers(self) -> int:
-        return int(self.loop_state.n_markers)
+        return int(self._st.n_markers)
 
     @property
     def target_id(self) -> int:
-        return int(self.loop_state.target_id)
+        return int(self._st.target_id)
 
     @property
     def target_end(self) -> int:
         """How the last target ended: a ``state.END_*`` code (``END_NONE``: not yet)."""
-        return int(self.loop_state.target_end)
+        return int(self._st.target_end)
 
     @property
     def target_xy(self) -> tuple[float, float] | None:
-        return (float(self.loop_state.tx), float(self.loop_state.ty)) if self.target_id != -1 else None
+        return (float(self._st.tx), float(self._st.ty)) if self.target_id != -1 else None
 
     @property
     def previous_target_xy(self) -> tuple[float, float] | None:
@@ -630,7 +634,7 @@ class Explorer:
     @property
     def plan(self) -> np.ndarray:
         """The waypoints still to drive, (n, 2)."""
-        pos = int(self.loop_state.path_pos)
+        pos = int(self._st.path_pos)
         return np.stack([self.path.x[pos:], self.path.y[pos:]], axis=1)
 
     def markers(self) -> MarkerView:
@@ -658,7 +662,7 @@ class Explorer:
         costs nothing per step. Accuracy needs a pass over the map against the ground truth: with
         ``exact=False`` the last exact value is reported (the env does so between reset and the
         last step; G only ever takes values read from the ground truth, so it cannot change)."""
-        st = self.loop_state
+        st = self._st
         if exact:
             self._accuracy = accuracy(self.grid, self.world.free)
         known = int(self.counts[0])

@@ -270,7 +270,7 @@ class MarkerObservation(ObservationType):
 
     ``path_distance`` costs a bounded distance field (radius 8 mS), reused while the robot has
     moved less than ``PATH_REUSE_PX``; the rest costs well under 1 ms per decision on map3
-    (``python -m mars_gym.bench --decisions``).
+    (``python -m mars_gym.simulator_speed --decisions``).
     """
 
     name = "v2"

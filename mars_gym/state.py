@@ -5,7 +5,8 @@ The pose loop runs in one compiled kernel. Its scalar state is one numpy record 
 record's field access to a load at a fixed offset and passes records by reference, so the kernels
 read and write ``st.target_id``, ``st.poses``, ``cfg.max_range`` and every change is seen by the
 caller, with nothing boxed between poses. ``new_loop_state`` and ``RobotConfig.loop_config`` make
-them (each an array of one record, kept so that it pickles); Python code reads the same fields
+them, each an array of one record (an array dispatches ten times faster than a record and pickles
+whole); Python code reads the same fields by the same names through ``fields_of``
 (``explorer.loop_state.poses``). The arrays of the loop
 travel in named bundles (``explorer.Rasters``, ``MarkerColumns``, ``PoseLog``, ``ScanBuffers``,
 ``Offsets``, ``Coverage``).
@@ -16,7 +17,7 @@ driving) and the explorer books it.
 
 import numpy as np
 
-__all__ = ["LOOP_STATE", "LOOP_CONFIG", "new_loop_state", "new_loop_config", "GOAL_ID",
+__all__ = ["LOOP_STATE", "LOOP_CONFIG", "new_loop_state", "new_loop_config", "RecordFields", "fields_of", "GOAL_ID",
            "END_NONE", "END_REACHED", "END_REMOVED", "END_ABANDONED", "END_PRUNED",
            "EV_DECISION", "EV_DONE", "EV_BUDGET", "EV_GROW"]
 
@@ -91,24 +92,69 @@ LOOP_CONFIG = np.dtype([
 ], align=True)
 
 
-def _records(dtype: np.dtype) -> np.recarray:
-    """One zeroed record in an array of one. ``[0]`` of it is a view that numba takes by reference
-    and Python reads and writes by attribute; the array is what is kept and pickled (a record
-    unpickled alone would be a copy whose attributes can no longer be set)."""
-    return np.zeros(1, dtype=dtype).view(np.recarray)
+def _records(dtype: np.dtype) -> np.ndarray:
+    """One zeroed record in an array of one: what the kernels take (``[0]`` of it, inside the
+    kernel, is the record they read by attribute) and what is kept and pickled."""
+    return np.zeros(1, dtype=dtype)
 
 
-def new_loop_state() -> np.recarray:
-    """A fresh episode state: no target, no marker, the initial rotation to run (``[0]``: the record)."""
+def new_loop_state() -> np.ndarray:
+    """A fresh episode state: no target, no marker, the initial rotation to run."""
     states = _records(LOOP_STATE)
-    states[0].target_id = -1
-    states[0].rotating = 1
+    states[0]["target_id"] = -1
+    states[0]["rotating"] = 1
     return states
 
 
-def new_loop_config() -> np.recarray:
-    """Settings all zero, to fill (``[0]``: the record); ``RobotConfig.loop_config`` fills one."""
+def new_loop_config() -> np.ndarray:
+    """Settings all zero, to fill; ``RobotConfig.loop_config`` fills one."""
     return _records(LOOP_CONFIG)
+
+
+class RecordFields:
+    """Python's view of the one record of ``records`` by attribute, as the kernels read it:
+    ``fields.target_id`` reads and ``fields.poses = 0`` writes the record. ``fields_of`` makes one
+    with a property per field over a one-element view of the array: numpy's own record attribute
+    access costs ~2 us a read, and a decision makes dozens. A pickled one views its unpickled
+    array again."""
+
+    __slots__ = ("records", "_views")
+
+    def __init__(self, records: np.ndarray):
+        self.records = records
+        self._views = tuple(records[name] for name in records.dtype.names)
+
+    def __reduce__(self):
+        return (fields_of, (self.records,))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({dict((k, getattr(self, k).item()) for k in self.records.dtype.names)})"
+
+
+def _field(i: int) -> property:
+    def get(self):
+        return self._views[i][0]
+
+    def put(self, value):
+        self._views[i][0] = value
+
+    return property(get, put)
+
+
+_FIELDS_CLASSES: dict[np.dtype, type] = {}
+
+
+def fields_of(records: np.ndarray) -> RecordFields:
+    """The ``RecordFields`` of an array of one record (``new_loop_state()``, ``loop_config``)."""
+    if records.ndim != 1 or records.shape[0] != 1 or records.dtype.names is None:
+        raise ValueError(f"fields_of needs an array of one record, got shape {records.shape} of {records.dtype}")
+    cls = _FIELDS_CLASSES.get(records.dtype)
+    if cls is None:
+        props = {name: _field(i) for i, name in enumerate(records.dtype.names)}
+        cls = type("LoopStateFields" if records.dtype == LOOP_STATE else "RecordFieldsOf", (RecordFields,),
+                   {"__slots__": (), **props})
+        _FIELDS_CLASSES[records.dtype] = cls
+    return cls(records)
 
 
 GOAL_ID = -2

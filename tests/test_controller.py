@@ -66,9 +66,10 @@ def _loop(preset_name="map3", planner=1):
     from mars_gym import state
     from mars_gym.config import preset
 
+    # the kernels take the records; the tests read and set them by name
     cfg = preset(preset_name).loop_config(planner_index=planner, end_on_empty=True, target_pose_cap=0, prune=False)[0]
     st = state.new_loop_state()[0]
-    st.rotating = 0
+    st["rotating"] = 0
     return st, cfg
 
 
@@ -89,12 +90,12 @@ def test_steer_drives_straight_at_a_goal_ahead_and_turns_in_place_for_one_behind
     st, cfg = _loop()
     grid, _ = _known_rooms()
     clear = np.full(181, 100.0)
-    assert steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, clear, ANGLES) == (cfg.speed, cfg.speed)
+    assert steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, clear, ANGLES) == (cfg["speed"], cfg["speed"])
     v_left, v_right = steer(st, cfg, grid, 40.5, 60.5, 0.0, 20.5, 60.5, clear, ANGLES)
-    assert v_left == -v_right and abs(v_left) == cfg.speed
+    assert v_left == -v_right and abs(v_left) == cfg["speed"]
     v_left, v_right = steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 62.5, clear, ANGLES)  # a little to the left
-    assert 0 <= v_left < v_right <= cfg.speed
-    assert st.evade_phase == 0 and st.evades == 0
+    assert 0 <= v_left < v_right <= cfg["speed"]
+    assert st["evade_phase"] == 0 and st["evades"] == 0
 
 
 def test_steer_starts_an_evasion_towards_the_freer_side_when_the_way_ahead_is_blocked():
@@ -103,11 +104,11 @@ def test_steer_starts_an_evasion_towards_the_freer_side_when_the_way_ahead_is_bl
     st, cfg = _loop()
     grid, _ = _known_rooms()
     readings = np.full(181, 100.0)
-    readings[90] = cfg.obstacle_dist - 1.0  # dead ahead
+    readings[90] = cfg["obstacle_dist"] - 1.0  # dead ahead
     readings[ANGLES > 0] = 10.0  # the positive side is the narrower one
     v_left, v_right = steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES)
-    assert (st.evade_phase, st.evade_dir, st.evades) == (1, -1, 1)
-    assert (v_left, v_right) == (cfg.speed, -cfg.speed)
+    assert (st["evade_phase"], st["evade_dir"], st["evades"]) == (1, -1, 1)
+    assert (v_left, v_right) == (cfg["speed"], -cfg["speed"])
 
 
 def test_evade_turns_until_clear_then_drives_on_for_its_poses_then_hands_back():
@@ -116,15 +117,16 @@ def test_evade_turns_until_clear_then_drives_on_for_its_poses_then_hands_back():
     st, cfg = _loop()
     grid, _ = _known_rooms()
     assert evade(st, cfg, grid, 40.5, 60.5, 0.0, np.full(181, 100.0), ANGLES)[0] is False  # none in progress
-    st.evade_phase, st.evade_dir = 1, 1
+    st["evade_phase"] = 1
+    st["evade_dir"] = 1
     blocked = np.full(181, 100.0)
     blocked[90] = 1.0
-    assert evade(st, cfg, grid, 40.5, 60.5, 0.0, blocked, ANGLES) == (True, -cfg.speed, cfg.speed)
+    assert evade(st, cfg, grid, 40.5, 60.5, 0.0, blocked, ANGLES) == (True, -cfg["speed"], cfg["speed"])
     clear = np.full(181, 100.0)
     driven = 0
     while evade(st, cfg, grid, 40.5, 60.5, 0.0, clear, ANGLES)[0]:
         driven += 1
-    assert driven == cfg.evade_poses and st.evade_phase == 0
+    assert driven == cfg["evade_poses"] and st["evade_phase"] == 0
 
 
 def test_track_progress_replans_with_astar_after_the_stall_limit_and_abandons_after_max_plans():
@@ -132,19 +134,19 @@ def test_track_progress_replans_with_astar_after_the_stall_limit_and_abandons_af
 
     st, cfg = _loop()
     path = Path(np.array([50.0, 60.0]), np.array([60.0, 60.0]))
-    st.best_dist = np.inf
+    st["best_dist"] = np.inf
     path, abandon = track_progress(st, cfg, 40.5, 60.5, 80.5, 60.5, path)
-    assert not abandon and st.stall == 0 and st.best_dist == 40.0
+    assert not abandon and st["stall"] == 0 and st["best_dist"] == 40.0
     replans = 0
-    for _ in range(10 * cfg.stall_limit * (cfg.max_plans + 1)):
+    for _ in range(10 * cfg["stall_limit"] * (cfg["max_plans"] + 1)):
         path, abandon = track_progress(st, cfg, 40.5, 60.5, 80.5, 60.5, path)  # no closer, pose after pose
         if abandon:
             break
-        if path.x.shape[0] == 0 and st.force_astar == 1 and st.stall == 0:
+        if path.x.shape[0] == 0 and st["force_astar"] == 1 and st["stall"] == 0:
             replans += 1
-            st.force_astar = 0
-            st.best_dist = 40.0
-    assert abandon and replans == cfg.max_plans and st.plans == cfg.max_plans + 1
+            st["force_astar"] = 0
+            st["best_dist"] = 40.0
+    assert abandon and replans == cfg["max_plans"] and st["plans"] == cfg["max_plans"] + 1
 
 
 def test_plan_takes_the_target_with_free_access_and_a_waypoint_through_the_door_without():
@@ -155,11 +157,11 @@ def test_plan_takes_the_target_with_free_access_and_a_waypoint_through_the_door_
     grid, d2 = _known_rooms()
     px = np.array([40.5])
     py = np.array([60.5])
-    st.target_id, st.tx, st.ty = state.GOAL_ID, 60.5, 60.5
+    st["target_id"], st["tx"], st["ty"] = state.GOAL_ID, 60.5, 60.5
     gx, gy, end, path = plan(st, cfg, grid, d2, 40.5, 60.5, px, py, no_path())
-    assert (gx, gy, end, path.x.shape[0], st.astar_plans) == (60.5, 60.5, state.END_NONE, 0, 0)
-    st.tx, st.ty = 120.5, 30.5  # in the other room: the wall is in the way
+    assert (gx, gy, end, path.x.shape[0], st["astar_plans"]) == (60.5, 60.5, state.END_NONE, 0, 0)
+    st["tx"], st["ty"] = 120.5, 30.5  # in the other room: the wall is in the way
     gx, gy, end, path = plan(st, cfg, grid, d2, 40.5, 60.5, px, py, no_path())
-    assert end == state.END_NONE and st.astar_plans == 1 and st.routes == 1 and path.x.shape[0] > 1
-    assert (gx, gy) == (path.x[st.path_pos], path.y[st.path_pos]) and math.hypot(gx - 40.5, gy - 60.5) > 0
+    assert end == state.END_NONE and st["astar_plans"] == 1 and st["routes"] == 1 and path.x.shape[0] > 1
+    assert (gx, gy) == (path.x[st["path_pos"]], path.y[st["path_pos"]]) and math.hypot(gx - 40.5, gy - 60.5) > 0
     assert path.x[-1] > 80  # the path ends beyond the wall, through the door

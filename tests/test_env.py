@@ -369,3 +369,40 @@ def test_a_region_decision_holds_until_the_chosen_cluster_is_gone():
 def test_a_bad_decision_setting_is_named(kwargs, named):
     with pytest.raises(ValueError, match=named):
         make_env(**kwargs)
+
+
+# --- every registered id, as Gymnasium's tests/envs/test_envs.py goes over its registry -----------
+REGISTERED = sorted(env_id for env_id in gym.registry if env_id.startswith("MarsExplore"))
+
+
+def test_the_registry_holds_every_variant():
+    assert REGISTERED == sorted(mars_gym._variants())
+
+
+@pytest.mark.parametrize("env_id", REGISTERED)
+def test_every_registered_id_makes_an_env_that_keeps_gymnasium_s_contract(env_id):
+    # gym.make runs Gymnasium's passive checker over reset and step; a warning of it fails here
+    from gymnasium.utils.env_checker import data_equivalence
+
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        env = gym.make(env_id)
+        obs, info = env.reset(seed=3)
+        assert env.observation_space.contains(obs) and info["poses"] > 0
+        env.action_space.seed(3)
+        for _ in range(2):
+            obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            assert env.observation_space.contains(obs) and reward < 0 and not truncated
+        again, _ = env.reset(seed=3)
+        first, _ = gym.make(env_id).reset(seed=3)
+        assert data_equivalence(again, first)  # the same seed, the same start and observation
+    _check_no_unexpected_warnings(record)
+
+
+@pytest.mark.parametrize("observation", mars_gym.observation.OBSERVATIONS)
+def test_no_observation_space_makes_gymnasium_warn(observation):
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        env = gym.make("MarsExplore-v0", map=rooms_map(), preset="map3", observation=observation)
+        env.reset(seed=0)
+    _check_no_unexpected_warnings(record)

@@ -94,7 +94,7 @@ def test_bad_arguments_fail_before_any_run(args, message, tmp_path):
 def test_agent_bench_times_act_and_step_apart(maps_dir):
     import json
 
-    bench = [sys.executable, str(ROOT / "eval" / "bench_agents.py")]
+    bench = [sys.executable, str(ROOT / "eval" / "decision_cost.py")]
     done = subprocess.run(bench + ["--map", str(maps_dir / "rooms.png"), "--preset", "map3", "--agents", "msp",
                                    "frontier", "--decisions", "4", "--json"], capture_output=True, text=True,
                           timeout=600)

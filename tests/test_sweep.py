@@ -14,8 +14,8 @@ import pytest
 
 import agents
 from agents.base import Agent
-from mars_gym.benchmark import cli
-from mars_gym.benchmark.stats import Paired, ratio_summary
+from mars_gym.evaluation import cli
+from mars_gym.evaluation.stats import Paired, ratio_summary
 from mars_gym.mapgen import generate
 from mars_gym.render import write_png
 

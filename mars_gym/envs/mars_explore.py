@@ -310,12 +310,12 @@ class MarsExploreEnv(gym.Env):
 
     def knowledge_view(self) -> np.ndarray:
         """G, the knowledge map (150 unknown, 255 free, 0 occupied), read-only."""
-        return _readonly(self.explorer.grid)
+        return _readonly_view(self.explorer.grid)
 
     def obstacle_distance_view(self) -> np.ndarray:
         """Squared distance (px^2, int32) from each cell to the nearest known obstacle of G, as the
         planners read it (capped far away), read-only: what A*'s passability rule needs."""
-        return _readonly(self.explorer.d2)
+        return _readonly_view(self.explorer.d2)
 
     def robot_pose(self) -> tuple[float, float, float]:
         """The robot's (x, y, theta) in pixels and radians."""
@@ -324,7 +324,7 @@ class MarsExploreEnv(gym.Env):
     def ground_truth_view(self) -> np.ndarray:
         """The map itself (True where free), read-only: only for agents that know the map by
         definition, the route baselines of design §12."""
-        return _readonly(self.explorer.world.free)
+        return _readonly_view(self.explorer.world.free)
 
     def _step_to(self, marker_id: int | None, invalid: bool, goal: tuple[float, float] | None = None):
         ex = self.explorer
@@ -449,7 +449,8 @@ class MarsExploreEnv(gym.Env):
             self._viewer = None
 
 
-def _readonly(array: np.ndarray) -> np.ndarray:
+def _readonly_view(array: np.ndarray) -> np.ndarray:
+    """A read-only view of the core's array, no copy: it follows the episode."""
     view = array.view()
     view.setflags(write=False)
     return view

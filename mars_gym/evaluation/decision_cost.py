@@ -1,4 +1,4 @@
-"""Decision cost of the agents: ``python eval/bench_agents.py [--map M] [--agents A ...] [--decisions N]``.
+"""Decision cost of the agents: ``python eval/decision_cost.py [--map M] [--agents A ...] [--decisions N]``.
 
 For each agent, one episode on ``--map`` (with its preset) runs for ``--decisions`` decisions; the
 process CPU time of the agent's ``act`` calls and of the env's steps are reported apart, so that an
@@ -42,7 +42,7 @@ def _episode(name: str, world, preset: str, decisions: int, seed: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="bench_agents.py", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="decision_cost.py", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--map", default="map3")
     parser.add_argument("--preset", default=None, help="default: a built-in map's own, else map2")

@@ -4,7 +4,7 @@
 
 Per map, the mean poses of each agent over the start seeds both ran (same seeds: paired); the
 ratio agent / baseline per map; their geometric mean with a 95 % bootstrap interval (maps, then
-seeds within each map; ``mars_gym.benchmark.stats``); the share of paired episodes the agent
+seeds within each map; ``mars_gym.evaluation.stats``); the share of paired episodes the agent
 wins; the worst ratio; the lowest completeness of each; and every truncated run. ``--group``
 splits the maps by name prefix (e.g. ``dungeon_ houseexpo_``) and reports each group and all
 together.
@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from mars_gym import __version__
-from mars_gym.benchmark.stats import paired_poses, ratio_summary
+from mars_gym.evaluation.stats import paired_poses, ratio_summary
 
 
 def _episodes(rows, agent, maps):

@@ -1,4 +1,4 @@
-"""Speed of the simulator: ``python -m mars_gym.bench [--json]``; with ``--decisions``, the cost
+"""Speed of the simulator: ``python -m mars_gym.simulator_speed [--json]``; with ``--decisions``, the cost
 per decision of each feature of the observation (v2) instead.
 
 Per preset, on the built-in 900 x 1600 map of the same name, one process measures:

@@ -1,7 +1,7 @@
 """How many poses one target takes, with no cap: the measurement the explorer's pose cap per target
 is sized from (docs/design.md, "Commitment").
 
-    python eval/target_poses.py [--agents msp mst a3 frontier] [--maps N] [--out FILE.json]
+    python studies/target_poses.py [--agents msp mst a3 frontier] [--maps N] [--out FILE.json]
 
 Runs each agent, with Algorithm 1's commitment and the cap turned off, on generated maps that no
 table reports (mars_gym.mapgen, seeds from 500000, which neither training nor validation draws),

@@ -1,6 +1,6 @@
 """How often an agent decides, and what holding a choice longer costs: the env's ``decision`` setting.
 
-    python eval/decision_frequency.py [--agents ttr msp] [--maps 2] [--seeds 2] [--out FILE.json]
+    python studies/decision_frequency.py [--agents ttr msp] [--maps 2] [--seeds 2] [--out FILE.json]
 
 Runs each agent under ``decision="target"`` (Algorithm 1: asked at every target's end) and
 ``decision="region"`` (the choice holds for the chosen marker's cluster, ``ttr`` choosing inside
