@@ -3,6 +3,8 @@
     python maps/contact_sheet.py
 """
 
+import argparse
+import sys
 from pathlib import Path
 
 import cv2
@@ -23,7 +25,8 @@ def tile(grid: np.ndarray, label: str) -> np.ndarray:
     return np.pad(rgb, ((3, 3), (3, 3), (0, 0)), constant_values=128)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(prog="contact_sheet.py", description=__doc__.split("\n\n")[0]).parse_args(argv)
     here = Path(__file__).resolve().parent
     top = [tile(World.from_file(n).free.astype(np.uint8) * 255, n) for n in ("map1", "map2", "map3")]
     gen = [tile(generate(f, 300, 533, seed=1, style="map3"), f"{f} (map3 style)") for f in FAMILIES]
@@ -31,7 +34,8 @@ def main() -> None:
             tile(generate("cave", 600, 1066, seed=3, style="map2"), "cave (map2 style)")]
     rows = [np.hstack(top)] + [np.hstack(gen[i : i + 3]) for i in range(0, 6, 3)]
     print(write_png(here / "contact_sheet.png", np.vstack(rows)))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

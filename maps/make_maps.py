@@ -9,6 +9,8 @@ Deterministic: the same generator, family, style and seed give the same bytes.
   side-on off corridors, the shadow-effect trap of Sec. 5.2 (office family, map3 scale).
 """
 
+import argparse
+import sys
 from pathlib import Path
 
 from mars_gym.mapgen import generate
@@ -22,13 +24,15 @@ BUILT_IN = {
 HEIGHT, WIDTH = 900, 1600
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(prog="make_maps.py", description=__doc__.split("\n\n")[0]).parse_args(argv)
     # the package's own copy, which every install ships (mars_gym/maps, package data)
     out = Path(__file__).resolve().parents[1] / "mars_gym" / "maps"
     for name, (family, style, seed) in BUILT_IN.items():
         grid = generate(family, HEIGHT, WIDTH, seed=seed, style=style)
         print(write_png(out / f"{name}.png", grid))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

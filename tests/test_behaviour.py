@@ -12,6 +12,7 @@ from mars_gym.envs import MarsExploreEnv
 PINNED = {"msp": (44_529, 100.0), "frontier": (25_335, 100.0)}
 
 
+@pytest.mark.slow  # full map1 episodes
 @pytest.mark.parametrize("name", sorted(PINNED))
 def test_map1_poses_are_those_of_the_published_tables(name):
     agent = agents.make(name, seed=0)

@@ -21,6 +21,7 @@ def map_file(tmp_path):
     return write_png(tmp_path / "rooms.png", rooms_map())
 
 
+@pytest.mark.slow  # records a video and a log of a whole episode
 def test_cli_writes_every_file_and_the_log_round_trips(tmp_path, map_file, capsys):
     out = tmp_path / "out"
     args = ["run", "--map", str(map_file), "--preset", "map3", "--agent", "msp", "--seed", "1", "--out", str(out),

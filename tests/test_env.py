@@ -219,6 +219,7 @@ def _env_factory():
     return MarsExploreEnv(map="map3", preset="map3")
 
 
+@pytest.mark.slow  # spawns worker processes
 def test_sb3_subproc_vec_env_with_spawn():
     from stable_baselines3.common.vec_env import SubprocVecEnv
 

@@ -30,6 +30,7 @@ def _run(args, timeout=600):
     return subprocess.run(EVAL + args, capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow  # whole sweeps in subprocesses
 def test_tiny_sweep_writes_every_file_and_resumes(maps_dir, tmp_path):
     out = tmp_path / "res"
     args = ["--maps", str(maps_dir), "--preset", "map3", "--agents", "msp", "zigzag", "--seeds", "2", "--jobs", "2",
@@ -59,6 +60,7 @@ def test_tiny_sweep_writes_every_file_and_resumes(maps_dir, tmp_path):
         assert len(list(csv.DictReader(fh))) == 8
 
 
+@pytest.mark.slow  # whole sweeps in subprocesses
 def test_planner_and_pruning_are_recorded_with_each_run(maps_dir, tmp_path):
     out = tmp_path / "planners"
     args = ["--maps", str(maps_dir / "rooms.png"), "--preset", "map3", "--agents", "ttr", "frontier", "--seeds", "1",

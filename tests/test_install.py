@@ -6,6 +6,8 @@ import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 CHECK = """
@@ -27,6 +29,7 @@ print("ok")
 """
 
 
+@pytest.mark.slow  # builds a wheel
 def test_a_wheel_ships_the_maps_the_model_and_the_training_defaults(tmp_path):
     # built from a copy, so that setuptools' build folder does not land in the repository
     source = tmp_path / "source"

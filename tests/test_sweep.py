@@ -220,6 +220,7 @@ def _start_long_sweep(tmp_path) -> tuple[subprocess.Popen, list[int]]:
     return proc, workers
 
 
+@pytest.mark.slow  # whole sweeps in subprocesses
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_ctrl_c_stops_cleanly_and_says_how_to_resume(tmp_path):
     proc, workers = _start_long_sweep(tmp_path)
@@ -231,6 +232,7 @@ def test_ctrl_c_stops_cleanly_and_says_how_to_resume(tmp_path):
     assert not any(_alive(p) for p in workers)
 
 
+@pytest.mark.slow  # whole sweeps in subprocesses
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_killing_the_sweep_leaves_no_worker_behind(tmp_path):
     proc, workers = _start_long_sweep(tmp_path)
@@ -242,6 +244,7 @@ def test_killing_the_sweep_leaves_no_worker_behind(tmp_path):
     assert not any(_alive(p) for p in workers)
 
 
+@pytest.mark.slow  # whole sweeps in subprocesses
 def test_ray_gives_the_pool_s_poses(tmp_path):
     pytest.importorskip("ray")
     path = tmp_path / "office.png"

@@ -46,6 +46,7 @@ def tiny_model(tmp_path_factory):
     return run, export, cmd, out
 
 
+@pytest.mark.slow  # a training run in a subprocess
 def test_training_writes_a_run_folder(tiny_model):
     run, export, _, out = tiny_model
     for name in ("config.yaml", "warm_start.zip", "warm_start.json", "model.zip", "best_model.zip",
@@ -68,6 +69,7 @@ def test_training_writes_a_run_folder(tiny_model):
     assert [110, 150] in meta["trained_on"]["sizes"]
 
 
+@pytest.mark.slow  # a training run in a subprocess
 def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(TINY))
@@ -93,6 +95,7 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] == 384
 
 
+@pytest.mark.slow  # a training run in a subprocess
 def test_ppo_agent_reloads_evaluates_and_never_picks_a_masked_marker(tiny_model):
     _, export, _, _ = tiny_model
     agent = PPOAgent(export, seed=0)
