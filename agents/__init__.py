@@ -22,12 +22,12 @@ from .routes import RouteAgent
 __all__ = ["make", "names", "register", "Agent", "run_episode", "EPISODE_KEYS"]
 
 _REGISTRY: dict[str, Callable[..., Agent]] = {
-    "mst": lambda **kw: MarsAgent("tournament", **kw),
-    "msp": lambda **kw: MarsAgent("proximity", **kw),
-    "msa": lambda **kw: MarsAgent("age", **kw),
-    "a3": lambda **kw: MarsAgent("balanced", **kw),
-    "random": lambda **kw: MarsAgent("random", **kw),
-    "ttr": lambda **kw: MarsAgent("ttr", **kw),
+    "mst": MarsAgent.factory("tournament", "mst"),
+    "msp": MarsAgent.factory("proximity", "msp"),
+    "msa": MarsAgent.factory("age", "msa"),
+    "a3": MarsAgent.factory("balanced", "a3"),
+    "random": MarsAgent.factory("random", "random"),
+    "ttr": MarsAgent.factory("ttr", "ttr"),
     "frontier": lambda **kw: FrontierAgent("distance", **kw),
     "frontier-cost": lambda **kw: FrontierAgent("explore_lite", **kw),
     "zigzag": lambda **kw: RouteAgent("zigzag", **kw),

@@ -26,6 +26,23 @@ class MarsAgent(Agent):
 
     # it names a marker of the whole list (marker_view()) and never reads the observation
     env_options = {"observation": "none", "action_type": "marker"}
+    #: the parameters each rule reads: rho by all (A3's tournament when no marker has free
+    #: access), mu by A3's balance only, turn_weight by ttr only
+    RULE_PARAMETERS = {"tournament": ("rho",), "proximity": ("rho",), "age": ("rho",), "balanced": ("rho", "mu"),
+                       "random": ("rho",), "ttr": ("rho", "turn_weight")}
+
+    @classmethod
+    def factory(cls, rule: str, name: str):
+        """``agents.make``'s maker of ``rule``: a parameter the rule never reads is refused, so that
+        ``msp:turn_weight=9`` is no second label for plain msp."""
+        def make(**params):
+            unread = sorted(set(params) - {"seed"} - set(cls.RULE_PARAMETERS[rule]))
+            if unread:
+                raise ValueError(f"agent {name!r} ({rule} rule) never reads {unread}; it takes "
+                                 f"{list(cls.RULE_PARAMETERS[rule])} (and seed)")
+            return cls(rule, **params)
+
+        return make
 
     def __init__(self, rule: str = "proximity", rho: int = 3, mu: float = 2.0, turn_weight: float = TURN_WEIGHT,
                  seed: int | None = None):

@@ -17,26 +17,41 @@ from pathlib import Path
 
 from . import __version__
 from .config import default_preset_name, parse_overrides
+from .files import check_writable
 from .trajectory import LOG_SUFFIXES
 from .world import MapError, load_map
+
+#: metres per cell of a map that carries none (a PNG), as map_server maps commonly have
+ROS_RESOLUTION = 0.05
 
 
 def run(args: argparse.Namespace) -> dict:
     import agents
 
     from .envs.mars_explore import MarsExploreEnv
+    from .evaluation.sweep import parse_agent
     from .render import HumanViewer, VideoRecorder, render_frame
     from .ros import write_ros_map
     from .trajectory import TrajectoryRecorder
 
     if args.every < 1:
         raise ValueError(f"--every must be >= 1, got {args.every}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
     if args.log and Path(args.log).suffix not in LOG_SUFFIXES:
         raise ValueError(f"--log {args.log!r}: the trajectory record is written as {' or '.join(LOG_SUFFIXES)}; "
                          "name the file so")
+    # every output is checked before the episode runs: a map3 run takes minutes
+    check_writable(args.out, "--out", folder=True)
+    for option, value in (("--video", args.video), ("--log", args.log)):
+        if value:
+            check_writable(value, option)
+    if args.ros_map:
+        check_writable(Path(args.ros_map).with_suffix(".yaml"), "--ros-map")
     world = load_map(args.map)
     name = args.preset or default_preset_name(world.builtin_name)
-    agent = agents.make(args.agent, seed=args.seed)
+    spec = parse_agent(args.agent, option="--agent", seed_option="--seed")
+    agent = agents.make(spec.name, seed=args.seed, **spec.params)
     video = VideoRecorder(args.video) if args.video else None  # bad names fail before the run
     viewer = HumanViewer(f"mars_gym: {world.name} / {args.agent}") if args.show else None
     options = dict(agent.env_options)
@@ -82,7 +97,7 @@ def run(args: argparse.Namespace) -> dict:
         print(f"trajectory log: {recorder.write(args.log)} ({len(recorder.rows)} poses)")
     if args.ros_map:
         # the input map's origin and resolution carry over, so that G lies where the input did
-        pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or 0.05,
+        pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or ROS_RESOLUTION,
                                  origin=tuple(world.meta.get("origin", (0.0, 0.0, 0.0))))
         print(f"ROS map: {pgm} + {yml}")
     env.close()
@@ -97,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--map", default="map1", help="built-in name (map1, map2, map3) or PNG / ROS YAML path")
     p.add_argument("--preset", default=None, help="robot preset (default: a built-in map's own, else map2)")
-    p.add_argument("--agent", default="msp", help="an agent of agents.make: msp, mst, msa, a3, random, frontier, ...")
+    p.add_argument("--agent", default="msp", metavar="NAME[:KEY=VALUE,...]",
+                   help="an agent of agents.make, with parameters as in eval.py: msp, mst:rho=5, ...")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides, e.g. max_range=70")
     p.add_argument("--out", default="results/run", help="folder for the final map")
@@ -105,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--video", default=None, metavar="FILE", help="record an .mp4 or .gif")
     p.add_argument("--every", type=int, default=200, help="a video / live frame every N poses")
     p.add_argument("--log", default=None, metavar="FILE", help="trajectory record, .parquet or .csv")
-    p.add_argument("--ros-map", default=None, metavar="PREFIX", help="write G as PREFIX.pgm + PREFIX.yaml")
+    p.add_argument("--ros-map", default=None, metavar="PREFIX",
+                   help=f"write G as PREFIX.pgm + PREFIX.yaml (a PNG map's cell: {ROS_RESOLUTION} m)")
     args = parser.parse_args(argv)
     try:
         run(args)

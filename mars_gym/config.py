@@ -142,7 +142,11 @@ class RobotConfig:
 
     def replace(self, **overrides) -> RobotConfig:
         """A copy with some fields changed; unknown names are an error that lists the known ones."""
-        known = {f.name for f in dataclasses.fields(self)}
+        known = {f.name for f in dataclasses.fields(self)} - {"name"}
+        if "name" in overrides:
+            raise ValueError(f"'name' is the preset's own name, not a robot setting: choose a preset by name "
+                             f"(--preset, preset=...; known: {preset_names()}) and change its settings, "
+                             f"one of {sorted(known)}")
         unknown = sorted(set(overrides) - known)
         agent_side = [k for k in unknown if k in AGENT_PARAMETERS]
         if agent_side:
@@ -164,7 +168,7 @@ def preset_names() -> list[str]:
     return sorted(PRESETS)
 
 
-def preset(name: str | RobotConfig = "map1", **overrides) -> RobotConfig:
+def preset(name: str | RobotConfig = "map1", /, **overrides) -> RobotConfig:
     """The preset ``name`` (map1, map2, map3) with ``overrides`` applied."""
     if isinstance(name, RobotConfig):
         base = name

@@ -505,6 +505,10 @@ class Explorer:
         self._st.created += added
         return added
 
+    def has_marker(self, marker_id: int) -> bool:
+        """Whether a marker with this id is in the list now."""
+        return bool(np.any(self.marker_list.id[: self.n_markers] == int(marker_id)))
+
     def set_target(self, marker_id: int) -> None:
         """Make the marker with this id the target (Algorithm 1, line 14).
 

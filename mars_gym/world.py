@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.resources
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -139,6 +140,10 @@ def read_map_server(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
     negate = _yaml_field(meta, "negate", 0, path, lambda v: _as_flag(v))
     free_thresh = _yaml_field(meta, "free_thresh", 0.196, path, float)
     occupied_thresh = _yaml_field(meta, "occupied_thresh", 0.65, path, float)
+    missing = [key for key in ("resolution", "origin") if key not in meta]
+    if missing:  # map_server refuses such a file: a value made up here would place the map wrongly
+        raise MapError(f"map {str(path)!r}: a ROS map YAML needs {missing} (map_server requires image, "
+                       "resolution and origin)")
     resolution = _yaml_field(meta, "resolution", 0.0, path, float)
     origin = _yaml_field(meta, "origin", [0.0, 0.0, 0.0], path, lambda v: [float(x) for x in v])
     if not 0.0 <= free_thresh <= occupied_thresh <= 1.0:
@@ -146,8 +151,8 @@ def read_map_server(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
             f"map {str(path)!r}: thresholds must satisfy 0 <= free_thresh <= occupied_thresh <= 1,"
             f" got {free_thresh}, {occupied_thresh}"
         )
-    if resolution < 0 or len(origin) != 3:
-        raise MapError(f"map {str(path)!r}: resolution must be >= 0 and origin [x, y, yaw], "
+    if not (math.isfinite(resolution) and resolution > 0) or len(origin) != 3:
+        raise MapError(f"map {str(path)!r}: resolution must be > 0 (metres per cell) and origin [x, y, yaw], "
                        f"got {resolution!r} and {origin!r}")
     mode = str(meta.get("mode", "trinary"))
     if mode not in ("trinary", "scale", "raw"):

@@ -317,12 +317,14 @@ def test_every_action_type_goes_through_step_and_wrappers_see_it():
     marker = MarsExploreEnv(map=rooms_map(), preset="map3", action_type="marker")
     marker.reset(seed=0)
     assert marker.action_space.contains(int(marker.marker_view().ids[0]))
-    with pytest.raises(ValueError, match="no marker with id"):
-        marker.step(10**6)
+    first = int(marker.slot_ids()[0])
+    *_, info = marker.step(10**6)  # no such marker: slot 0's is taken, and the step says so
+    assert info["invalid_action"] and info["decisions"] == 1 and first not in marker.marker_view().ids
     goal = MarsExploreEnv(map=rooms_map(), preset="map3", action_type="goal", end_on_empty=False)
     goal.reset(seed=0)
-    with pytest.raises(ValueError, match="outside the map"):
-        goal.step(np.array([1e4, 5.0]))
+    assert goal.action_space.high.tolist() == [160.0, 120.0]
+    *_, info = goal.step(np.array([1e4, 5.0]))  # off the map: the nearest point inside it
+    assert info["invalid_action"] and info["step_poses"] > 0
     _, _, terminated, _, info = goal.step(GOAL_DONE)
     assert terminated and info["step_poses"] == 0
     with pytest.raises(ValueError, match="unknown action_type"):
@@ -406,3 +408,16 @@ def test_no_observation_space_makes_gymnasium_warn(observation):
         env = gym.make("MarsExplore-v0", map=rooms_map(), preset="map3", observation=observation)
         env.reset(seed=0)
     _check_no_unexpected_warnings(record)
+
+
+@pytest.mark.parametrize("action_type", ["slot", "marker", "goal"])
+def test_every_sample_of_every_action_space_acts(action_type):
+    # Gymnasium's contract: a sample of the action space is a valid action (random agents, checkers)
+    env = make_env(action_type=action_type, end_on_empty=action_type != "goal")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    for _ in range(20):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+        if terminated or truncated:
+            env.reset(seed=1)

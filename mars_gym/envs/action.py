@@ -76,8 +76,10 @@ class SlotAction(ActionType):
 
 
 class MarkerAction(ActionType):
-    """A marker of the whole list, by id. An id that is not in the list is an error; with the
-    list empty (the map is complete), any action ends the episode."""
+    """A marker of the whole list, by id. Ids are counted per episode, so the space admits any id
+    a run can reach; an id that is not alive now (any sample of the space, nearly) is not an
+    error: the marker of slot 0 (reached soonest) is taken and ``info["invalid_action"]`` says so,
+    as ``slot`` does for an empty slot. With the list empty, any action ends the episode."""
 
     name = "marker"
 
@@ -88,17 +90,23 @@ class MarkerAction(ActionType):
         marker_id = _as_int(action, env.action_space)
         if env.explorer.n_markers == 0:
             return Target()
-        return Target(marker_id=marker_id)  # Explorer.set_target refuses an id not in the list
+        if env.explorer.has_marker(marker_id):
+            return Target(marker_id=marker_id)
+        return Target(marker_id=int(env.slot_ids()[0]), invalid=True)
 
 
 class GoalAction(ActionType):
-    """A point goal (x, y) in pixels, inside the map; ``GOAL_DONE`` ends the episode."""
+    """A point goal (x, y) in pixels; ``GOAL_DONE`` ends the episode. The space spans the largest
+    map the env may draw (-1 up to its width and height; unbounded for a map source of unknown
+    size); a point outside this episode's map (a sample of the space on a smaller map, say) is
+    moved to the nearest cell centre inside it and ``info["invalid_action"]`` says so."""
 
     name = "goal"
     chooses_marker = False  # a point goal: the agent plans its own way (A* to its points)
 
     def space(self, env) -> spaces.Space:
-        return spaces.Box(low=-1.0, high=np.inf, shape=(2,), dtype=np.float64)  # pixels, exactly
+        height, width = env.largest_map_shape()
+        return spaces.Box(low=-1.0, high=np.array([width, height], dtype=np.float64), shape=(2,), dtype=np.float64)
 
     def target(self, env, action) -> Target:
         goal = np.asarray(action, dtype=np.float64)
@@ -106,7 +114,12 @@ class GoalAction(ActionType):
             raise ValueError(f"action must be a point (x, y), got {action!r}")
         if np.array_equal(goal, GOAL_DONE):
             return Target(finish=True)
-        return Target(goal=(float(goal[0]), float(goal[1])))  # Explorer.set_goal refuses one outside the map
+        if not np.all(np.isfinite(goal)):
+            raise ValueError(f"action must be a point (x, y) of finite numbers, got {action!r}")
+        h, w = env.explorer.world.shape
+        inside = np.clip(goal, 0.5, np.array([w - 0.5, h - 0.5]))
+        invalid = not (0 <= goal[0] < w and 0 <= goal[1] < h)
+        return Target(goal=(float(inside[0]), float(inside[1])), invalid=invalid)
 
 
 ACTION_TYPES = {cls.name: cls for cls in (SlotAction, MarkerAction, GoalAction)}

@@ -45,10 +45,14 @@ class MarsExploreEnv(gym.Env):
       ``slot_ids()`` names each slot's marker). ``action_masks()`` marks the occupied slots
       (MaskablePPO reads it). A slot that holds no marker is not an error: slot 0 is taken
       instead and ``info["invalid_action"]`` is True.
-    - ``"marker"``: the id of any marker of the whole list ``marker_view()`` (the scripted rules);
-      an id not in the list raises ``ValueError``.
-    - ``"goal"``: ``Box(2)``, a point (x, y) in pixels inside the map that the robot drives to
-      (frontier exploration, the routes); ``action.GOAL_DONE`` (-1, -1) ends the episode.
+    - ``"marker"``: ``Discrete(2**31 - 1)``, the id of any marker of the whole list
+      ``marker_view()`` (the scripted rules). An id not alive now (nearly every sample of the
+      space) takes slot 0's marker instead, and ``info["invalid_action"]`` is True.
+    - ``"goal"``: ``Box(2)`` from -1 to the largest map's width and height, a point (x, y) in
+      pixels that the robot drives to (frontier exploration, the routes); ``action.GOAL_DONE``
+      (-1, -1) ends the episode. A point outside this episode's map is moved to the nearest cell
+      inside it, and ``info["invalid_action"]`` is True.
+    So every sample of the action space acts, as Gymnasium's checker and random agents expect.
     With the marker list empty, a slot or marker action ends the episode. An action outside the
     space raises ``ValueError``.
 
@@ -146,7 +150,7 @@ class MarsExploreEnv(gym.Env):
     §9), ``accuracy`` (% of known cells right), ``path_px`` (distance driven), ``markers_created``,
     ``markers_abandoned``, ``markers_alive``, ``decisions`` (targets set), ``map`` (the map's name)
     and ``potential`` (phi of the shaping, see Rewards). ``step`` adds ``invalid_action`` (an empty
-    slot was asked for), ``targets`` (targets the step set: 1, more with ``decision="region"``)
+    slot, a marker not alive or a point off the map was asked for: see Action Space), ``targets`` (targets the step set: 1, more with ``decision="region"``)
     and ``target_end``, how the step's (last) target ended: ``state.END_REACHED`` 1,
     ``END_REMOVED`` 2 (A4 removed it), ``END_ABANDONED`` 3 (replans, paths or the pose cap ran out;
     its spot is blocked), ``END_PRUNED`` 4 (the pruning rule dropped it), 0 when the step had no
@@ -250,6 +254,14 @@ class MarsExploreEnv(gym.Env):
         if not specs:
             raise ValueError("map: an empty sequence of maps")
         return [load_map(m) for m in specs]
+
+    def largest_map_shape(self) -> tuple[float, float]:
+        """(height, width) of the largest map this env may draw, in pixels: the goal action's
+        bounds (inf for a map source of unknown size)."""
+        if callable(self._worlds):
+            size = getattr(self._worlds, "size", None)
+            return (float(size[0]), float(size[1])) if size is not None else (math.inf, math.inf)
+        return (float(max(w.height for w in self._worlds)), float(max(w.width for w in self._worlds)))
 
     def _pick_world(self) -> tuple[int, World]:
         if callable(self._worlds):

@@ -24,7 +24,6 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -34,7 +33,7 @@ from mars_gym.config import default_preset_name, parse_overrides, preset_names
 from mars_gym.config import preset as make_preset
 from mars_gym.envs.mars_explore import DECISIONS
 from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
-from mars_gym.files import write_atomic
+from mars_gym.files import check_writable, write_atomic
 from mars_gym.world import MapError, World
 
 from .backends import BACKENDS, run_here, run_pool, run_ray
@@ -77,16 +76,6 @@ def report_order(labels: list[str]) -> list[str]:
 
 def _file_name(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_.+@=" else "_" for c in text)
-
-
-def _check_writable(out: Path) -> None:
-    """Fail now, not after the runs, when ``out`` cannot take the results."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-test-"):
-            pass
-    except OSError as exc:
-        raise ValueError(f"--out {str(out)!r}: cannot write there ({exc.strerror or exc})") from exc
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -197,7 +186,7 @@ def _sweep(args) -> int:
     try:  # --- everything is checked before any run starts
         tasks, worlds, labels = build_tasks(args)
         rows = read_runs(runs_path)
-        _check_writable(out)
+        check_writable(out, "--out", folder=True)
     except (MapError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGUMENTS

@@ -70,19 +70,22 @@ class AgentSpec:
         return json.dumps(both, sort_keys=True) if both else ""
 
 
-def parse_agent(text: str) -> AgentSpec:
-    """``mst`` or ``mst:rho=5,mu=2``: a registry name and its parameters, checked by making it."""
+def parse_agent(text: str, option: str = "--agents", seed_option: str = "--seeds") -> AgentSpec:
+    """``mst`` or ``mst:rho=5,mu=2``: a registry name and its parameters, checked by making it
+    (errors name ``option``, the command line's flag)."""
     name, _, rest = text.partition(":")
     params: dict = {}
     for item in filter(None, rest.split(",")):
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"--agents {text!r}: parameters are KEY=VALUE, separated by commas")
+            raise ValueError(f"{option} {text!r}: parameters are KEY=VALUE, separated by commas")
         if key == "seed":
-            raise ValueError(f"--agents {text!r}: the seed comes from --seeds")
+            raise ValueError(f"{option} {text!r}: the seed comes from {seed_option}")
+        if key in params:
+            raise ValueError(f"{option} {text!r}: {key!r} given twice")
         params[key] = parse_value(value)
     if name not in agents.names():
-        raise ValueError(f"--agents: unknown agent {name!r}; known agents: {agents.names()}")
+        raise ValueError(f"{option}: unknown agent {name!r}; known agents: {agents.names()}")
     agent = agents.make(name, seed=0, **params)  # a bad parameter fails here, naming the agent
     return AgentSpec(name, params, dict(getattr(agent, "identity", None) or {}), dict(agent.env_options))
 

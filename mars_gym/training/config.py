@@ -5,6 +5,7 @@ keywords (``env_kwargs``)."""
 from __future__ import annotations
 
 import importlib.resources
+import math
 from pathlib import Path
 
 import yaml
@@ -106,6 +107,69 @@ def load_config(path: Path) -> dict:
     return cfg
 
 
+#: MaskablePPO's hyperparameters that a config's ``ppo`` table may set, with their types (None:
+#: the value may be null); train.py sets the rest (policy, env, seed, device, logging). A test holds
+#: the names against MaskablePPO's own signature.
+PPO_KEYS = {"learning_rate": float, "n_steps": int, "batch_size": int, "n_epochs": int, "gamma": float,
+            "gae_lambda": float, "clip_range": float, "clip_range_vf": (float, None), "normalize_advantage": bool,
+            "ent_coef": float, "vf_coef": float, "max_grad_norm": float, "target_kl": (float, None),
+            "stats_window_size": int}
+#: the ``policy`` table: MarkerSetExtractor's sizes and the critic's width (integers >= 1)
+POLICY_KEYS = ("embed_dim", "n_heads", "n_layers", "critic_dim")
+#: ppo keys whose value lies in (0, 1]
+UNIT_KEYS = ("gamma", "gae_lambda")
+
+
+def _typed(where: str, value, kind) -> None:
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if value is None and None in kinds:
+        return
+    if bool in kinds:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where!r} must be true or false, got {value!r}")
+    elif int in kinds and float not in kinds:
+        _positive_int(where, value)
+    elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{where!r} must be a number >= 0, got {value!r}")
+
+
+def _check_tables(cfg: dict) -> None:
+    """The open tables, key by key: ``ppo`` against MaskablePPO's hyperparameters, ``policy``
+    against MarkerSetPolicy's sizes, and the warm start's rule."""
+    from mars_gym.selection import RULES
+
+    ppo = cfg["ppo"]
+    if not isinstance(ppo, dict):
+        raise ValueError(f"'ppo' must be a table of MaskablePPO hyperparameters, got {ppo!r}")
+    unknown = sorted(set(ppo) - set(PPO_KEYS))
+    if unknown:
+        raise ValueError(f"unknown key(s) {['ppo.' + k for k in unknown]}; known: {sorted(PPO_KEYS)}")
+    for key, value in ppo.items():
+        _typed(f"ppo.{key}", value, PPO_KEYS[key])
+    for key in UNIT_KEYS:
+        if key in ppo and not 0 < ppo[key] <= 1:
+            raise ValueError(f"'ppo.{key}' must lie in (0, 1], got {ppo[key]!r}")
+    if "learning_rate" in ppo and not ppo["learning_rate"] > 0:
+        raise ValueError(f"'ppo.learning_rate' must be > 0, got {ppo['learning_rate']!r}")
+    policy = cfg.get("policy") or {}
+    if not isinstance(policy, dict):
+        raise ValueError(f"'policy' must be a table of {list(POLICY_KEYS)}, got {policy!r}")
+    unknown = sorted(set(policy) - set(POLICY_KEYS))
+    if unknown:
+        raise ValueError(f"unknown key(s) {['policy.' + k for k in unknown]}; known: {list(POLICY_KEYS)}")
+    for key, value in policy.items():
+        _positive_int(f"policy.{key}", value)
+    if policy.get("embed_dim", 64) % policy.get("n_heads", 4):
+        raise ValueError(f"'policy.embed_dim' ({policy.get('embed_dim', 64)}) must be a multiple of "
+                         f"'policy.n_heads' ({policy.get('n_heads', 4)}): attention splits it among the heads")
+    rule = cfg["warm_start"].get("rule", "ttr")
+    if rule not in RULES:
+        raise ValueError(f"'warm_start.rule' must be a selection rule, one of {list(RULES)}; got {rule!r}")
+    limit = cfg["validation"].get("pose_limit")
+    if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not limit > 1:
+        raise ValueError(f"'validation.pose_limit' must be a number > 1, got {limit!r}")
+
+
 def _positive_int(where: str, value) -> int:
     if not isinstance(value, int) or isinstance(value, bool) or value < 1:
         raise ValueError(f"{where!r} must be an integer >= 1, got {value!r}")
@@ -116,6 +180,7 @@ def check_config(cfg: dict) -> None:
     """Every key that training reads, and every worker env built once (families, preset, robot)."""
     from mars_gym.envs import MarsExploreEnv
 
+    _check_tables(cfg)
     _positive_int("checkpoint_freq", cfg["checkpoint_freq"])
     for key in ("train_seeds", "size"):
         value = cfg["env"][key]

@@ -43,20 +43,43 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=4096)
     parser.add_argument("--model", default=None, help="start from this model (e.g. a run's warm_start.zip)")
     args = parser.parse_args(argv)
+    from .config import DEFAULT_CONFIG, env_kwargs, load_config, policy_kwargs
+    from .environments import make_env_fn
+
+    if args.steps < 1:
+        print(f"error: --steps must be >= 1, got {args.steps}", file=sys.stderr)
+        return 2
+    config = Path(args.config) if args.config else None
+    if args.model:
+        model_path = Path(args.model)
+        if not model_path.is_file():
+            print(f"error: --model {args.model!r}: no such file", file=sys.stderr)
+            return 2
+        beside = model_path.parent / "config.yaml"  # a run folder's model: the env its config made
+        if config is None and beside.is_file():
+            config = beside
+    try:
+        cfg = load_config(config or DEFAULT_CONFIG)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     import torch as th
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from .config import DEFAULT_CONFIG, env_kwargs, load_config, policy_kwargs
-    from .environments import make_env_fn
     from .policy import MarkerSetPolicy
 
     th.set_num_threads(1)
-    cfg = load_config(Path(args.config) if args.config else DEFAULT_CONFIG)
     venv = DummyVecEnv([make_env_fn(env_kwargs(cfg), 0, int(cfg.get("seed", 0)))])
     ppo = {**cfg["ppo"], "n_steps": min(int(cfg["ppo"]["n_steps"]) * 4, args.steps)}
     if args.model:
-        model = MaskablePPO.load(args.model, env=venv, device="cpu", custom_objects={"n_steps": ppo["n_steps"]})
+        try:
+            model = MaskablePPO.load(args.model, env=venv, device="cpu", custom_objects={"n_steps": ppo["n_steps"]})
+        except ValueError as exc:  # SB3: the spaces of the model and of the config's env differ
+            print(f"error: --model {args.model!r} does not read the env of {config or DEFAULT_CONFIG} ({exc}); "
+                  "give the config it was trained with (--config), or keep the model in its run folder "
+                  "beside its config.yaml", file=sys.stderr)
+            return 2
     else:
         model = MaskablePPO(MarkerSetPolicy, venv, device="cpu", seed=0, policy_kwargs=policy_kwargs(cfg), **ppo)
     model.learn(ppo["n_steps"])  # compile the kernels outside the profile

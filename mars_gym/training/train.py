@@ -37,7 +37,7 @@ from pathlib import Path
 import yaml
 
 from mars_gym import __version__
-from mars_gym.files import write_atomic
+from mars_gym.files import check_writable, write_atomic
 
 from .config import DEFAULT_CONFIG, load_config, policy_kwargs, resume_problem, stages
 from .environments import make_vec_env
@@ -61,6 +61,20 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     run = Path(args.run)
+    started = (run / "warm_start.zip").is_file() or latest_checkpoint(run) is not None
+    if args.resume and not started and not (run / "config.yaml").is_file():
+        print(f"error: --resume: nothing to resume in {run} (no config.yaml, warm start or checkpoint); "
+              "check --run, or start a run without --resume", file=sys.stderr)
+        return 2
+    try:  # every output is checked before any work
+        check_writable(run, "--run", folder=True)
+        if args.export:
+            check_writable(args.export, "--export")
+            if Path(args.export).suffix != ".zip":
+                raise ValueError(f"--export {args.export!r}: a model is a .zip (its settings go beside it as .json)")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     config = args.config
     if config is None:
         config = run / "config.yaml" if args.resume and (run / "config.yaml").is_file() else DEFAULT_CONFIG
@@ -69,7 +83,6 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    started = (run / "warm_start.zip").is_file() or latest_checkpoint(run) is not None
     if started and not args.resume:
         print(f"error: {run} holds a started run; pass --resume to go on, or choose another --run", file=sys.stderr)
         return 2
