@@ -68,7 +68,7 @@ def test_registry_builds_every_name_and_rejects_unknown_ones():
         assert agents.make(name, seed=0).name == name
     with pytest.raises(ValueError, match=r"unknown agent 'astar-magic'.*msp"):
         agents.make("astar-magic")
-    with pytest.raises(ValueError, match="bad parameters"):
+    with pytest.raises(ValueError, match=r"never reads \[.temperature.\]"):
         agents.make("msp", temperature=3)
     with pytest.raises(ValueError, match="rho must be"):
         agents.make("mst", rho=0)

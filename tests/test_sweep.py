@@ -99,7 +99,7 @@ def test_agent_parameters_change_the_run_and_are_recorded(tmp_path):
     (["--set", "rho=1"], "belong to the agent"),
     (["--set", "mu=0.01"], "belong to the agent"),
     (["--set", "v_initial=0.02"], "unknown preset parameter"),
-    (["--agents", "mst:warp=3"], "agent 'mst': bad parameters"),
+    (["--agents", "mst:warp=3"], "agent 'mst' (tournament rule) never reads ['warp']"),
     (["--agents", "mst:rho=0"], "rho must be an integer >= 1"),
     (["--agents", "mst:rho"], "parameters are KEY=VALUE"),
     (["--reference", "ttr", "--agents", "msp"], "--reference 'ttr': not an agent of this sweep"),
@@ -158,7 +158,8 @@ def test_a_map_no_robot_fits_and_an_unwritable_out_fail_before_any_run(tmp_path,
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     assert cli.main(["--maps", "map1", "--agents", "msp", "--out", str(blocker / "res")]) == 2
-    assert "cannot write there" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--out" in err and "is a file, not a folder" in err
 
 
 class _Crashes(Agent):

@@ -1,0 +1,157 @@
+"""Every command checks before it works (issue "Every command checks before it works"): a wrong
+value is one line on stderr naming the culprit, exit status 2, before any episode or training
+step, and nothing written."""
+
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import agents
+import mars_gym  # noqa: F401 (registers the env)
+from mars_gym.__main__ import main as run_main
+from mars_gym.evaluation import cli as eval_cli
+from mars_gym.render import write_png
+from mars_gym.training import profile
+from mars_gym.training import train as train_cli
+from mars_gym.world import MapError, World
+
+from .conftest import rooms_map
+
+FAIL_WITHIN_S = 8.0  # a check, not an episode: map3's runs take minutes
+
+
+def _refused(main, argv, named, capsys, root: Path, within_s: float = FAIL_WITHIN_S):
+    """``main(argv)`` exits 2 quickly with one error line naming ``named``; nothing new under ``root``."""
+    before = sorted(root.rglob("*"))
+    t0 = time.perf_counter()
+    code = main(argv)
+    took = time.perf_counter() - t0
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err, err
+    assert named in err, err
+    assert took < within_s, f"{took:.1f} s to fail"
+    assert sorted(root.rglob("*")) == before, "something was written"
+    return err
+
+
+@pytest.fixture
+def rooms(tmp_path):
+    return write_png(tmp_path / "rooms.png", rooms_map())
+
+
+@pytest.fixture
+def a_file(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    return blocker
+
+
+@pytest.mark.parametrize("option", ["--out", "--video", "--log", "--ros-map"])
+def test_run_checks_every_output_before_the_episode(option, rooms, a_file, tmp_path, capsys):
+    target = {"--out": a_file / "out", "--video": a_file / "run.gif", "--log": a_file / "run.csv",
+              "--ros-map": a_file / "g"}[option]
+    argv = ["run", "--map", str(rooms), "--preset", "map3", "--out", str(tmp_path / "out")]
+    argv = [*argv, option, str(target)] if option != "--out" else [*argv[:-2], "--out", str(target)]
+    _refused(run_main, argv, option, capsys, tmp_path)
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--seed", "-1"], "--seed"),
+    (["--agent", "mst:zz=1"], "never reads ['zz']"),
+    (["--agent", "teleport"], "--agent: unknown agent 'teleport'"),
+    (["--set", "name=foo"], "'name' is the preset's own name"),
+])
+def test_run_names_a_bad_value(argv, named, rooms, tmp_path, capsys):
+    _refused(run_main, ["run", "--map", str(rooms), "--preset", "map3", "--out", str(tmp_path / "o"), *argv], named,
+             capsys, tmp_path)
+
+
+def test_run_takes_an_agent_with_parameters_as_eval_does(rooms, tmp_path, capsys):
+    assert run_main(["run", "--map", str(rooms), "--preset", "map3", "--agent", "mst:rho=5",
+                     "--out", str(tmp_path / "o")]) == 0
+    assert "agent mst:rho=5" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--agents", "msp", "msp:turn_weight=9"], "never reads ['turn_weight']"),
+    (["--agents", "msp:mu=3"], "never reads ['mu']"),
+    (["--set", "name=foo"], "'name' is the preset's own name"),
+])
+def test_eval_refuses_what_no_run_would_read(argv, named, rooms, tmp_path, capsys):
+    _refused(eval_cli.main, ["--maps", str(rooms), "--preset", "map3", "--out", str(tmp_path / "res"), *argv],
+             named, capsys, tmp_path)
+
+
+def test_the_robot_s_name_is_no_robot_setting():
+    with pytest.raises(ValueError, match="'name' is the preset's own name"):
+        gym.make("MarsExplore-v0", map=rooms_map(), robot={"name": "foo"})
+    assert agents.make("ttr", turn_weight=2).turn_weight == 2.0
+    with pytest.raises(ValueError, match="never reads"):
+        agents.make("msa", mu=2)
+
+
+def _config(tmp_path, text: str) -> Path:
+    path = tmp_path / "cfg.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("text, named", [
+    ("ppo: {learning_rat: 0.1}\n", "ppo.learning_rat"),
+    ("policy: {n_head: 4}\n", "policy.n_head"),
+    ("warm_start: {rule: tsp}\n", "'warm_start.rule'"),
+    ("ppo: {n_steps: abc}\n", "'ppo.n_steps'"),
+    ("ppo: {gamma: 1.5}\n", "'ppo.gamma'"),
+    ("policy: {embed_dim: 30, n_heads: 4}\n", "multiple of 'policy.n_heads'"),
+])
+def test_train_validates_every_section_before_anything_is_written(text, named, tmp_path, capsys):
+    config = _config(tmp_path, text)
+    _refused(train_cli.main, ["--config", str(config), "--run", str(tmp_path / "run")], named, capsys, tmp_path)
+
+
+def test_train_resume_with_nothing_to_resume_is_refused(tmp_path, capsys):
+    (tmp_path / "typo").mkdir()
+    _refused(train_cli.main, ["--run", str(tmp_path / "typo"), "--resume"], "nothing to resume in", capsys, tmp_path)
+
+
+@pytest.mark.parametrize("option", ["--run", "--export"])
+def test_train_checks_its_outputs_first(option, a_file, tmp_path, capsys):
+    argv = {"--run": ["--run", str(a_file / "run")],
+            "--export": ["--run", str(tmp_path / "run"), "--export", str(a_file / "model.zip")]}[option]
+    _refused(train_cli.main, argv, option, capsys, tmp_path)
+
+
+def test_the_ppo_names_in_the_config_are_maskable_ppo_s_own():
+    import inspect
+
+    from sb3_contrib import MaskablePPO
+
+    from mars_gym.training.config import PPO_KEYS
+
+    assert set(PPO_KEYS) <= set(inspect.signature(MaskablePPO.__init__).parameters)
+
+
+def test_profile_names_a_model_of_another_env(tmp_path, capsys):
+    # the shipped model reads K = 32 slots; a config of 8 gives another observation space
+    from agents.ppo import DEFAULT_MODEL
+
+    config = _config(tmp_path, "env: {max_markers: 8}\n")
+    _refused(profile.main, ["--config", str(config), "--model", str(DEFAULT_MODEL), "--steps", "8"],
+             "does not read the env of", capsys, tmp_path, within_s=30)
+
+
+@pytest.mark.parametrize("missing", ["resolution", "origin"])
+def test_a_ros_yaml_without_resolution_or_origin_is_refused_as_map_server_does(missing, tmp_path):
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "m.pgm"), np.full((40, 40), 254, np.uint8))
+    meta = {"image": "m.pgm", "resolution": 0.05, "origin": [0.0, 0.0, 0.0]}
+    del meta[missing]
+    (tmp_path / "m.yaml").write_text(yaml.safe_dump(meta))
+    with pytest.raises(MapError, match=rf"m\.yaml.*needs \['{missing}'\]"):
+        World.from_file(tmp_path / "m.yaml")
