@@ -155,3 +155,15 @@ def test_a_ros_yaml_without_resolution_or_origin_is_refused_as_map_server_does(m
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(meta))
     with pytest.raises(MapError, match=rf"m\.yaml.*needs \['{missing}'\]"):
         World.from_file(tmp_path / "m.yaml")
+
+
+@pytest.mark.parametrize("address, named", [("127.0.0.1:1", "cannot reach a Ray cluster at 127.0.0.1:1"),
+                                            ("auto", "cannot reach a Ray cluster at 'auto'"),
+                                            ("nowhere", "expected auto, HOST:PORT")])
+def test_eval_with_no_ray_cluster_says_so_at_once_and_makes_no_folder(address, named, rooms, tmp_path, capsys,
+                                                                      monkeypatch):
+    pytest.importorskip("ray")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    _refused(eval_cli.main, ["--maps", str(rooms), "--preset", "map3", "--agents", "msp", "--backend", "ray",
+                             "--address", address, "--out", str(tmp_path / "res")], named, capsys, tmp_path,
+             within_s=20)

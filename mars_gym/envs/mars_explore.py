@@ -150,7 +150,8 @@ class MarsExploreEnv(gym.Env):
     §9), ``accuracy`` (% of known cells right), ``path_px`` (distance driven), ``markers_created``,
     ``markers_abandoned``, ``markers_alive``, ``decisions`` (targets set), ``map`` (the map's name)
     and ``potential`` (phi of the shaping, see Rewards). ``step`` adds ``invalid_action`` (an empty
-    slot, a marker not alive or a point off the map was asked for: see Action Space), ``targets`` (targets the step set: 1, more with ``decision="region"``)
+    slot, a marker not alive or a point off the map was asked for: see Action Space),
+    ``targets`` (targets the step set: 1, more with ``decision="region"``)
     and ``target_end``, how the step's (last) target ended: ``state.END_REACHED`` 1,
     ``END_REMOVED`` 2 (A4 removed it), ``END_ABANDONED`` 3 (replans, paths or the pose cap ran out;
     its spot is blocked), ``END_PRUNED`` 4 (the pruning rule dropped it), 0 when the step had no

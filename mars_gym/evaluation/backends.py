@@ -10,6 +10,7 @@ from __future__ import annotations
 import ctypes
 import os
 import signal
+import socket
 import sys
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -68,6 +69,44 @@ def run_pool(tasks: list[RunTask], jobs: int, on_row: Callable[[RunTask, dict], 
     pool.shutdown(wait=True)
 
 
+#: seconds to wait for a Ray cluster's address to answer before the sweep is refused
+RAY_CONNECT_TIMEOUT_S = 5.0
+
+
+def check_ray(address: str | None) -> None:
+    """Fail now, in one line, when ``--backend ray`` cannot run: Ray missing, or no cluster
+    answering at ``address`` (a host:port or ray://host:port is probed over TCP for
+    ``RAY_CONNECT_TIMEOUT_S``; Ray itself would retry for minutes). ``auto`` is looked up as
+    Ray does, from the cluster started on this node."""
+    try:
+        import ray  # noqa: F401
+    except ImportError as exc:
+        raise RuntimeError("--backend ray needs Ray: pip install 'mars_gym[ray]'") from exc
+    if address is None:
+        return  # a local Ray of --jobs CPUs is started
+    if address == "auto":
+        try:
+            from ray._private.services import canonicalize_bootstrap_address_or_die
+
+            canonicalize_bootstrap_address_or_die("auto")
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise RuntimeError(f"--address auto: cannot reach a Ray cluster at 'auto': no cluster runs on this "
+                               f"node ({str(exc).splitlines()[0]}); start one with `ray start --head`, or give "
+                               "--address HOST:PORT") from exc
+        except ImportError:
+            pass  # another Ray version: ray.init says it
+        return
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise RuntimeError(f"--address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise RuntimeError(f"--address {address!r}: cannot reach a Ray cluster at {hostport} "
+                           f"({exc.strerror or exc}, within {RAY_CONNECT_TIMEOUT_S:g} s)") from exc
+
+
 def run_ray(tasks: list[RunTask], worlds: dict[str, World], on_row: Callable[[RunTask, dict], None],
             address: str | None = None, jobs: int | None = None) -> None:
     """Run ``tasks`` as Ray tasks: on the cluster at ``address``, or on a local Ray of ``jobs`` CPUs.
@@ -81,7 +120,11 @@ def run_ray(tasks: list[RunTask], worlds: dict[str, World], on_row: Callable[[Ru
     started = not ray.is_initialized()
     if started:
         kwargs = {"address": address} if address else {"num_cpus": jobs}
-        ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
+        try:
+            ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
+        except ConnectionError as exc:
+            raise RuntimeError(f"--address {address!r}: cannot reach a Ray cluster at {address} "
+                               f"({str(exc).splitlines()[0]})") from exc
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
         refs = {digest: ray.put(world) for digest, world in worlds.items()}

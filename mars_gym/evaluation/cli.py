@@ -36,7 +36,7 @@ from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
 from mars_gym.files import check_writable, write_atomic
 from mars_gym.world import MapError, World
 
-from .backends import BACKENDS, run_here, run_pool, run_ray
+from .backends import BACKENDS, check_ray, run_here, run_pool, run_ray
 from .report import figure7, read_runs, summary_markdown, write_runs
 from .sweep import RunTask, expand_maps, parse_agent, run_key, run_slot
 
@@ -187,7 +187,9 @@ def _sweep(args) -> int:
         tasks, worlds, labels = build_tasks(args)
         rows = read_runs(runs_path)
         check_writable(out, "--out", folder=True)
-    except (MapError, ValueError) as exc:
+        if args.backend == "ray":
+            check_ray(args.address)
+    except (MapError, ValueError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGUMENTS
 
