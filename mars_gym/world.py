@@ -6,6 +6,7 @@ y the row. Outside the image counts as obstacle.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.resources
@@ -90,9 +91,27 @@ def free_cells(gray: np.ndarray) -> np.ndarray:
     return gray >= FREE_THRESHOLD
 
 
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence the process's stderr (file descriptor 2, where C libraries write) for a block."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def _read_image(path: Path) -> np.ndarray:
     data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    with _quiet_stderr():  # libpng and OpenCV print their own lines for a corrupt file; MapError says it once
+        image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
         raise MapError(f"map {str(path)!r}: not a readable image (PNG, PGM, ...)")
     return _to_gray8(image, str(path))

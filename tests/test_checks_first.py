@@ -167,3 +167,38 @@ def test_eval_with_no_ray_cluster_says_so_at_once_and_makes_no_folder(address, n
     _refused(eval_cli.main, ["--maps", str(rooms), "--preset", "map3", "--agents", "msp", "--backend", "ray",
                              "--address", address, "--out", str(tmp_path / "res")], named, capsys, tmp_path,
              within_s=20)
+
+
+def test_eval_notes_a_map_given_twice_and_a_corrupt_png_is_one_line(tmp_path, capfd):
+    capsys = capfd  # the C library's own lines go to file descriptor 2: capture at that level
+    folder = tmp_path / "maps"
+    folder.mkdir()
+    write_png(folder / "a.png", rooms_map())
+    write_png(folder / "b.png", rooms_map())  # a copy under another name
+    args = eval_cli.build_parser().parse_args(["--maps", str(folder), "--preset", "map3", "--agents", "msp",
+                                               "--seeds", "1"])
+    tasks, _, _ = eval_cli.build_tasks(args)
+    assert len(tasks) == 1 and "b.png has the same contents as" in capsys.readouterr().out
+    good = (folder / "a.png").read_bytes()
+    broken = bytearray(good)
+    broken[len(broken) // 2] ^= 0xFF  # a CRC error: libpng prints its own line unless silenced
+    (tmp_path / "broken.png").write_bytes(bytes(broken))
+    _refused(eval_cli.main, ["--maps", str(tmp_path / "broken.png"), "--out", str(tmp_path / "res")],
+             "not a readable image", capsys, tmp_path)
+
+
+@pytest.mark.slow  # two whole sweeps, with their summary and figure
+def test_a_sweep_in_this_process_says_so_and_an_edited_map_keeps_its_earlier_image(tmp_path, capsys):
+    path = tmp_path / "rooms.png"
+    write_png(path, rooms_map())
+    out = tmp_path / "res"
+    argv = ["--maps", str(path), "--preset", "map3", "--agents", "msp", "--seeds", "1", "--jobs", "0",
+            "--out", str(out)]
+    assert eval_cli.main(argv) == 0
+    assert "1 to do, in this process (--jobs 0)" in capsys.readouterr().out
+    edited = rooms_map()
+    edited[60:70, 30:40] = 0  # the same file name, other contents
+    write_png(path, edited)
+    assert eval_cli.main(argv) == 0
+    images = sorted(p.name for p in (out / "maps").glob("*.png"))
+    assert len(images) == 2 and "rooms_msp.png" in images and any(n.startswith("rooms@") for n in images)

@@ -114,7 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
     """Every run of the sweep, checked: maps load, the robot fits each, agents take their parameters."""
-    maps = expand_maps(args.maps)
+    notes: list[str] = []
+    maps = expand_maps(args.maps, notes)
+    for note in notes:
+        print(note)
     overrides = parse_overrides(args.set)
     if args.preset is not None and args.preset not in preset_names():
         raise ValueError(f"--preset {args.preset!r}: unknown; known: {preset_names()}")
@@ -174,9 +177,11 @@ def main(argv: list[str] | None = None) -> int:
         return _sweep(args)
     except KeyboardInterrupt:  # Ctrl-C, wherever it comes: the runs that finished are in runs.csv
         runs_path = Path(args.out) / "runs.csv"
-        done = len(read_runs(runs_path))
-        print(f"\ninterrupted: {done} runs are saved in {runs_path}; run the same command again to resume",
-              file=sys.stderr)
+        if runs_path.is_file():
+            print(f"\ninterrupted: {len(read_runs(runs_path))} runs are saved in {runs_path}; run the same "
+                  "command again to resume", file=sys.stderr)
+        else:
+            print("\ninterrupted before any run finished: nothing was saved", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 
@@ -215,8 +220,11 @@ def _sweep(args) -> int:
     # longest first (a stable sort keeps the agents' order within a map): with a pool, a long
     # run started last leaves the other workers idle at the end
     todo.sort(key=lambda t: -t.cost)
-    print(f"{len(tasks)} runs: {len(tasks) - len(todo)} already in {runs_path}, {len(todo)} to do, "
-          f"{args.jobs if args.backend == 'pool' or not args.address else 'cluster'} jobs ({args.backend})")
+    if args.backend == "pool":
+        where = "in this process (--jobs 0)" if args.jobs == 0 else f"{args.jobs} jobs (pool)"
+    else:
+        where = f"Ray cluster at {args.address}" if args.address else f"{args.jobs} jobs (local Ray)"
+    print(f"{len(tasks)} runs: {len(tasks) - len(todo)} already in {runs_path}, {len(todo)} to do, {where}")
     t0 = time.perf_counter()
     try:
         from tqdm import tqdm
@@ -229,7 +237,11 @@ def _sweep(args) -> int:
     def on_row(task: RunTask, row: dict) -> None:
         image = row.pop("image_png", None)
         if image is not None:
-            write_atomic(out / "maps" / f"{_file_name(task.map)}_{_file_name(task.agent)}.png", image)
+            # a label that named other contents in this folder (an edited map) keeps the earlier image
+            label = task.map
+            if any(r["map"] == task.map and r["map_digest"] != task.map_digest for r in rows):
+                label = f"{task.map}@{task.map_digest[:8]}"
+            write_atomic(out / "maps" / f"{_file_name(label)}_{_file_name(task.agent)}.png", image)
         rows.append(row)
         rows.sort(key=sweep_order)
         write_runs(runs_path, rows)

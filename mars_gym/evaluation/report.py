@@ -187,10 +187,14 @@ def figure7(rows: list[dict], agents_order: list[str], path: Path) -> Path | Non
             stats = [_stat([float(r[key]) for r in groups[(m, a)]]) if (m, a) in groups else (np.nan, 0) for m in maps]
             ax.bar(x + i * width, [s[0] for s in stats], width, yerr=[s[1] for s in stats], label=a, capsize=2,
                    color=cmap(i % cmap.N))
-    for ax, title in zip(axes, ("(a) number of poses", "(b) total simulation time (s)")):
+    lows = {key: [float(r[key]) for r in rows if r.get(key) not in (None, "") and float(r[key]) > 0]
+            for key in ("poses", "tt_s")}
+    for ax, key, title in zip(axes, ("poses", "tt_s"), ("(a) number of poses", "(b) total simulation time (s)")):
         ax.set_xticks(x + width * (len(present) - 1) / 2)
         ax.set_xticklabels(maps)
         ax.set_yscale("log")
+        if lows[key]:  # the axis starts a decade below the smallest bar, so bars compare by height
+            ax.set_ylim(bottom=10.0 ** (np.floor(np.log10(min(lows[key]))) - 1))
         ax.set_title(title)
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(ncol=3, fontsize=8)

@@ -90,11 +90,11 @@ def parse_agent(text: str, option: str = "--agents", seed_option: str = "--seeds
     return AgentSpec(name, params, dict(getattr(agent, "identity", None) or {}), dict(agent.env_options))
 
 
-def expand_maps(specs: list[str]) -> list[MapEntry]:
+def expand_maps(specs: list[str], notes: list[str] | None = None) -> list[MapEntry]:
     """Every map of ``--maps`` (built-in names, files, folders of .png / .yaml), loaded once.
 
     Labels are file stems, made unique by their folders where stems collide; the same contents
-    given twice are one map."""
+    given twice are one map (``notes``, when given, gets a line for each such file)."""
     found: list[tuple[str, Path | str, str]] = []  # (stem, source, map set)
     for spec in specs:
         p = Path(spec)
@@ -119,8 +119,11 @@ def expand_maps(specs: list[str]) -> list[MapEntry]:
     seen: dict[str, MapEntry] = {}
     for stem, source, map_set in found:
         world = World.from_file(source)  # unreadable maps fail here
-        if world.digest() in seen:
-            continue  # the same map twice (a path and its built-in name, a copy): run once
+        if world.digest() in seen:  # the same map twice (a path and its built-in name, a copy): run once
+            if notes is not None and str(source) != seen[world.digest()].source:
+                notes.append(f"note: {source} has the same contents as {seen[world.digest()].source}: "
+                             "it is run once, as the latter")
+            continue
         entry = MapEntry(stem, str(source), map_set, world)
         seen[world.digest()] = entry
         entries.append(entry)
