@@ -86,9 +86,10 @@ def test_planner_and_pruning_are_recorded_with_each_run(maps_dir, tmp_path):
     (["--set", "warp=9"], "unknown preset parameter"),
     (["--preset", "map7"], "unknown; known"),
 ])
-def test_bad_arguments_fail_before_any_run(args, message, tmp_path):
+def test_bad_arguments_fail_before_any_run(args, message, tmp_path, maps_dir):
     out = tmp_path / "res"
-    result = _run(args + ["--out", str(out)], timeout=120)
+    maps = [] if "--maps" in args else ["--maps", str(maps_dir / "rooms.png")]  # a small map: the check, not the load
+    result = _run(maps + args + ["--out", str(out)], timeout=120)
     assert result.returncode == 2 and message in result.stderr
     assert not out.exists()
 
