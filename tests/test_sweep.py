@@ -227,8 +227,11 @@ def test_ctrl_c_stops_cleanly_and_says_how_to_resume(tmp_path):
     proc, workers = _start_long_sweep(tmp_path)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == cli.EXIT_INTERRUPTED
-    assert "run the same command again to resume" in err and "Traceback" not in err
+    assert proc.returncode == cli.EXIT_INTERRUPTED and "Traceback" not in err
+    if (tmp_path / "res" / "runs.csv").is_file():
+        assert "run the same command again to resume" in err
+    else:  # stopped before any run finished: it says so, and claims no saved runs
+        assert "interrupted before any run finished: nothing was saved" in err and "runs are saved" not in err
     time.sleep(1)
     assert not any(_alive(p) for p in workers)
 
