@@ -257,6 +257,9 @@ class RouteAgent(Agent):
             raise ValueError(f"unknown route method {method!r}; known: ['zigzag', 'aco']")
         if not float(spacing_factor) > 0:
             raise ValueError(f"spacing_factor must be > 0, got {spacing_factor!r}")
+        for name, value in (("iterations", iterations), ("n_ants", n_ants)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         self.method = method
         self.name = method
         self.spacing_factor = float(spacing_factor)

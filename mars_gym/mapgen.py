@@ -267,6 +267,14 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--size must be HEIGHTxWIDTH, got {args.size!r}")
     if args.count < 1:
         parser.error("--count must be >= 1")
+    if height < 3 or width < 3 or args.seed < 0:
+        parser.error(f"--size must be at least 3x3 and --seed >= 0, got {args.size!r} and {args.seed}")
+    from .files import check_writable
+
+    try:
+        check_writable(args.out, "--out", folder=True)
+    except ValueError as exc:
+        parser.error(str(exc))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     families = FAMILIES if args.family == "all" else (args.family,)

@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from ._jit import njit
-from .config import preset
+from .config import preset, preset_names
 from .explorer import Explorer
 from .knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge, unknown_block_counts
 from .lidar import scan
@@ -189,6 +189,11 @@ def main(argv: list[str] | None = None) -> None:
                         help="instead: the cost per decision of each observation feature (v2), over N decisions")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    unknown = [name for name in args.presets if name not in preset_names()]
+    if unknown:
+        parser.error(f"--presets: unknown {unknown}; known: {preset_names()}")
+    if args.poses < 1 or args.reference_seconds <= 0 or (args.decisions is not None and args.decisions < 1):
+        parser.error("--poses and --decisions must be >= 1, --reference-seconds > 0")
     results = {}
     if args.decisions is not None:
         for name in args.presets:

@@ -202,3 +202,45 @@ def test_a_sweep_in_this_process_says_so_and_an_edited_map_keeps_its_earlier_ima
     assert eval_cli.main(argv) == 0
     images = sorted(p.name for p in (out / "maps").glob("*.png"))
     assert len(images) == 2 and "rooms_msp.png" in images and any(n.startswith("rooms@") for n in images)
+
+
+@pytest.mark.parametrize("kwargs, named", [
+    ({"planner": "x"}, "unknown planner 'x'"),
+    ({"completion_check": "yes"}, "completion_check must be True or False"),
+    ({"end_on_empty": "no"}, "end_on_empty must be True or False"),  # bool("no") would be True
+    ({"map": 5}, "map must be a built-in name"),
+    ({"robot": "x"}, "robot must be a dict"),
+    ({"plan_on": "dreams"}, "unknown plan_on"),
+])
+def test_gym_make_names_a_bad_keyword_before_any_episode(kwargs, named):
+    with pytest.raises(ValueError, match=named):
+        gym.make("MarsExplore-v0", **{"map": rooms_map(), "preset": "map3", **kwargs})
+
+
+def test_a_route_agent_refuses_a_count_below_one():
+    with pytest.raises(ValueError, match="n_ants must be an integer >= 1"):
+        agents.make("aco", n_ants=0)
+
+
+@pytest.mark.parametrize("module, argv, named", [
+    ("mars_gym.evaluation.decision_cost", ["--map", "/no/map.png"], "no such file"),
+    ("mars_gym.evaluation.decision_cost", ["--decisions", "-3"], "--decisions must be >= 1"),
+])
+def test_the_decision_cost_command_checks_first(module, argv, named, tmp_path, capsys):
+    import importlib
+
+    _refused(importlib.import_module(module).main, argv, named, capsys, tmp_path)
+
+
+@pytest.mark.parametrize("module, argv, named", [
+    ("mars_gym.mapgen", ["--out", "{file}/g"], "is a file, not a folder"),
+    ("mars_gym.simulator_speed", ["--presets", "map9"], "unknown ['map9']"),
+    ("mars_gym.simulator_speed", ["--poses", "0"], "--poses and --decisions must be >= 1"),
+])
+def test_the_map_and_speed_commands_check_first(module, argv, named, a_file, capsys):
+    import importlib
+
+    argv = [a.replace("{file}", str(a_file)) for a in argv]
+    with pytest.raises(SystemExit) as stop:  # argparse's error: exit 2 and one line naming the option
+        importlib.import_module(module).main(argv)
+    assert stop.value.code == 2 and named in capsys.readouterr().err

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..config import RobotConfig, default_preset_name, preset
-from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView
+from ..explorer import PLAN_ON, PLANNERS, PRUNE_DEFAULT, Explorer, MarkerView
 from ..markers import cluster_labels
 from ..observation import CLUSTER_LINK_GAMMAS, Slots, make_observation
 from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
@@ -218,15 +218,26 @@ class MarsExploreEnv(gym.Env):
         if decision == "region" and action_type == "goal":
             raise ValueError("decision='region' holds a marker's region: it needs slot or marker actions, "
                              "not action_type='goal'")
+        for name, value in (("end_on_empty", end_on_empty), ("completion_check", completion_check),
+                            ("coverage_penalty", coverage_penalty), ("prune_unreachable", prune_unreachable)):
+            # bool("no") is True: a switch takes a bool (numpy's too), or None where it has a default
+            if not isinstance(value, (bool, np.bool_)) and not (value is None and name == "prune_unreachable"):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
+        if planner not in PLANNERS:
+            raise ValueError(f"unknown planner {planner!r}; known: {list(PLANNERS)}")
+        if plan_on not in PLAN_ON:
+            raise ValueError(f"unknown plan_on {plan_on!r}; known: {list(PLAN_ON)}")
+        if robot is not None and not isinstance(robot, dict):
+            raise ValueError(f"robot must be a dict of preset settings (e.g. {{'max_range': 70}}), got {robot!r}")
         self.decision = decision
         self.render_mode = render_mode
         self.plan_on = plan_on
         self.end_on_empty = bool(end_on_empty)
         self.planner = planner
-        self.completion_check = completion_check
+        self.completion_check = bool(completion_check)
         self.max_markers = max_markers
         self.reward_scale = float(reward_scale)
-        self.coverage_penalty = coverage_penalty
+        self.coverage_penalty = bool(coverage_penalty)
         self._worlds = self._load_maps(map)
         if preset is None:
             preset = _default_preset(self._worlds)
@@ -251,6 +262,9 @@ class MarsExploreEnv(gym.Env):
             return map_spec
         if isinstance(map_spec, (str, os.PathLike, np.ndarray, World)):
             return [load_map(map_spec)]
+        if not isinstance(map_spec, Sequence):
+            raise ValueError(f"map must be a built-in name, a file, an array, a World, a list of them or a "
+                             f"callable(np_random) -> map; got {type(map_spec).__name__} {map_spec!r}")
         specs = list(map_spec)
         if not specs:
             raise ValueError("map: an empty sequence of maps")

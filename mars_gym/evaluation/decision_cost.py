@@ -16,8 +16,9 @@ import time
 import agents
 from mars_gym import __version__
 from mars_gym.config import default_preset_name
+from mars_gym.config import preset as make_preset
 from mars_gym.envs import MarsExploreEnv
-from mars_gym.world import load_map
+from mars_gym.world import MapError, load_map
 
 
 def _episode(name: str, world, preset: str, decisions: int, seed: int) -> dict:
@@ -51,12 +52,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
-    world = load_map(args.map)  # once, for every episode
-    preset = args.preset or default_preset_name(world.builtin_name)
-    for name in args.agents:
-        if name not in agents.names():
-            print(f"error: --agents: unknown agent {name!r}; known agents: {agents.names()}", file=sys.stderr)
-            return 2
+    try:
+        if args.decisions < 1 or args.seed < 0:
+            raise ValueError(f"--decisions must be >= 1 and --seed >= 0, got {args.decisions} and {args.seed}")
+        world = load_map(args.map)  # once, for every episode
+        preset = args.preset or default_preset_name(world.builtin_name)
+        make_preset(preset)  # an unknown preset fails here
+        for name in args.agents:
+            if name not in agents.names():
+                raise ValueError(f"--agents: unknown agent {name!r}; known agents: {agents.names()}")
+    except (MapError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     results = []
     for name in args.agents:
         _episode(name, world, preset, 3, args.seed)  # compiles the kernels this agent uses
