@@ -121,6 +121,13 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
     overrides = parse_overrides(args.set)
     if args.preset is not None and args.preset not in preset_names():
         raise ValueError(f"--preset {args.preset!r}: unknown; known: {preset_names()}")
+    prune = args.prune == "on"
+    robots = []  # per map: its preset, the robot, the run size, the settings key
+    for entry in maps:  # before the agents: a learned one loads torch and its model
+        name = args.preset or default_preset_name(entry.world.builtin_name)
+        cfg = make_preset(name, **overrides)  # bad keys or values fail here
+        Explorer(entry.world, cfg).start_candidates()  # a map no robot fits fails here, naming both
+        robots.append((name, expected_poses(entry.world, cfg), settings_key(name, overrides, prune, args.decision)))
     specs = [parse_agent(text) for text in (args.agents or agents.names())]
     if any(s.name == "ppo" for s in specs):
         from agents.ppo import DEFAULT_MODEL
@@ -138,13 +145,7 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
     if len(set(s.label for s in specs)) < len(specs):
         raise ValueError(f"--agents: an agent is given twice ({[s.label for s in specs]})")
     tasks, labels = [], []
-    prune = args.prune == "on"
-    for entry in maps:
-        name = args.preset or default_preset_name(entry.world.builtin_name)
-        cfg = make_preset(name, **overrides)  # bad keys or values fail here
-        Explorer(entry.world, cfg).start_candidates()  # a map no robot fits fails here, naming both
-        cost = expected_poses(entry.world, cfg)
-        key = settings_key(name, overrides, prune, args.decision)
+    for entry, (name, cost, key) in zip(maps, robots):
         for spec in specs:
             # the marker-choosing settings go to the agents that choose markers and leave them open
             variants = [("", {})]
