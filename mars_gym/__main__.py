@@ -18,11 +18,9 @@ from pathlib import Path
 from . import __version__
 from .config import default_preset_name, parse_overrides
 from .files import check_writable
+from .ros import DEFAULT_RESOLUTION
 from .trajectory import LOG_SUFFIXES
 from .world import MapError, load_map
-
-#: metres per cell of a map that carries none (a PNG), as map_server maps commonly have
-ROS_RESOLUTION = 0.05
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -97,7 +95,7 @@ def run(args: argparse.Namespace) -> dict:
         print(f"trajectory log: {recorder.write(args.log)} ({len(recorder.rows)} poses)")
     if args.ros_map:
         # the input map's origin and resolution carry over, so that G lies where the input did
-        pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or ROS_RESOLUTION,
+        pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or DEFAULT_RESOLUTION,
                                  origin=tuple(world.meta.get("origin", (0.0, 0.0, 0.0))))
         print(f"ROS map: {pgm} + {yml}")
     env.close()
@@ -122,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--every", type=int, default=200, help="a video / live frame every N poses")
     p.add_argument("--log", default=None, metavar="FILE", help="trajectory record, .parquet or .csv")
     p.add_argument("--ros-map", default=None, metavar="PREFIX",
-                   help=f"write G as PREFIX.pgm + PREFIX.yaml (a PNG map's cell: {ROS_RESOLUTION} m)")
+                   help=f"write G as PREFIX.pgm + PREFIX.yaml (a PNG map's cell: {DEFAULT_RESOLUTION} m)")
     args = parser.parse_args(argv)
     try:
         run(args)

@@ -55,7 +55,7 @@ from .state import (
 )
 from .world import MapError, World, load_map, observable_mask
 
-__all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "default_target_pose_cap"]
+__all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "check_planning", "default_target_pose_cap"]
 
 PLANNERS = ("a5", "astar")
 PLAN_ON = ("knowledge", "truth")
@@ -207,6 +207,14 @@ PRUNE_DEFAULT = False
 CAP_HALF_PERIMETERS = 4.0
 
 
+def check_planning(planner: str, plan_on: str) -> None:
+    """The path finder (``PLANNERS``) and what it plans on (``PLAN_ON``), or a ValueError naming them."""
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r}; known: {list(PLANNERS)}")
+    if plan_on not in PLAN_ON:
+        raise ValueError(f"unknown plan_on {plan_on!r}; known: {list(PLAN_ON)}")
+
+
 def default_target_pose_cap(shape: tuple[int, int], config: RobotConfig) -> int:
     """Poses one target may take before it is abandoned: the poses to drive
     ``CAP_HALF_PERIMETERS`` x (H + W) at top speed (sized from measured runs: see docs)."""
@@ -308,10 +316,7 @@ class Explorer:
         self.config = preset(config) if isinstance(config, str) else config
         if not isinstance(self.config, RobotConfig):
             raise TypeError(f"config must be a preset name or a RobotConfig, got {type(config).__name__}")
-        if planner not in PLANNERS:
-            raise ValueError(f"unknown planner {planner!r}; known: {list(PLANNERS)}")
-        if plan_on not in PLAN_ON:
-            raise ValueError(f"unknown plan_on {plan_on!r}; known: {list(PLAN_ON)}")
+        check_planning(planner, plan_on)
         if target_pose_cap is not None and (isinstance(target_pose_cap, bool) or not isinstance(
                 target_pose_cap, (int, np.integer)) or target_pose_cap < 1):
             raise ValueError(f"target_pose_cap must be an integer >= 1 or None, got {target_pose_cap!r}")
@@ -505,9 +510,14 @@ class Explorer:
         self._st.created += added
         return added
 
+    def _marker_index(self, marker_id: int) -> int:
+        """Where the marker with this id stands in the list, or -1."""
+        where = np.flatnonzero(self.marker_list.id[: self.n_markers] == int(marker_id))
+        return int(where[0]) if where.size else -1
+
     def has_marker(self, marker_id: int) -> bool:
         """Whether a marker with this id is in the list now."""
-        return bool(np.any(self.marker_list.id[: self.n_markers] == int(marker_id)))
+        return self._marker_index(marker_id) >= 0
 
     def set_target(self, marker_id: int) -> None:
         """Make the marker with this id the target (Algorithm 1, line 14).
@@ -519,12 +529,9 @@ class Explorer:
             raise RuntimeError("the map is complete: there is no marker to choose")
         if int(marker_id) == self.target_id:
             return  # the current target again (a step's pose budget ran out): carry on, plans and all
-        n = self.n_markers
-        ids = self.marker_list.id[:n]
-        where = np.flatnonzero(ids == int(marker_id))
-        if where.size == 0:
-            raise ValueError(f"no marker with id {marker_id} in the list ({n} markers alive)")
-        i = int(where[0])
+        i = self._marker_index(marker_id)
+        if i < 0:
+            raise ValueError(f"no marker with id {marker_id} in the list ({self.n_markers} markers alive)")
         m = self.marker_list
         self._aim(int(marker_id), int(m.born[i]), m.x[i] + 0.5, m.y[i] + 0.5)
 

@@ -17,13 +17,15 @@ from .files import write_atomic
 from .knowledge import FREE, OCCUPIED, UNKNOWN
 from .world import read_map_server
 
-__all__ = ["write_ros_map", "read_ros_map"]
+__all__ = ["write_ros_map", "read_ros_map", "DEFAULT_RESOLUTION"]
 
 PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN = 254, 0, 205
 FREE_THRESH, OCCUPIED_THRESH = 0.196, 0.65
+#: metres per cell of a map that carries none (a PNG), as map_server maps commonly have
+DEFAULT_RESOLUTION = 0.05
 
 
-def write_ros_map(grid: np.ndarray, prefix: str | os.PathLike, resolution: float = 0.05,
+def write_ros_map(grid: np.ndarray, prefix: str | os.PathLike, resolution: float = DEFAULT_RESOLUTION,
                   origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[Path, Path]:
     """Write ``prefix.pgm`` and ``prefix.yaml``. Row 0 of G is the image's top row, as map_server
     expects; ``origin`` is the pose of the lower-left pixel (metres, radians)."""

@@ -117,9 +117,10 @@ class GoalAction(ActionType):
         if not np.all(np.isfinite(goal)):
             raise ValueError(f"action must be a point (x, y) of finite numbers, got {action!r}")
         h, w = env.explorer.world.shape
-        inside = np.clip(goal, 0.5, np.array([w - 0.5, h - 0.5]))
         invalid = not (0 <= goal[0] < w and 0 <= goal[1] < h)
-        return Target(goal=(float(inside[0]), float(inside[1])), invalid=invalid)
+        if invalid:  # the nearest cell centre on the map; a point on it is driven to as given
+            goal = np.clip(goal, 0.5, np.array([w - 0.5, h - 0.5]))
+        return Target(goal=(float(goal[0]), float(goal[1])), invalid=invalid)
 
 
 ACTION_TYPES = {cls.name: cls for cls in (SlotAction, MarkerAction, GoalAction)}

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..config import RobotConfig, default_preset_name, preset
-from ..explorer import PLAN_ON, PLANNERS, PRUNE_DEFAULT, Explorer, MarkerView
+from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView, check_planning
 from ..markers import cluster_labels
 from ..observation import CLUSTER_LINK_GAMMAS, Slots, make_observation
 from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
@@ -223,10 +223,7 @@ class MarsExploreEnv(gym.Env):
             # bool("no") is True: a switch takes a bool (numpy's too), or None where it has a default
             if not isinstance(value, (bool, np.bool_)) and not (value is None and name == "prune_unreachable"):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
-        if planner not in PLANNERS:
-            raise ValueError(f"unknown planner {planner!r}; known: {list(PLANNERS)}")
-        if plan_on not in PLAN_ON:
-            raise ValueError(f"unknown plan_on {plan_on!r}; known: {list(PLAN_ON)}")
+        check_planning(planner, plan_on)  # here, not at the first reset
         if robot is not None and not isinstance(robot, dict):
             raise ValueError(f"robot must be a dict of preset settings (e.g. {{'max_range': 70}}), got {robot!r}")
         self.decision = decision

@@ -115,7 +115,7 @@ PPO_KEYS = {"learning_rate": float, "n_steps": int, "batch_size": int, "n_epochs
             "ent_coef": float, "vf_coef": float, "max_grad_norm": float, "target_kl": (float, None),
             "stats_window_size": int}
 #: the ``policy`` table: MarkerSetExtractor's sizes and the critic's width (integers >= 1)
-POLICY_KEYS = ("embed_dim", "n_heads", "n_layers", "critic_dim")
+POLICY_KEYS = dict.fromkeys(("embed_dim", "n_heads", "n_layers", "critic_dim"), int)
 #: ppo keys whose value lies in (0, 1]
 UNIT_KEYS = ("gamma", "gae_lambda")
 
@@ -133,32 +133,30 @@ def _typed(where: str, value, kind) -> None:
         raise ValueError(f"{where!r} must be a number >= 0, got {value!r}")
 
 
+def _check_table(name: str, table, kinds: dict) -> dict:
+    """A table whose keys go on to a library as they are: every key known, every value of its kind."""
+    if not isinstance(table, dict):
+        raise ValueError(f"'{name}' must be a table of {sorted(kinds)}, got {table!r}")
+    unknown = sorted(set(table) - set(kinds))
+    if unknown:
+        raise ValueError(f"unknown key(s) {[f'{name}.{k}' for k in unknown]}; known: {sorted(kinds)}")
+    for key, value in table.items():
+        _typed(f"{name}.{key}", value, kinds[key])
+    return table
+
+
 def _check_tables(cfg: dict) -> None:
     """The open tables, key by key: ``ppo`` against MaskablePPO's hyperparameters, ``policy``
     against MarkerSetPolicy's sizes, and the warm start's rule."""
     from mars_gym.selection import RULES
 
-    ppo = cfg["ppo"]
-    if not isinstance(ppo, dict):
-        raise ValueError(f"'ppo' must be a table of MaskablePPO hyperparameters, got {ppo!r}")
-    unknown = sorted(set(ppo) - set(PPO_KEYS))
-    if unknown:
-        raise ValueError(f"unknown key(s) {['ppo.' + k for k in unknown]}; known: {sorted(PPO_KEYS)}")
-    for key, value in ppo.items():
-        _typed(f"ppo.{key}", value, PPO_KEYS[key])
+    ppo = _check_table("ppo", cfg["ppo"], PPO_KEYS)
     for key in UNIT_KEYS:
         if key in ppo and not 0 < ppo[key] <= 1:
             raise ValueError(f"'ppo.{key}' must lie in (0, 1], got {ppo[key]!r}")
     if "learning_rate" in ppo and not ppo["learning_rate"] > 0:
         raise ValueError(f"'ppo.learning_rate' must be > 0, got {ppo['learning_rate']!r}")
-    policy = cfg.get("policy") or {}
-    if not isinstance(policy, dict):
-        raise ValueError(f"'policy' must be a table of {list(POLICY_KEYS)}, got {policy!r}")
-    unknown = sorted(set(policy) - set(POLICY_KEYS))
-    if unknown:
-        raise ValueError(f"unknown key(s) {['policy.' + k for k in unknown]}; known: {list(POLICY_KEYS)}")
-    for key, value in policy.items():
-        _positive_int(f"policy.{key}", value)
+    policy = _check_table("policy", cfg.get("policy") or {}, POLICY_KEYS)
     if policy.get("embed_dim", 64) % policy.get("n_heads", 4):
         raise ValueError(f"'policy.embed_dim' ({policy.get('embed_dim', 64)}) must be a multiple of "
                          f"'policy.n_heads' ({policy.get('n_heads', 4)}): attention splits it among the heads")
