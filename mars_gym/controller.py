@@ -103,7 +103,7 @@ def _new_path(st, cfg, grid, d2, x, y, px, py):
             return Path(wx, wy), True
     st.astar_plans += 1
     mod = cfg.obstacle_dist
-    wx, wy, ok = astar(grid, d2, x, y, st.tx, st.ty, cfg.reach, (r + 1.0) * (r + 1.0), r * r, mod * mod, SOFT_COST)
+    wx, wy, ok = astar(grid, d2, x, y, st.tx, st.ty, st.target_reach, (r + 1.0) * (r + 1.0), r * r, mod * mod, SOFT_COST)
     st.path_ends_at_target = 1
     return Path(wx, wy), ok
 
@@ -159,7 +159,7 @@ def plan(st, cfg, grid, d2, x, y, px, py, path):
     unless the target ends here (reached at a path's end, abandoned, or pruned)."""
     tx = st.tx
     ty = st.ty
-    if free_access(grid, d2, x, y, tx, ty, cfg.reach, cfg.obstacle_dist, cfg.radius):
+    if free_access(grid, d2, x, y, tx, ty, st.target_reach, cfg.obstacle_dist, cfg.radius):
         if path.x.shape[0] > 0:
             path = no_path()
         st.path_pos = 0
@@ -177,7 +177,7 @@ def plan(st, cfg, grid, d2, x, y, px, py, path):
         st.best_dist = np.inf
         st.stall = 0
         if (not ok and cfg.prune_unreachable != 0 and st.target_id >= 0 and st.path_ends_at_target != 0
-                and not could_reach(grid, d2, x, y, tx, ty, cfg.reach, cfg.radius)):
+                and not could_reach(grid, d2, x, y, tx, ty, st.target_reach, cfg.radius)):
             # no path at all, not even through unknown cells with only the robot's radius
             # clear, leads within reach of the marker: G shows it can never be reached
             return tx, ty, END_PRUNED, path

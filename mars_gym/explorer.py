@@ -20,7 +20,7 @@ import numpy as np
 from . import state
 from ._jit import njit
 from .config import RobotConfig, preset
-from .controller import choose_wheel_speeds, evade_direction, no_path
+from .controller import Path, choose_wheel_speeds, evade_direction, no_path
 from .knowledge import (
     D2_FAR,
     FREE,
@@ -38,10 +38,11 @@ from .markers import (
     remove_known,
     remove_unhostable,
 )
-from .planning import reachable_cells
-from .raster import disk_offsets, largest_component, paint_add, paint_set
+from .planning import plannable_cells, reachable_cells
+from .raster import disk_offsets, largest_component, paint_add, paint_disk_at, paint_set
 from .robot import collides, step
 from .selection import free_access_all
+from .visibility import range_offsets, viewpoints_kernel
 from .state import (
     END_ABANDONED,
     END_NONE,
@@ -58,20 +59,51 @@ from .world import MapError, World, load_map, observable_mask
 __all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "check_planning", "default_target_pose_cap"]
 
 PLANNERS = ("a5", "astar")
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
 PLAN_ON = ("knowledge", "truth")
 
 
 @njit
-def _drop_target(st, markers, near_count, blocked, offsets, end):
-    """The target leaves M (visited or abandoned) and its spot is blocked for new markers."""
+def _drop_target(st, cfg, markers, near_count, blocked, offsets, end, grid, d2, x, y):
+    """The target leaves M (visited or abandoned) and its spot is blocked for new markers
+    (``block_spot``); the robot stands at (x, y)."""
     n = st.n_markers
     for i in range(n):
         if markers.id[i] == st.target_id:
-            paint_set(blocked, markers.x[i], markers.y[i], offsets.blocked_x, offsets.blocked_y, 1)
+            block_spot(blocked, markers.x[i], markers.y[i], offsets.blocked_x, offsets.blocked_y, end,
+                       cfg.local_blocks != 0, grid, d2, x, y, cfg.radius)
             st.n_markers = remove_at(i, markers.x, markers.y, markers.born, markers.id, n, near_count,
                                      offsets.gamma_x, offsets.gamma_y)
             break
     _end_target(st, end)
+
+
+@njit
+def block_spot(blocked, mx, my, off_x, off_y, end, local, grid, d2, x, y, radius):
+    """No new marker (A2) near a target that left the list, as design §7 says: a reached one
+    blocks the disk around it (its spot was visited); an abandoned or pruned one, with ``local``,
+    only the cells of that disk that G shows the robot cannot get to from (x, y)
+    (``planning.plannable_cells``), unless its own cell is one it can get to: then driving failed
+    where planning did not, and the disk is blocked. Without ``local``, every end blocks the disk."""
+    if local and end != END_REACHED:
+        h, w = grid.shape
+        can_get = reachable_cells(grid, d2, x, y, (radius + 1.0) ** 2, radius * radius)
+        if not can_get[my, mx]:
+            for i in range(off_x.shape[0]):
+                xx = mx + off_x[i]
+                yy = my + off_y[i]
+                if 0 <= xx < w and 0 <= yy < h and not can_get[yy, xx]:
+                    blocked[yy, xx] = 1
+            return
+    paint_set(blocked, mx, my, off_x, off_y, 1)
+
+
+@njit
+def _start_look(st):
+    """A view target (the completion check's) reached its pose: turn 360 deg there, then end."""
+    st.look = 2
+    st.rotating = 1
+    st.rot_accum = 0.0
 
 
 @njit
@@ -140,12 +172,15 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         if st.target_id != -1 and cap > 0 and st.target_poses >= cap:
             # Algorithm 1 keeps a target until it ends; one pursued this long is abandoned
             st.capped += 1
-            _drop_target(st, markers, near_count, blocked, offsets, END_ABANDONED)
+            _drop_target(st, cfg, markers, near_count, blocked, offsets, END_ABANDONED, grid, d2, x, y)
             return EV_DECISION, path
         v_left, v_right, end, path = choose_wheel_speeds(st, cfg, plan_grid, plan_d2, x, y, theta, readings,
                                                          rel_angles, px, py, path)
+        if end == END_REACHED and st.look == 1:
+            _start_look(st)  # a view target's plan ended at its pose: look around before it ends
+            v_left, v_right, end = -cfg.speed, cfg.speed, END_NONE
         if end != END_NONE:
-            _drop_target(st, markers, near_count, blocked, offsets, end)
+            _drop_target(st, cfg, markers, near_count, blocked, offsets, end, grid, d2, x, y)
             return EV_DECISION, path
         nx, ny, ntheta, blocked_step = step(truth, edt, x, y, theta, v_left, v_right, cfg.wheel_base, radius)
         if blocked_step:
@@ -156,7 +191,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                     st.evade_dir = evade_direction(readings, rel_angles)
                 st.evade_phase = 1
         k += 1
-        if st.target_id != -1 and st.rotating == 0:
+        if st.target_id != -1:
             st.target_poses += 1
         px[k] = nx
         py[k] = ny
@@ -165,9 +200,12 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, cfg.max_range, readings, end_x,
                              end_y, beam_free, offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally,
                              counts, unknown_blocks, block_size)
-        reached = math.hypot(st.tx - nx, st.ty - ny) <= cfg.reach
-        if st.target_id != -1 and reached:
-            _drop_target(st, markers, near_count, blocked, offsets, END_REACHED)
+        reached = math.hypot(st.tx - nx, st.ty - ny) <= st.target_reach
+        if st.target_id != -1 and reached and st.rotating == 0:
+            if st.look == 1:
+                _start_look(st)
+            else:
+                _drop_target(st, cfg, markers, near_count, blocked, offsets, END_REACHED, grid, d2, nx, ny)
         n, removed = remove_known(grid, mx, my, mborn, mid, st.n_markers, near_count, offsets.gamma_x,
                                   offsets.gamma_y, st.target_id, nx, ny, cfg.max_range + 3.0)
         if removed:
@@ -194,6 +232,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
             if st.rot_accum < 2.0 * math.pi - 1e-9:
                 continue
             st.rotating = 0
+            if st.look == 2 and st.target_id != -1:  # a view target looked around from its pose
+                _drop_target(st, cfg, markers, near_count, blocked, offsets, END_REACHED, grid, d2, nx, ny)
         if n2 == 0 and cfg.end_on_empty != 0:
             return EV_DONE, path
         if st.target_id == -1:
@@ -203,6 +243,13 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
 
 #: the pruning rule's default (``prune_unreachable``); see docs/design.md
 PRUNE_DEFAULT = False
+#: what an abandoned target blocks for new markers (design §7): ``local``, the cells near it that G
+#: shows the robot cannot get to; ``disk``, every cell within gamma / 2 (the rule before)
+BLOCK_RULES = ("local", "disk")
+#: a view target (the completion check's) is reached this close to its cell's centre (px)
+VIEW_REACH = 1.0
+#: how far back along its poses a wedged robot retraces its way (poses)
+RETRACE_POSES = 20_000
 #: the pose cap per target, in poses to drive this many times the map's half-perimeter
 CAP_HALF_PERIMETERS = 4.0
 
@@ -311,7 +358,8 @@ class Explorer:
 
     def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
                  completion_check: bool = False, plan_on: str = "knowledge", end_on_empty: bool = True,
-                 target_pose_cap: int | None = None, prune_unreachable: bool = PRUNE_DEFAULT):
+                 target_pose_cap: int | None = None, prune_unreachable: bool = PRUNE_DEFAULT,
+                 blocks: str = "local"):
         self.world = load_map(world)
         self.config = preset(config) if isinstance(config, str) else config
         if not isinstance(self.config, RobotConfig):
@@ -323,6 +371,9 @@ class Explorer:
         self.planner = planner
         self.plan_on = plan_on
         self.prune_unreachable = bool(prune_unreachable)
+        if blocks not in BLOCK_RULES:
+            raise ValueError(f"unknown blocks rule {blocks!r}; known: {list(BLOCK_RULES)}")
+        self.blocks = blocks
         self.target_pose_cap = int(target_pose_cap) if target_pose_cap is not None else default_target_pose_cap(
             self.world.shape, self.config)
         self.end_on_empty = bool(end_on_empty)
@@ -339,7 +390,9 @@ class Explorer:
         #: side (px) of the squares whose unknown cells ``unknown_blocks`` counts: a third of mS
         self.block_size = max(1, int(math.ceil(cfg.max_range / 3.0)))
         self._loop_config = cfg.loop_config(planner_index=PLANNERS.index(planner), end_on_empty=self.end_on_empty,
-                                           target_pose_cap=self.target_pose_cap, prune=self.prune_unreachable)
+                                           target_pose_cap=self.target_pose_cap, prune=self.prune_unreachable,
+                                           local_blocks=blocks == "local")
+        self._range_offsets = range_offsets(cfg.max_range)
         self._truth_plan_maps: tuple[np.ndarray, np.ndarray] | None = None
         #: (n, fn): fn(explorer) is called after every n-th pose (recording, live view); the
         #: kernel then runs in chunks of n poses, which changes nothing in the poses themselves
@@ -408,6 +461,10 @@ class Explorer:
         self._st = state.fields_of(self._loop_state)
         self.path = no_path()
         self.completion_markers = 0
+        #: the completion check's view targets: marker id -> (the cell to look from, the unknown
+        #: cell it looks into); and the unknown cells it gave up on (looked at, never seen)
+        self._views: dict[int, tuple[int, int, int, int]] = {}
+        self.unobservable = np.zeros(self.world.shape, dtype=np.uint8)
         self._last_target_xy: tuple[float, float] | None = None
         self._done = False
         self._started = True
@@ -482,33 +539,54 @@ class Explorer:
         return self._truth_plan_maps
 
     def _add_frontier_markers(self) -> int:
-        """Shadow-effect check: markers on reachable frontier cells of G, gamma apart."""
+        """The completion check (design §5), run when the list empties: a marker for each unknown
+        cell of G beside known free space that a cell the robot can get to sees (``visibility``,
+        ``planning.plannable_cells``: the oracle's rules, on G), gamma apart. The marker sits on the
+        free cell before the unknown one; choosing it sends the robot to look from the cell that
+        sees it (a view target: driven to, then a 360 deg turn). An unknown cell that a view target
+        looked at and did not see is given up (``unobservable``), so no spot is tried twice; the
+        spots blocked for A2 do not hide a frontier from the check."""
+        self._retire_views()
         cfg = self.config
         x, y = self.position
-        r = cfg.radius
-        reach_set = reachable_cells(self.grid, self.d2, x, y, (r + 1.0) ** 2, r * r)
-        size = 2 * int(math.ceil(cfg.reach_px)) + 1
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-        near_reach = cv2.dilate(reach_set.astype(np.uint8), kernel) > 0
-        unknown = (self.grid == UNKNOWN).astype(np.uint8)
-        next_to_unknown = cv2.dilate(unknown, np.ones((3, 3), np.uint8)) > 0
-        frontier = (self.grid == FREE) & next_to_unknown & near_reach & (self.blocked == 0)
-        cells = np.argwhere(frontier)
+        # from the start too: A5's paths need only the robot's radius clear, so the robot may
+        # stand where A* plans nothing; its view targets are then born at the last pose it drove
+        # where A* plans, so that A5 takes it back there first
+        stand = plannable_cells(self.grid, self.d2, float(self.px[0]), float(self.py[0]), cfg.radius)
+        k = self.poses
+        on_stand = np.flatnonzero(stand[self.py[: k + 1].astype(np.int64), self.px[: k + 1].astype(np.int64)])
+        born = int(on_stand[-1]) if on_stand.size else k
+        if born < k:
+            stand |= plannable_cells(self.grid, self.d2, x, y, cfg.radius)
+        free = (self.grid == FREE).view(np.uint8)
+        beside_free = cv2.dilate(free, _CROSS) > 0
+        ty, tx = np.nonzero((self.grid == UNKNOWN) & beside_free & (self.unobservable == 0))
+        vx, vy, fx, fy = viewpoints_kernel(free, tx.astype(np.int64), ty.astype(np.int64), stand.view(np.uint8),
+                                           *self._range_offsets, self.offsets.gamma_x, self.offsets.gamma_y)
         m = self.marker_list
         added = 0
-        for cy, cx in cells:
-            if self.near_count[cy, cx] != 0:
-                continue
+        for j in np.flatnonzero(vx >= 0):
             n = self.n_markers
             m.ensure(n + 1)
-            m.x[n], m.y[n], m.born[n], m.id[n] = cx, cy, self.poses, self._st.next_id
-            paint_add(self.near_count, int(cx), int(cy), self.offsets.gamma_x, self.offsets.gamma_y, 1)
+            marker_id = int(self._st.next_id)
+            m.x[n], m.y[n], m.born[n], m.id[n] = fx[j], fy[j], born, marker_id
+            paint_add(self.near_count, int(fx[j]), int(fy[j]), self.offsets.gamma_x, self.offsets.gamma_y, 1)
+            self._views[marker_id] = (int(vx[j]), int(vy[j]), int(tx[j]), int(ty[j]))
             self._st.n_markers += 1
             self._st.next_id += 1
             added += 1
         self.completion_markers += added
         self._st.created += added
         return added
+
+    def _retire_views(self) -> None:
+        """The view targets of the last check have all left the list: give up the unknown cells
+        near those whose cell stayed unknown (looked at from where it is seen, or abandoned)."""
+        r = self.config.gamma_px / 2.0
+        for vx, vy, ux, uy in self._views.values():
+            if self.grid[uy, ux] == UNKNOWN:
+                paint_disk_at(self.unobservable, ux + 0.5, uy + 0.5, r * r, 1)
+        self._views.clear()
 
     def _marker_index(self, marker_id: int) -> int:
         """Where the marker with this id stands in the list, or -1."""
@@ -533,7 +611,11 @@ class Explorer:
         if i < 0:
             raise ValueError(f"no marker with id {marker_id} in the list ({self.n_markers} markers alive)")
         m = self.marker_list
-        self._aim(int(marker_id), int(m.born[i]), m.x[i] + 0.5, m.y[i] + 0.5)
+        view = self._views.get(int(marker_id))
+        if view is not None:  # the completion check's: look from the cell that sees it
+            self._aim(int(marker_id), int(m.born[i]), view[0] + 0.5, view[1] + 0.5, reach=VIEW_REACH, look=True)
+        else:
+            self._aim(int(marker_id), int(m.born[i]), m.x[i] + 0.5, m.y[i] + 0.5)
 
     def set_goal(self, x: float, y: float) -> None:
         """Drive to a point that is no marker (frontier and route agents), with the same controller.
@@ -547,8 +629,11 @@ class Explorer:
             raise ValueError(f"goal ({x}, {y}) lies outside the map ({w}x{h})")
         self._aim(state.GOAL_ID, self.poses, float(x), float(y))
 
-    def _aim(self, target_id: int, born: int, x: float, y: float) -> None:
+    def _aim(self, target_id: int, born: int, x: float, y: float, reach: float | None = None,
+             look: bool = False) -> None:
         st = self._st
+        st.target_reach = self.config.reach_px if reach is None else reach
+        st.look = 1 if look else 0
         if st.target_id != -1:  # a target was alive: the core allows a switch, the env never asks for one
             st.poses_switched += st.target_poses
         st.target_poses = 0
@@ -560,9 +645,36 @@ class Explorer:
         st.best_dist = np.inf
         for field in ("path_pos", "path_ends_at_target", "direct", "plans", "stall", "force_astar", "routes"):
             setattr(st, field, 0)
+        wedged = st.target_end == state.END_ABANDONED and self._wedged()
         st.target_end = state.END_NONE  # the new target has not ended
         st.decisions += 1
-        self.path = no_path()
+        self.path = self._retrace() if wedged else no_path()
+
+    def _wedged(self) -> bool:
+        """The robot stands where A* would not plan (clearance at most radius + 1 in G): A5's
+        segments and evasions need only its radius, and a target abandoned there is often one the
+        robot could not drive away from."""
+        x, y = self.position
+        return bool(self.d2[int(y), int(x)] <= (self.config.radius + 1.0) ** 2)
+
+    def _retrace(self) -> Path:
+        """Waypoints back along the poses driven, to the last one where A* plans: each was a
+        pose the robot stood on, so the way out is the way in (then the target's own plan)."""
+        k = self.poses
+        lo = max(0, k - RETRACE_POSES)
+        xs, ys = self.px[lo: k + 1][::-1], self.py[lo: k + 1][::-1]
+        roomy = self.d2[ys.astype(np.int64), xs.astype(np.int64)] > (self.config.radius + 1.0) ** 2
+        out = np.flatnonzero(roomy)
+        if out.size == 0:
+            return no_path()
+        xs, ys = xs[: out[0] + 1], ys[: out[0] + 1]
+        step = np.hypot(np.diff(xs), np.diff(ys))
+        along = np.concatenate([[0.0], np.cumsum(step)])
+        keep = np.unique(np.searchsorted(along, np.arange(1.0, along[-1] + 1.0)))  # about 1 px apart
+        keep = keep[keep < xs.shape[0]]
+        if keep.size == 0 or keep[-1] != xs.shape[0] - 1:
+            keep = np.append(keep, xs.shape[0] - 1)
+        return Path(np.ascontiguousarray(xs[keep]), np.ascontiguousarray(ys[keep]))
 
     def finish(self) -> None:
         """End the episode at the agent's word (goal-driven agents that find nothing left to do)."""

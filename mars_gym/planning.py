@@ -16,7 +16,8 @@ from .knowledge import FREE, OCCUPIED
 from .raster import neighbour
 from .selection import segment_clear
 
-__all__ = ["pathfind_a5", "astar", "could_reach", "reachable_cells", "geodesic_distance", "passable_mask"]
+__all__ = ["pathfind_a5", "astar", "could_reach", "reachable_cells", "plannable_cells", "geodesic_distance",
+           "passable_mask"]
 
 
 @njit
@@ -269,6 +270,14 @@ def reachable_cells(grid, d2, x0, y0, block_r2, start_r2):
                 stack_x.append(nx)
                 stack_y.append(ny)
     return seen
+
+
+def plannable_cells(grid: np.ndarray, d2: np.ndarray, x: float, y: float, radius: float) -> np.ndarray:
+    """Where the robot can get to from (x, y), as A* plans it: known-free cells with clearance
+    above radius + 1 (radius near the start), 8-connected to it. The one notion of "the robot
+    can get there" (design §1): the completion check floods G with it, and the observable oracle
+    the ground truth seen as a fully known G (``world.observable_mask``)."""
+    return reachable_cells(grid, d2, x, y, (radius + 1.0) ** 2, radius * radius)
 
 
 @njit

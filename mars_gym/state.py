@@ -35,7 +35,9 @@ LOOP_STATE = np.dtype([
     ("ty", _F),
     ("target_end", _I),  # how the last target ended: an END_* code
     ("target_poses", _I),  # poses spent on the current target so far
-    ("rotating", _I),  # the initial 360 deg rotation is running
+    ("target_reach", _F),  # the current target counts as reached within this distance (px)
+    ("look", _I),  # 1: look around once on reaching the target (a view target), 2: looking or looked
+    ("rotating", _I),  # a 360 deg rotation is running (the initial one, or a view target's look)
     ("rot_accum", _F),  # heading turned so far in it (rad)
     # following a plan
     ("path_pos", _I),  # next waypoint
@@ -89,6 +91,7 @@ LOOP_CONFIG = np.dtype([
     ("end_on_empty", _I),  # an empty marker list ends the episode (MARS); 0 for goal-driven agents
     ("target_pose_cap", _I),  # poses one target may take before it is abandoned (0: no cap)
     ("prune_unreachable", _I),  # 1: drop markers that G shows the robot cannot reach (beyond the paper)
+    ("local_blocks", _I),  # 1: an abandoned target blocks what G shows unreachable; 0: a disk (design §7)
 ], align=True)
 
 

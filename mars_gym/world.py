@@ -18,12 +18,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ._jit import njit
-from .lidar import dda_next, dda_start
+from .knowledge import D2_FAR, FREE, OCCUPIED
+from .planning import plannable_cells
 from .raster import clearance
+from .visibility import observable_kernel, range_offsets
 
-__all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "free_cells",
-           "read_map_server", "MapError"]
+__all__ = ["World", "load_map", "builtin_map_names", "resolve_map_path", "observable_mask", "drivable_mask",
+           "truth_as_knowledge", "free_cells", "read_map_server", "MapError"]
 
 #: the built-in map1-3, shipped inside the package (package data; ``maps/make_maps.py`` makes them)
 MAPS = importlib.resources.files("mars_gym") / "maps"
@@ -327,60 +328,38 @@ def load_map(map_name_or_path: str | os.PathLike | np.ndarray | World) -> World:
 # --- observable free space (design §1) -----------------------------------------------------------
 
 
-
-@njit
-def _sees_drivable(free, drivable, x, y, angle, max_range):
-    """Walk a ray from (x, y): True when it meets a drivable cell before an obstacle or the range."""
-    h, w = free.shape
-    cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, angle)
-    t = 0.0
-    while t <= max_range:
-        if cx < 0 or cy < 0 or cx >= w or cy >= h or free[cy, cx] == 0:
-            return False
-        if drivable[cy, cx] != 0:
-            return True
-        cx, cy, t_max_x, t_max_y, t = dda_next(cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y)
-    return False
+def truth_as_knowledge(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """The ground truth as a fully known G: (grid, d2), the values and the squared clearance the
+    planner reads (cached per world)."""
+    if "as_knowledge" not in world._cache:
+        grid = np.where(world.free, FREE, OCCUPIED).astype(np.uint8)
+        d2 = np.minimum(np.rint(world.edt.astype(np.float64) ** 2), float(D2_FAR)).astype(np.int32)
+        world._cache["as_knowledge"] = (grid, d2)
+    return world._cache["as_knowledge"]
 
 
-@njit
-def _observable_kernel(free, reachable, drivable, max_range, n_dirs):
-    h, w = free.shape
-    out = np.zeros((h, w), dtype=np.bool_)
-    for y in range(h):
-        for x in range(w):
-            if reachable[y, x] == 0:
-                continue
-            if drivable[y, x] != 0:
-                out[y, x] = True
-                continue
-            for d in range(n_dirs):
-                angle = 2.0 * np.pi * d / n_dirs
-                if _sees_drivable(free, drivable, x + 0.5, y + 0.5, angle, max_range):
-                    out[y, x] = True
-                    break
-    return out
+def drivable_mask(world: World, radius: float, x: float, y: float) -> np.ndarray:
+    """Cells the robot can get to from (x, y) on the fully known map, by the planner's own rule
+    (``planning.plannable_cells``: clearance above radius + 1, 8-connected)."""
+    grid, d2 = truth_as_knowledge(world)
+    return plannable_cells(grid, d2, x, y, radius)
 
 
 def observable_mask(world: World, radius: float, max_range: float, x: float, y: float) -> np.ndarray:
-    """Reachable free cells that a 360 deg LiDAR of range ``max_range`` sees from a cell the robot
-    (radius ``radius``) can drive to from (x, y), leaving out ``World.thin_free`` (laser fans and
-    slits: no robot enters them and almost no pose sees them). Cached per world, radius, range
-    and component. Visibility is tested from the seen cell's side, by rays in ~1 px steps at the
-    range limit. This is the denominator of completeness (design §9), the same for every agent.
+    """The free cells a beam of ours reaches from a pose the robot can get to: every drivable cell
+    (``drivable_mask``), and every free cell that a drivable cell within ``max_range`` sees, by
+    the LiDAR's own traversal walked between the two centres (``visibility.sees``). Thin free
+    space (``World.thin_free``: laser fans and slits, seen only from poses lined up with them) is
+    left out. This is the denominator of completeness (design §1, §9), the same for every agent;
+    cached per world, radius, range and drivable set.
     """
-    reachable = world.reachable_from(x, y)
-    drivable = world.drivable(radius) & reachable
-    n, labels = cv2.connectedComponents(drivable.astype(np.uint8), connectivity=8)
-    label = labels[int(y), int(x)]
-    if label == 0:
-        raise MapError(f"map {world.name!r}: the robot (radius {radius}) cannot stand at ({x:.1f}, {y:.1f})")
-    key = ("observable", float(radius), float(max_range), int(world.components()[int(y), int(x)]), int(label))
+    if not (0 <= int(y) < world.height and 0 <= int(x) < world.width) or not world.free[int(y), int(x)]:
+        raise MapError(f"map {world.name!r}: ({x:.1f}, {y:.1f}) is not a free cell")
+    drive = drivable_mask(world, radius, x, y)
+    key = ("observable", float(radius), float(max_range), hashlib.sha1(np.packbits(drive).tobytes()).hexdigest())
     cache = world._cache
     if key not in cache:
-        drive = labels == label
-        n_dirs = int(min(2048, max(64, np.ceil(2 * np.pi * max_range))))
-        candidates = reachable & ~world.thin_free
-        cache[key] = _observable_kernel(world.truth_u8, candidates.view(np.uint8), drive.view(np.uint8),
-                                        float(max_range), n_dirs)
+        candidates = world.reachable_from(x, y) & ~world.thin_free
+        off_x, off_y = range_offsets(max_range)
+        cache[key] = observable_kernel(world.truth_u8, candidates.view(np.uint8), drive.view(np.uint8), off_x, off_y)
     return cache[key]

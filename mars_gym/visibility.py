@@ -1,0 +1,159 @@
+"""Line of sight between cell centres, as the LiDAR's own traversal walks it (design §1, §5).
+
+A beam from a pose at a cell's centre aimed at another cell's centre crosses the cells the
+Amanatides-Woo traversal of ``lidar.scan`` visits. Here that walk runs in integer arithmetic, so
+it is exact: the crossings of the segment with the grid lines are compared as fractions. Where
+the segment passes exactly through a lattice corner, a real beam (whose heading is never exactly
+that angle) passes it on one side or the other, and on the same side at every corner of the
+segment: ``x_first`` picks the side. A cell *sees* another when either side's walk crosses only
+free cells; the relation is symmetric, so it may be walked from either end.
+
+Two users: the observable oracle (``world.observable_mask``: a cell counts when a drivable cell
+sees it, within range) and the completion check (``Explorer``: a frontier counts when a cell the
+planner reaches sees into its unknown neighbour, in G).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import njit
+
+__all__ = ["walk_clear", "sees", "range_offsets", "observable_kernel", "viewpoints_kernel"]
+
+
+@njit(inline="always")
+def walk_clear(free, ax, ay, bx, by, x_first):
+    """True when every cell the segment from centre (ax, ay) to centre (bx, by) crosses between
+    its ends is free (``free != 0``); neither end is tested. ``x_first``: at a corner, step x
+    before y (the beam passes the corner on that side)."""
+    dx = bx - ax
+    dy = by - ay
+    sx = 1 if dx > 0 else -1
+    sy = 1 if dy > 0 else -1
+    adx = abs(dx)
+    ady = abs(dy)
+    # the k-th crossing of a vertical grid line lies at s = (2k + 1) / (2 adx) of the segment, the
+    # m-th of a horizontal one at (2m + 1) / (2 ady): compare (2k + 1) ady with (2m + 1) adx
+    next_x = ady
+    next_y = adx
+    x = ax
+    y = ay
+    for _ in range(adx + ady - 1):  # the last step enters (bx, by)
+        if next_x < next_y or (next_x == next_y and x_first):
+            x += sx
+            next_x += 2 * ady
+        else:
+            y += sy
+            next_y += 2 * adx
+        if free[y, x] == 0:
+            return False
+    return True
+
+
+@njit(inline="always")
+def sees(free, ax, ay, bx, by):
+    """Cell (ax, ay) and cell (bx, by) see each other: a beam between their centres, passed on
+    either side of any corner it grazes, crosses only free cells between them."""
+    return walk_clear(free, ax, ay, bx, by, True) or walk_clear(free, ax, ay, bx, by, False)
+
+
+def range_offsets(max_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """Integer offsets (dx, dy) != (0, 0) with dx^2 + dy^2 <= max_range^2, nearest first (ties
+    in raster order): the cells a pose at a cell centre may see, searched in that order."""
+    r = int(math.floor(max_range))
+    ys, xs = np.mgrid[-r : r + 1, -r : r + 1]
+    d2 = (xs * xs + ys * ys).ravel()
+    keep = (d2 <= max_range * max_range) & (d2 > 0)
+    order = np.argsort(d2[keep], kind="stable")
+    return xs.ravel()[keep][order].astype(np.int64), ys.ravel()[keep][order].astype(np.int64)
+
+
+@njit
+def observable_kernel(free, candidates, drivable, off_x, off_y):
+    """Every drivable cell, and every candidate cell that some drivable cell within the offsets
+    sees (``sees``, walked on ``free``). Searched from the candidate outwards, nearest first, so
+    that a cell beside the drivable space is settled in a few steps."""
+    h, w = free.shape
+    out = np.zeros((h, w), dtype=np.bool_)
+    n_off = off_x.shape[0]
+    for y in range(h):
+        for x in range(w):
+            if drivable[y, x] != 0:
+                out[y, x] = True
+                continue
+            if candidates[y, x] == 0:
+                continue
+            for i in range(n_off):
+                px = x + off_x[i]
+                py = y + off_y[i]
+                if px < 0 or py < 0 or px >= w or py >= h or drivable[py, px] == 0:
+                    continue
+                if sees(free, x, y, px, py):
+                    out[y, x] = True
+                    break
+    return out
+
+
+@njit
+def _cell_before(free, ax, ay, bx, by):
+    """The last cell before (bx, by) on a clear walk from (ax, ay) (``sees`` holds): (x, y)."""
+    x_first = walk_clear(free, ax, ay, bx, by, True)
+    dx = bx - ax
+    dy = by - ay
+    sx = 1 if dx > 0 else -1
+    sy = 1 if dy > 0 else -1
+    adx = abs(dx)
+    ady = abs(dy)
+    next_x = ady
+    next_y = adx
+    x = ax
+    y = ay
+    for _ in range(adx + ady - 1):
+        if next_x < next_y or (next_x == next_y and x_first):
+            x += sx
+            next_x += 2 * ady
+        else:
+            y += sy
+            next_y += 2 * adx
+    return x, y
+
+
+@njit
+def viewpoints_kernel(free, targets_x, targets_y, stand, off_x, off_y, gap_x, gap_y):
+    """For each target cell in turn (an unknown cell of G: it need not be free), the nearest cell
+    where the robot may ``stand`` that sees it over ``free`` cells, and the free cell before the
+    target on that line: (vx, vy, fx, fy) per target, -1 where none sees it or where a target
+    given a view lies within the ``gap`` offsets (markers gamma apart: A2's spacing)."""
+    h, w = free.shape
+    n = targets_x.shape[0]
+    out_vx = np.full(n, -1, dtype=np.int64)
+    out_vy = np.full(n, -1, dtype=np.int64)
+    out_fx = np.full(n, -1, dtype=np.int64)
+    out_fy = np.full(n, -1, dtype=np.int64)
+    claimed = np.zeros((h, w), dtype=np.bool_)
+    for j in range(n):
+        x = targets_x[j]
+        y = targets_y[j]
+        if claimed[y, x]:
+            continue
+        for i in range(off_x.shape[0]):
+            px = x + off_x[i]
+            py = y + off_y[i]
+            if px < 0 or py < 0 or px >= w or py >= h or stand[py, px] == 0:
+                continue
+            if sees(free, px, py, x, y):
+                fx, fy = _cell_before(free, px, py, x, y)
+                out_vx[j] = px
+                out_vy[j] = py
+                out_fx[j] = fx
+                out_fy[j] = fy
+                for k in range(gap_x.shape[0]):
+                    cx = fx + gap_x[k]
+                    cy = fy + gap_y[k]
+                    if 0 <= cx < w and 0 <= cy < h:
+                        claimed[cy, cx] = True
+                break
+    return out_vx, out_vy, out_fx, out_fy
