@@ -103,7 +103,8 @@ def _new_path(st, cfg, grid, d2, x, y, px, py):
             return Path(wx, wy), True
     st.astar_plans += 1
     mod = cfg.obstacle_dist
-    wx, wy, ok = astar(grid, d2, x, y, st.tx, st.ty, st.target_reach, (r + 1.0) * (r + 1.0), r * r, mod * mod, SOFT_COST)
+    wx, wy, ok = astar(grid, d2, x, y, st.tx, st.ty, st.target_reach, (r + 1.0) * (r + 1.0), r * r, mod * mod,
+                       SOFT_COST)
     st.path_ends_at_target = 1
     return Path(wx, wy), ok
 

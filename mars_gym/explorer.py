@@ -42,7 +42,6 @@ from .planning import plannable_cells, reachable_cells
 from .raster import disk_offsets, largest_component, paint_add, paint_disk_at, paint_set
 from .robot import collides, step
 from .selection import free_access_all
-from .visibility import range_offsets, viewpoints_kernel
 from .state import (
     END_ABANDONED,
     END_NONE,
@@ -54,6 +53,7 @@ from .state import (
     EV_DONE,
     EV_GROW,
 )
+from .visibility import range_offsets, viewpoints_kernel
 from .world import MapError, World, load_map, observable_mask
 
 __all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "check_planning", "default_target_pose_cap"]
@@ -583,7 +583,7 @@ class Explorer:
         """The view targets of the last check have all left the list: give up the unknown cells
         near those whose cell stayed unknown (looked at from where it is seen, or abandoned)."""
         r = self.config.gamma_px / 2.0
-        for vx, vy, ux, uy in self._views.values():
+        for _, _, ux, uy in self._views.values():
             if self.grid[uy, ux] == UNKNOWN:
                 paint_disk_at(self.unobservable, ux + 0.5, uy + 0.5, r * r, 1)
         self._views.clear()
