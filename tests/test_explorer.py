@@ -204,3 +204,83 @@ def test_a_target_is_abandoned_after_three_times_max_plans_paths(routes_so_far, 
     assert (ex.target_end == state.END_ABANDONED) == abandoned
     assert int(ex.loop_state.abandoned) - before == int(abandoned)
     assert (target in ex.markers().ids) != abandoned
+
+
+def _pocket_map() -> np.ndarray:
+    """A room and, through a slit 2 px wide that no robot of radius 2 plans through, a pocket."""
+    g = np.zeros((40, 60), np.uint8)
+    g[2:38, 2:36] = 255
+    g[2:38, 36:38] = 0
+    g[18:20, 36:38] = 255  # the slit
+    g[10:30, 38:56] = 255  # the pocket
+    return g
+
+
+def test_an_abandoned_target_blocks_what_g_shows_unreachable_a_reached_one_its_disk():
+    from mars_gym.explorer import block_spot
+    from mars_gym.knowledge import FREE, OCCUPIED
+    from mars_gym.raster import clearance, disk_offsets
+    from mars_gym.state import END_ABANDONED, END_REACHED
+
+    free = _pocket_map() == 255
+    grid = np.where(free, FREE, OCCUPIED).astype(np.uint8)
+    d2 = np.rint(clearance(free).astype(np.float64) ** 2).astype(np.int32)
+    ox, oy, _ = disk_offsets(8.0)
+    disk = np.zeros(free.shape, np.uint8)
+    block_spot(disk, 40, 19, ox, oy, END_REACHED, True, grid, d2, 10.5, 19.5, 2.0)
+    assert disk.sum() == len(ox)  # reached: the whole disk, as before
+    local = np.zeros(free.shape, np.uint8)
+    block_spot(local, 40, 19, ox, oy, END_ABANDONED, True, grid, d2, 10.5, 19.5, 2.0)
+    assert local[19, 40] and local[19, 37] and not local[19, 33]  # the pocket and slit; not the room
+    assert 0 < local.sum() < disk.sum()
+    old = np.zeros(free.shape, np.uint8)
+    block_spot(old, 40, 19, ox, oy, END_ABANDONED, False, grid, d2, 10.5, 19.5, 2.0)
+    assert np.array_equal(old, disk)  # blocks="disk": the rule before
+    # a target in the room that the robot could plan to, yet abandoned: driving failed, the disk
+    here = np.zeros(free.shape, np.uint8)
+    block_spot(here, 20, 19, ox, oy, END_ABANDONED, True, grid, d2, 10.5, 19.5, 2.0)
+    assert here.sum() == len(ox)
+
+
+def test_a_view_target_is_driven_to_its_cell_and_looks_around():
+    from mars_gym.explorer import VIEW_REACH
+
+    cfg = preset("map3").replace(max_range=12.0, radius=2.0, obstacle_dist=3.0)
+    ex = Explorer(World.from_image(_pocket_map()), cfg, completion_check=True)
+    ex.reset(start=(10.5, 19.5, 0.0))
+    ex._st.n_markers = 0
+    ex.near_count[:] = 0
+    assert ex._add_frontier_markers() > 0
+    marker_id, (vx, vy, ux, uy) = next(iter(ex._views.items()))
+    assert ex.grid[uy, ux] == UNKNOWN
+    # put the robot on the view cell, its back to the unknown cell: only the look can see it
+    k = ex.poses
+    ex.px[k], ex.py[k] = vx + 0.5, vy + 0.5
+    ex.pth[k] = np.arctan2(vy - uy, vx - ux)
+    ex.set_target(marker_id)
+    st = ex.loop_state
+    assert (st.tx, st.ty) == (vx + 0.5, vy + 0.5) and st.target_reach == VIEW_REACH and st.look == 1
+    ex.advance(20_000)
+    assert st.target_id == -1 and st.look == 2 and st.rot_accum >= 2 * np.pi - 1e-6  # a full turn there
+    assert ex.position == pytest.approx((vx + 0.5, vy + 0.5))
+    assert ex.grid[uy, ux] != UNKNOWN  # seen in the look
+    ex._retire_views()  # seen: not given up
+    assert ex.unobservable[uy, ux] == 0
+
+
+def test_a_robot_wedged_where_a_star_plans_nothing_retraces_its_poses():
+    ex = Explorer(World.from_image(_pocket_map()), preset("map3").replace(max_range=12.0, radius=2.0,
+                                                                          obstacle_dist=3.0))
+    ex.reset(start=(10.5, 19.5, 0.0))
+    k = ex.poses
+    # drive the log by hand: from the room into the slit (clearance 1 there: under radius + 1)
+    xs = np.linspace(20.5, 36.9, 60)
+    for i, x in enumerate(xs, start=k + 1):
+        ex.px[i], ex.py[i], ex.pth[i] = x, 19.0, 0.0
+    ex._st.poses = k + len(xs)
+    ex.d2[:] = np.rint(ex.world.edt.astype(np.float64) ** 2).astype(np.int32)
+    assert ex._wedged()
+    path = ex._retrace()
+    assert 35.5 < path.x[0] < 36.9 and path.x[-1] < 36.9 - 3  # from about 1 px behind it
+    assert ex.d2[int(path.y[-1]), int(path.x[-1])] > 9  # ends where A* plans (clearance > radius + 1)
+    assert (np.diff(path.x) < 0).all()  # back along the way in

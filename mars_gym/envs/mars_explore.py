@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..config import RobotConfig, default_preset_name, preset
-from ..explorer import PRUNE_DEFAULT, Explorer, MarkerView, check_planning
+from ..explorer import BLOCK_RULES, PRUNE_DEFAULT, Explorer, MarkerView, check_planning
 from ..markers import cluster_labels
 from ..observation import CLUSTER_LINK_GAMMAS, Slots, make_observation
 from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
@@ -117,8 +117,9 @@ class MarsExploreEnv(gym.Env):
       of a sequence must agree, else give ``preset``.
     - ``robot``: dict of preset overrides (e.g. ``{"max_range": 70}``).
     - ``planner``: ``"a5"`` (the paper's pose-list search, A* where it fails) or ``"astar"``.
-    - ``completion_check``: place markers on reachable frontier cells before declaring the map
-      complete (the shadow-effect check). Default False, the paper's behaviour.
+    - ``completion_check``: before declaring the map complete, place a marker for every unknown
+      cell that a cell the robot can get to sees into, and send the robot to look from there (the
+      shadow-effect check, design §5). Default False, the paper's behaviour.
     - ``max_markers``: K, the number of marker slots. Default 32.
     - ``observation``: ``"v2"`` (default), ``"v1"`` or ``"none"``, see above.
     - ``marker_features``: extra per-marker features of the observation. Default none.
@@ -127,6 +128,9 @@ class MarsExploreEnv(gym.Env):
     - ``prune_unreachable``: drop a marker once G shows that the robot can never reach it (no
       cell within reach can hold the robot, or no path through cells not known to be blocked);
       beyond the paper. Default False, the paper's behaviour (docs/selection.md has the figures).
+    - ``blocks``: what a target that is abandoned (or pruned) blocks for new markers: ``"local"``
+      (default), the cells near it that G shows the robot cannot get to; ``"disk"``, all within
+      gamma / 2, the rule before (design §7). A reached one blocks the disk either way.
     - ``max_episode_poses``: truncation; default 200 (H + W) / speed (5 M poses on map3).
     - ``reward_scale``: poses per unit of reward. Default 1000.
     - ``coverage_penalty``: charge uncovered space at the end. Default True.
@@ -186,6 +190,7 @@ class MarsExploreEnv(gym.Env):
         max_markers: int = 32,
         target_pose_cap: int | None = None,
         prune_unreachable: bool | None = None,
+        blocks: str = "local",
         max_episode_poses: int | None = None,
         reward_scale: float = 1000.0,
         coverage_penalty: bool = True,
@@ -224,6 +229,9 @@ class MarsExploreEnv(gym.Env):
             if not isinstance(value, (bool, np.bool_)) and not (value is None and name == "prune_unreachable"):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
         check_planning(planner, plan_on)  # here, not at the first reset
+        if blocks not in BLOCK_RULES:
+            raise ValueError(f"blocks must be one of {list(BLOCK_RULES)}, got {blocks!r}")
+        self.blocks = blocks
         if robot is not None and not isinstance(robot, dict):
             raise ValueError(f"robot must be a dict of preset settings (e.g. {{'max_range': 70}}), got {robot!r}")
         self.decision = decision
@@ -299,7 +307,7 @@ class MarsExploreEnv(gym.Env):
             explorer = Explorer(world, self.config, planner=self.planner,
                                 completion_check=self.completion_check, plan_on=self.plan_on,
                                 end_on_empty=self.end_on_empty, target_pose_cap=self.target_pose_cap_arg,
-                                prune_unreachable=self.prune_unreachable)
+                                prune_unreachable=self.prune_unreachable, blocks=self.blocks)
             if index >= 0:
                 self._explorers[index] = explorer
         explorer.pose_hook = options.get("pose_hook")

@@ -96,8 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--address", default=None, help="with --backend ray: an existing cluster (else a local Ray)")
     parser.add_argument("--out", default="results")
     parser.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seed per map and agent")
-    parser.add_argument("--completion-check", action="store_true",
-                        help="also run the MARS agents with the shadow-effect check (labelled NAME+cc)")
+    parser.add_argument("--completion-check", nargs="?", const="also", default=None, choices=("also", "only"),
+                        help="also run the MARS agents with the shadow-effect check (labelled NAME+cc); "
+                             "'only': those runs only, not the agents' plain ones")
     parser.add_argument("--planner", nargs="+", choices=PLANNERS, default=[DEFAULT_PLANNER],
                         help="path finder(s) of the MARS agents (default a5, the paper's; one run each, "
                              "labelled NAME@astar for A*)")
@@ -150,7 +151,7 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
             # the marker-choosing settings go to the agents that choose markers and leave them open
             variants = [("", {})]
             if args.completion_check and spec.takes("completion_check"):
-                variants.append(("+cc", {"completion_check": True}))
+                variants = variants[args.completion_check == "only":] + [("+cc", {"completion_check": True})]
             if spec.takes("decision"):
                 variants = [(sfx, {**env, "decision": args.decision}) for sfx, env in variants]
             if spec.takes("planner"):
