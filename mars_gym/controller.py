@@ -237,8 +237,10 @@ def steer(st, cfg, grid, x, y, theta, gx, gy, readings, rel_angles):
     base = speed - 0.5 * abs(diff)
     v_left = base - 0.5 * diff
     v_right = base + 0.5 * diff
-    if front_blocked(readings, rel_angles, cfg.cone, cfg.obstacle_dist, cfg.radius) or _forward_blocked(
-            grid, x, y, theta, v_left, v_right, cfg.radius):
+    # a wedged robot retracing its poses stands closer than mOd to walls by definition: only a
+    # step onto a known obstacle stops it
+    if (st.retracing == 0 and front_blocked(readings, rel_angles, cfg.cone, cfg.obstacle_dist, cfg.radius)) \
+            or _forward_blocked(grid, x, y, theta, v_left, v_right, cfg.radius):
         st.evade_phase = 1
         st.evade_dir = evade_direction(readings, rel_angles)
         st.evades += 1
@@ -252,6 +254,8 @@ def choose_wheel_speeds(st, cfg, grid, d2, x, y, theta, readings, rel_angles, px
     ``END_NONE`` while the target lives (then the robot drives), else how it ended."""
     if st.rotating != 0:
         return -cfg.speed, cfg.speed, END_NONE, path
+    if st.retracing != 0 and st.path_pos >= path.x.shape[0]:
+        st.retracing = 0  # the way back was driven (or dropped): the target's own plan from here
     if st.evade_phase != 0:
         # an evasion makes no progress towards the goal, so its poses count as stalled
         st.stall += 1

@@ -185,7 +185,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         nx, ny, ntheta, blocked_step = step(truth, edt, x, y, theta, v_left, v_right, cfg.wheel_base, radius)
         if blocked_step:
             st.blocked_steps += 1
-            if st.evade_phase != 1:
+            if st.evade_phase != 1 and st.retracing == 0:
                 if st.evade_phase == 0:
                     st.evades += 1
                     st.evade_dir = evade_direction(readings, rel_angles)
@@ -248,8 +248,8 @@ PRUNE_DEFAULT = False
 BLOCK_RULES = ("local", "disk")
 #: a view target (the completion check's) is reached this close to its cell's centre (px)
 VIEW_REACH = 1.0
-#: how far back along its poses a wedged robot retraces its way (poses)
-RETRACE_POSES = 20_000
+#: poses a wedged robot's retrace reads at a time, going back (any number of chunks)
+RETRACE_CHUNK = 20_000
 #: the pose cap per target, in poses to drive this many times the map's half-perimeter
 CAP_HALF_PERIMETERS = 4.0
 
@@ -649,6 +649,9 @@ class Explorer:
         st.target_end = state.END_NONE  # the new target has not ended
         st.decisions += 1
         self.path = self._retrace() if wedged else no_path()
+        st.retracing = 1 if self.path.x.shape[0] else 0
+        if st.retracing:
+            st.evade_phase = 0
 
     def _wedged(self) -> bool:
         """The robot stands where A* would not plan (clearance at most radius + 1 in G): A5's
@@ -661,13 +664,18 @@ class Explorer:
         """Waypoints back along the poses driven, to the last one where A* plans: each was a
         pose the robot stood on, so the way out is the way in (then the target's own plan)."""
         k = self.poses
-        lo = max(0, k - RETRACE_POSES)
-        xs, ys = self.px[lo: k + 1][::-1], self.py[lo: k + 1][::-1]
-        roomy = self.d2[ys.astype(np.int64), xs.astype(np.int64)] > (self.config.radius + 1.0) ** 2
-        out = np.flatnonzero(roomy)
-        if out.size == 0:
+        limit = (self.config.radius + 1.0) ** 2
+        hi = k + 1
+        while hi > 0:  # back in chunks: a robot wedged for long has many poses on one spot
+            lo = max(0, hi - RETRACE_CHUNK)
+            roomy = self.d2[self.py[lo:hi].astype(np.int64), self.px[lo:hi].astype(np.int64)] > limit
+            if roomy.any():
+                lo += int(np.flatnonzero(roomy)[-1])
+                break
+            hi = lo
+        else:
             return no_path()
-        xs, ys = xs[: out[0] + 1], ys[: out[0] + 1]
+        xs, ys = self.px[lo: k + 1][::-1], self.py[lo: k + 1][::-1]
         step = np.hypot(np.diff(xs), np.diff(ys))
         along = np.concatenate([[0.0], np.cumsum(step)])
         keep = np.unique(np.searchsorted(along, np.arange(1.0, along[-1] + 1.0)))  # about 1 px apart

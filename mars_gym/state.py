@@ -36,6 +36,7 @@ LOOP_STATE = np.dtype([
     ("target_end", _I),  # how the last target ended: an END_* code
     ("target_poses", _I),  # poses spent on the current target so far
     ("target_reach", _F),  # the current target counts as reached within this distance (px)
+    ("retracing", _I),  # 1: the path is a wedged robot's way back along its poses (no cone evasion)
     ("look", _I),  # 1: look around once on reaching the target (a view target), 2: looking or looked
     ("rotating", _I),  # a 360 deg rotation is running (the initial one, or a view target's look)
     ("rot_accum", _F),  # heading turned so far in it (rad)
