@@ -95,7 +95,9 @@ def _new_path(st, cfg, grid, d2, x, y, px, py):
     """A5 (with A* where it fails) or A*; returns (path, ok) and sets ``st.path_ends_at_target``."""
     r = cfg.radius
     # A5 needs a marker (a point goal has no pose that saw it)
-    if cfg.planner == 0 and st.force_astar == 0 and st.target_id >= 0:
+    # (a view target of the completion check is no marker either: born where it was chosen, A5
+    # would only lead back there)
+    if cfg.planner == 0 and st.force_astar == 0 and st.target_id >= 0 and st.look == 0:
         wx, wy, ok = pathfind_a5(px, py, st.poses, st.target_born, cfg.search_step, grid, d2, r * r)
         if ok and wx.shape[0] > 0:  # an empty A5 path (target seen from here) gives way to A*
             st.a5_plans += 1
@@ -227,6 +229,8 @@ def steer(st, cfg, grid, x, y, theta, gx, gy, readings, rel_angles):
     speed = cfg.speed
     err = math.atan2(gy - y, gx - x) - theta
     err = math.atan2(math.sin(err), math.cos(err))
+    if st.retracing != 0:
+        return _retrace_step(cfg, grid, x, y, theta, gx, gy, err)
     if abs(err) > cfg.turn_in_place:
         return _turn(speed, 1 if err > 0 else -1)
     diff = 0.5 * err * cfg.wheel_base
@@ -237,15 +241,33 @@ def steer(st, cfg, grid, x, y, theta, gx, gy, readings, rel_angles):
     base = speed - 0.5 * abs(diff)
     v_left = base - 0.5 * diff
     v_right = base + 0.5 * diff
-    # a wedged robot retracing its poses stands closer than mOd to walls by definition: only a
-    # step onto a known obstacle stops it
-    if (st.retracing == 0 and front_blocked(readings, rel_angles, cfg.cone, cfg.obstacle_dist, cfg.radius)) \
-            or _forward_blocked(grid, x, y, theta, v_left, v_right, cfg.radius):
+    if front_blocked(readings, rel_angles, cfg.cone, cfg.obstacle_dist, cfg.radius) or _forward_blocked(
+            grid, x, y, theta, v_left, v_right, cfg.radius):
         st.evade_phase = 1
         st.evade_dir = evade_direction(readings, rel_angles)
         st.evades += 1
         return _turn(speed, st.evade_dir)
     return v_left, v_right
+
+
+#: heading error (rad) above which a retracing robot turns in place
+RETRACE_TURN = 0.05
+
+
+@njit
+def _retrace_step(cfg, grid, x, y, theta, gx, gy, err):
+    """A wedged robot's way back along its own poses: face the next one, then step straight at it,
+    no farther than it lies. Every waypoint is a pose it stood on, so the cone evasion that
+    spins a robot standing closer than mOd to walls never starts; a step onto a known obstacle
+    turns it instead (and the stall count replans)."""
+    speed = cfg.speed
+    turn = _turn(speed, 1 if err > 0 else -1)
+    if abs(err) > RETRACE_TURN:
+        return turn
+    v = min(speed, math.hypot(gx - x, gy - y))
+    if _forward_blocked(grid, x, y, theta, v, v, cfg.radius):
+        return turn
+    return v, v
 
 
 @njit

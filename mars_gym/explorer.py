@@ -339,6 +339,25 @@ class MarkerView:
         return _frozen_copy(self.free_access_of(np.arange(len(self))))
 
 
+def _loop_erased(xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The poses in order with every loop cut out: where the walk comes back to a cell it
+    passed, what it did in between is dropped (a wedged robot circles for thousands of poses)."""
+    cells = ys.astype(np.int64) * (1 << 32) + xs.astype(np.int64)
+    keep: list[int] = []
+    where: dict[int, int] = {}
+    for i, c in enumerate(cells.tolist()):
+        j = where.get(c)
+        if j is not None:
+            for dropped in keep[j + 1:]:
+                where.pop(int(cells[dropped]), None)
+            del keep[j + 1:]
+            continue
+        where[c] = len(keep)
+        keep.append(i)
+    idx = np.array(keep, dtype=np.int64)
+    return xs[idx], ys[idx]
+
+
 def _frozen_copy(a: np.ndarray) -> np.ndarray:
     """A read-only copy: a MarkerView must not change when the marker list does."""
     a = np.array(a, copy=True)
@@ -352,8 +371,10 @@ class Explorer:
     Use ``reset`` (draws or takes the start pose and runs the initial rotation), then, while not
     ``done``: read ``markers()``, ``set_target(id)``, ``advance(n)``. Or ``run(choose)`` with a
     callback that returns a marker id. ``completion_check`` turns on the shadow-effect check: when
-    the list empties, markers are placed on reachable frontier cells of G before the map is declared
-    complete (off by default, the paper's behaviour).
+    the list empties, a marker goes to every unknown cell that a cell the robot can get to sees,
+    and the robot looks from there, before the map is declared complete (off by default, the
+    paper's behaviour; ``_add_frontier_markers``). ``blocks`` is what an abandoned target blocks
+    for new markers (``BLOCK_RULES``, design §7).
     """
 
     def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
@@ -550,18 +571,17 @@ class Explorer:
         cfg = self.config
         x, y = self.position
         # from the start too: A5's paths need only the robot's radius clear, so the robot may
-        # stand where A* plans nothing; its view targets are then born at the last pose it drove
-        # where A* plans, so that A5 takes it back there first
+        # stand where A* plans nothing (it retraces its poses to get out: set_target)
         stand = plannable_cells(self.grid, self.d2, float(self.px[0]), float(self.py[0]), cfg.radius)
-        k = self.poses
-        on_stand = np.flatnonzero(stand[self.py[: k + 1].astype(np.int64), self.px[: k + 1].astype(np.int64)])
-        born = int(on_stand[-1]) if on_stand.size else k
-        if born < k:
-            stand |= plannable_cells(self.grid, self.d2, x, y, cfg.radius)
+        stand |= plannable_cells(self.grid, self.d2, x, y, cfg.radius)
+        born = self.poses
         free = (self.grid == FREE).view(np.uint8)
         beside_free = cv2.dilate(free, _CROSS) > 0
         ty, tx = np.nonzero((self.grid == UNKNOWN) & beside_free & (self.unobservable == 0))
-        vx, vy, fx, fy = viewpoints_kernel(free, tx.astype(np.int64), ty.astype(np.int64), stand.view(np.uint8),
+        # the robot stands at ease where no obstacle of G lies within mOd: its cone evasion fires
+        # nearer a wall, and a view target there may never be reached within VIEW_REACH
+        at_ease = stand.view(np.uint8) + (stand & (self.d2 > cfg.obstacle_dist ** 2)).view(np.uint8)
+        vx, vy, fx, fy = viewpoints_kernel(free, tx.astype(np.int64), ty.astype(np.int64), at_ease,
                                            *self._range_offsets, self.offsets.gamma_x, self.offsets.gamma_y)
         m = self.marker_list
         added = 0
@@ -645,7 +665,7 @@ class Explorer:
         st.best_dist = np.inf
         for field in ("path_pos", "path_ends_at_target", "direct", "plans", "stall", "force_astar", "routes"):
             setattr(st, field, 0)
-        wedged = st.target_end == state.END_ABANDONED and self._wedged()
+        wedged = (st.target_end == state.END_ABANDONED or look) and self._wedged()
         st.target_end = state.END_NONE  # the new target has not ended
         st.decisions += 1
         self.path = self._retrace() if wedged else no_path()
@@ -654,28 +674,31 @@ class Explorer:
             st.evade_phase = 0
 
     def _wedged(self) -> bool:
-        """The robot stands where A* would not plan (clearance at most radius + 1 in G): A5's
-        segments and evasions need only its radius, and a target abandoned there is often one the
-        robot could not drive away from."""
+        """The robot stands where A* plans no way back to the start (``plannable_cells``): A5's
+        segments and evasions need only its radius, and a target abandoned there is often one
+        the robot could not drive away from."""
         x, y = self.position
-        return bool(self.d2[int(y), int(x)] <= (self.config.radius + 1.0) ** 2)
+        self._plannable = plannable_cells(self.grid, self.d2, float(self.px[0]), float(self.py[0]),
+                                          self.config.radius)
+        return not bool(self._plannable[int(y), int(x)])
 
     def _retrace(self) -> Path:
-        """Waypoints back along the poses driven, to the last one where A* plans: each was a
-        pose the robot stood on, so the way out is the way in (then the target's own plan)."""
+        """Waypoints back along the poses driven, to the last one from where A* plans to the
+        start (a roomy pocket inside a wedge is no way out): each was a pose the robot stood on,
+        so the way out is the way in (then the target's own plan)."""
         k = self.poses
-        limit = (self.config.radius + 1.0) ** 2
+        plannable = self._plannable  # as _wedged found it
         hi = k + 1
         while hi > 0:  # back in chunks: a robot wedged for long has many poses on one spot
             lo = max(0, hi - RETRACE_CHUNK)
-            roomy = self.d2[self.py[lo:hi].astype(np.int64), self.px[lo:hi].astype(np.int64)] > limit
-            if roomy.any():
-                lo += int(np.flatnonzero(roomy)[-1])
+            out = plannable[self.py[lo:hi].astype(np.int64), self.px[lo:hi].astype(np.int64)]
+            if out.any():
+                lo += int(np.flatnonzero(out)[-1])
                 break
             hi = lo
         else:
             return no_path()
-        xs, ys = self.px[lo: k + 1][::-1], self.py[lo: k + 1][::-1]
+        xs, ys = _loop_erased(self.px[lo: k + 1][::-1], self.py[lo: k + 1][::-1])
         step = np.hypot(np.diff(xs), np.diff(ys))
         along = np.concatenate([[0.0], np.cumsum(step)])
         keep = np.unique(np.searchsorted(along, np.arange(1.0, along[-1] + 1.0)))  # about 1 px apart

@@ -124,9 +124,11 @@ def _cell_before(free, ax, ay, bx, by):
 @njit
 def viewpoints_kernel(free, targets_x, targets_y, stand, off_x, off_y, gap_x, gap_y):
     """For each target cell in turn (an unknown cell of G: it need not be free), the nearest cell
-    where the robot may ``stand`` that sees it over ``free`` cells, and the free cell before the
+    where the robot may stand that sees it over ``free`` cells, and the free cell before the
     target on that line: (vx, vy, fx, fy) per target, -1 where none sees it or where a target
-    given a view lies within the ``gap`` offsets (markers gamma apart: A2's spacing)."""
+    given a view lies within the ``gap`` offsets (markers gamma apart: A2's spacing). ``stand``
+    is 2 where the robot stands at ease (clear of its obstacle cone), 1 where it may stand: the
+    nearest cell at ease wins, else the nearest where it may."""
     h, w = free.shape
     n = targets_x.shape[0]
     out_vx = np.full(n, -1, dtype=np.int64)
@@ -144,16 +146,20 @@ def viewpoints_kernel(free, targets_x, targets_y, stand, off_x, off_y, gap_x, ga
             py = y + off_y[i]
             if px < 0 or py < 0 or px >= w or py >= h or stand[py, px] == 0:
                 continue
+            if out_vx[j] >= 0 and stand[py, px] < 2:
+                continue  # a view is found: only one at ease can do better
             if sees(free, px, py, x, y):
-                fx, fy = _cell_before(free, px, py, x, y)
                 out_vx[j] = px
                 out_vy[j] = py
-                out_fx[j] = fx
-                out_fy[j] = fy
-                for k in range(gap_x.shape[0]):
-                    cx = fx + gap_x[k]
-                    cy = fy + gap_y[k]
-                    if 0 <= cx < w and 0 <= cy < h:
-                        claimed[cy, cx] = True
-                break
+                if stand[py, px] == 2:
+                    break
+        if out_vx[j] >= 0:
+            fx, fy = _cell_before(free, out_vx[j], out_vy[j], x, y)
+            out_fx[j] = fx
+            out_fy[j] = fy
+            for k in range(gap_x.shape[0]):
+                cx = fx + gap_x[k]
+                cy = fy + gap_y[k]
+                if 0 <= cx < w and 0 <= cy < h:
+                    claimed[cy, cx] = True
     return out_vx, out_vy, out_fx, out_fy

@@ -111,6 +111,23 @@ def test_steer_starts_an_evasion_towards_the_freer_side_when_the_way_ahead_is_bl
     assert (v_left, v_right) == (cfg["speed"], -cfg["speed"])
 
 
+def test_a_robot_retracing_its_poses_is_not_turned_back_by_the_obstacle_cone():
+    """A wedged robot stands closer than mOd to walls: on its way back along its own poses only a
+    step onto a known obstacle stops it, not a reading within mOd."""
+    from mars_gym.controller import steer
+
+    st, cfg = _loop()
+    grid, _ = _known_rooms()
+    readings = np.full(181, 100.0)
+    readings[90] = cfg["obstacle_dist"] - 1.0  # dead ahead
+    st["retracing"] = 1
+    assert steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES) == (cfg["speed"], cfg["speed"])
+    assert st["evade_phase"] == 0
+    st["retracing"] = 0
+    steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES)
+    assert st["evade_phase"] == 1
+
+
 def test_evade_turns_until_clear_then_drives_on_for_its_poses_then_hands_back():
     from mars_gym.controller import evade
 

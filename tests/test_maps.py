@@ -117,3 +117,19 @@ def test_every_external_map_loads_and_runs():
         rotation, known = ex.poses, ex.metrics()["completeness"]
         ex.run(lambda e: int(e.markers().ids[0]), max_poses=rotation + 500)
         assert ex.poses > rotation and ex.metrics()["completeness"] > known, path.name
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(EXTERNAL is None, reason="no external maps: set $MARS_GYM_EXTERNAL_MAPS")
+@pytest.mark.parametrize("name, agent_name, seed", [
+    ("slam_intel_research_lab.png", "ttr", 1),  # wedged where A* plans nothing: ended at 53.3 %
+    ("slam_mit_stata_basement.png", "msa", 0),  # spun in place by the cone evasion: ended at 90.0 %
+])
+def test_mars_with_the_completion_check_finishes_real_slam_maps(name, agent_name, seed):
+    import agents
+    from mars_gym.envs import MarsExploreEnv
+
+    agent = agents.make(agent_name, seed=seed)
+    env = MarsExploreEnv(map=str(EXTERNAL / name), preset="map2", completion_check=True, **agent.env_options)
+    m = agents.run_episode(agent, env, seed=seed)
+    assert m["terminated"] and not m["truncated"] and m["completeness"] >= 99.0, m

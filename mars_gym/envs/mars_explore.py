@@ -96,7 +96,8 @@ class MarsExploreEnv(gym.Env):
 
     ## Episode End
     Terminated when the marker list is empty after the initial rotation (the map is complete by
-    the paper's criterion; with ``completion_check`` only once no reachable frontier is left).
+    the paper's criterion; with ``completion_check`` only once the check finds no unknown cell that a
+    cell the robot can get to sees into).
     Truncated when ``max_episode_poses`` poses have been simulated. Each step keeps its target
     until the target ends, as Algorithm 1 does (it asks for a target only when there is none):
     ``info["target_end"]`` says how (``state.END_REACHED`` 1, ``END_REMOVED`` 2 by A4,
