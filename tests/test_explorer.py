@@ -284,3 +284,31 @@ def test_a_robot_wedged_where_a_star_plans_nothing_retraces_its_poses():
     assert 35.5 < path.x[0] < 36.9 and path.x[-1] < 36.9 - 3  # from about 1 px behind it
     assert ex.d2[int(path.y[-1]), int(path.x[-1])] > 9  # ends where A* plans (clearance > radius + 1)
     assert (np.diff(path.x) < 0).all()  # back along the way in
+
+
+def test_the_way_back_of_a_wedged_robot_has_its_loops_cut_out():
+    from mars_gym.explorer import _loop_erased
+
+    # out along x, a loop from cell (2, 0) back to it, then on: the loop is dropped
+    xs = np.array([0.5, 1.5, 2.5, 3.5, 3.5, 2.5, 2.5, 3.2, 4.5, 5.5])
+    ys = np.array([0.5, 0.5, 0.5, 0.5, 1.5, 1.5, 0.5, 0.6, 0.5, 0.5])
+    ex, ey = _loop_erased(xs, ys)
+    assert list(zip(ex, ey)) == [(0.5, 0.5), (1.5, 0.5), (2.5, 0.5), (3.2, 0.6), (4.5, 0.5), (5.5, 0.5)]
+    cells = set(zip(ex.astype(int), ey.astype(int)))
+    assert len(cells) == len(ex)  # no cell twice
+
+
+def test_a_view_target_is_planned_with_a_star_not_a5():
+    from mars_gym.controller import _new_path
+
+    from .test_controller import _known_rooms, _loop
+
+    st, cfg = _loop(planner=0)  # a5
+    grid, d2 = _known_rooms()
+    px = np.array([40.5, 41.5, 42.5] + [0.0] * 10)
+    py = np.array([60.5, 60.5, 60.5] + [0.0] * 10)
+    st["poses"], st["target_id"], st["target_born"] = 2, 5, 0
+    st["tx"], st["ty"], st["target_reach"] = 60.5, 60.5, 1.0
+    st["look"] = 1
+    _new_path(st, cfg, grid, d2, 42.5, 60.5, px, py)
+    assert (st["a5_plans"], st["astar_plans"]) == (0, 1) and st["path_ends_at_target"] == 1
