@@ -374,13 +374,14 @@ class Explorer:
     the list empties, a marker goes to every unknown cell that a cell the robot can get to sees,
     and the robot looks from there, before the map is declared complete (off by default, the
     paper's behaviour; ``_add_frontier_markers``). ``blocks`` is what an abandoned target blocks
-    for new markers (``BLOCK_RULES``, design §7).
+    for new markers (``BLOCK_RULES``, design §7); ``retrace`` lets a wedged robot drive back along
+    its poses (design §7; False: the build before it).
     """
 
     def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
                  completion_check: bool = False, plan_on: str = "knowledge", end_on_empty: bool = True,
                  target_pose_cap: int | None = None, prune_unreachable: bool = PRUNE_DEFAULT,
-                 blocks: str = "local"):
+                 blocks: str = "local", retrace: bool = True):
         self.world = load_map(world)
         self.config = preset(config) if isinstance(config, str) else config
         if not isinstance(self.config, RobotConfig):
@@ -395,6 +396,7 @@ class Explorer:
         if blocks not in BLOCK_RULES:
             raise ValueError(f"unknown blocks rule {blocks!r}; known: {list(BLOCK_RULES)}")
         self.blocks = blocks
+        self.retrace = bool(retrace)
         self.target_pose_cap = int(target_pose_cap) if target_pose_cap is not None else default_target_pose_cap(
             self.world.shape, self.config)
         self.end_on_empty = bool(end_on_empty)
@@ -665,7 +667,7 @@ class Explorer:
         st.best_dist = np.inf
         for field in ("path_pos", "path_ends_at_target", "direct", "plans", "stall", "force_astar", "routes"):
             setattr(st, field, 0)
-        wedged = (st.target_end == state.END_ABANDONED or look) and self._wedged()
+        wedged = self.retrace and (st.target_end == state.END_ABANDONED or look) and self._wedged()
         st.target_end = state.END_NONE  # the new target has not ended
         st.decisions += 1
         self.path = self._retrace() if wedged else no_path()

@@ -284,6 +284,13 @@ def test_a_robot_wedged_where_a_star_plans_nothing_retraces_its_poses():
     assert 35.5 < path.x[0] < 36.9 and path.x[-1] < 36.9 - 3  # from about 1 px behind it
     assert ex.d2[int(path.y[-1]), int(path.x[-1])] > 9  # ends where A* plans (clearance > radius + 1)
     assert (np.diff(path.x) < 0).all()  # back along the way in
+    ex._st.target_end = 3  # END_ABANDONED
+    ex.set_target(int(ex.marker_list.id[0]))
+    assert ex.loop_state.retracing == 1 and ex.path.x.shape[0] == path.x.shape[0]
+    ex.retrace = False  # retrace=False: the build before
+    ex._st.target_id, ex._st.target_end = -1, 3
+    ex.set_target(int(ex.marker_list.id[0]))
+    assert ex.loop_state.retracing == 0 and ex.path.x.shape[0] == 0
 
 
 def test_the_way_back_of_a_wedged_robot_has_its_loops_cut_out():

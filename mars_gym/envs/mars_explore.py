@@ -132,6 +132,8 @@ class MarsExploreEnv(gym.Env):
     - ``blocks``: what a target that is abandoned (or pruned) blocks for new markers: ``"local"``
       (default), the cells near it that G shows the robot cannot get to; ``"disk"``, all within
       gamma / 2, the rule before (design §7). A reached one blocks the disk either way.
+    - ``retrace``: a robot wedged where A* plans no way back to the start drives back along its
+      own poses after an abandoned target (design §7). Default True; False is the build before.
     - ``max_episode_poses``: truncation; default 200 (H + W) / speed (5 M poses on map3).
     - ``reward_scale``: poses per unit of reward. Default 1000.
     - ``coverage_penalty``: charge uncovered space at the end. Default True.
@@ -192,6 +194,7 @@ class MarsExploreEnv(gym.Env):
         target_pose_cap: int | None = None,
         prune_unreachable: bool | None = None,
         blocks: str = "local",
+        retrace: bool = True,
         max_episode_poses: int | None = None,
         reward_scale: float = 1000.0,
         coverage_penalty: bool = True,
@@ -225,7 +228,8 @@ class MarsExploreEnv(gym.Env):
             raise ValueError("decision='region' holds a marker's region: it needs slot or marker actions, "
                              "not action_type='goal'")
         for name, value in (("end_on_empty", end_on_empty), ("completion_check", completion_check),
-                            ("coverage_penalty", coverage_penalty), ("prune_unreachable", prune_unreachable)):
+                            ("coverage_penalty", coverage_penalty), ("prune_unreachable", prune_unreachable),
+                            ("retrace", retrace)):
             # bool("no") is True: a switch takes a bool (numpy's too), or None where it has a default
             if not isinstance(value, (bool, np.bool_)) and not (value is None and name == "prune_unreachable"):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
@@ -233,6 +237,7 @@ class MarsExploreEnv(gym.Env):
         if blocks not in BLOCK_RULES:
             raise ValueError(f"blocks must be one of {list(BLOCK_RULES)}, got {blocks!r}")
         self.blocks = blocks
+        self.retrace = bool(retrace)
         if robot is not None and not isinstance(robot, dict):
             raise ValueError(f"robot must be a dict of preset settings (e.g. {{'max_range': 70}}), got {robot!r}")
         self.decision = decision
@@ -308,7 +313,8 @@ class MarsExploreEnv(gym.Env):
             explorer = Explorer(world, self.config, planner=self.planner,
                                 completion_check=self.completion_check, plan_on=self.plan_on,
                                 end_on_empty=self.end_on_empty, target_pose_cap=self.target_pose_cap_arg,
-                                prune_unreachable=self.prune_unreachable, blocks=self.blocks)
+                                prune_unreachable=self.prune_unreachable, blocks=self.blocks,
+                                retrace=self.retrace)
             if index >= 0:
                 self._explorers[index] = explorer
         explorer.pose_hook = options.get("pose_hook")
