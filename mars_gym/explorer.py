@@ -59,8 +59,9 @@ from .world import MapError, World, load_map, observable_mask
 __all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "check_planning", "default_target_pose_cap"]
 
 PLANNERS = ("a5", "astar")
-_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
 PLAN_ON = ("knowledge", "truth")
+#: a cell and its 4 neighbours (the completion check's "beside known free space")
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
 
 
 @njit
@@ -488,6 +489,7 @@ class Explorer:
         #: cell it looks into); and the unknown cells it gave up on (looked at, never seen)
         self._views: dict[int, tuple[int, int, int, int]] = {}
         self.unobservable = np.zeros(self.world.shape, dtype=np.uint8)
+        self._plannable: np.ndarray | None = None  # where A* plans to the start from, as _wedged last found it
         self._last_target_xy: tuple[float, float] | None = None
         self._done = False
         self._started = True
@@ -689,7 +691,9 @@ class Explorer:
         start (a roomy pocket inside a wedge is no way out): each was a pose the robot stood on,
         so the way out is the way in (then the target's own plan)."""
         k = self.poses
-        plannable = self._plannable  # as _wedged found it
+        if self._plannable is None:
+            self._wedged()
+        plannable = self._plannable
         hi = k + 1
         while hi > 0:  # back in chunks: a robot wedged for long has many poses on one spot
             lo = max(0, hi - RETRACE_CHUNK)

@@ -338,9 +338,26 @@ def truth_as_knowledge(world: World) -> tuple[np.ndarray, np.ndarray]:
     return world._cache["as_knowledge"]
 
 
+def _plannable_label(world: World, radius: float, x: float, y: float) -> int | None:
+    """The label of (x, y)'s 8-connected component of cells with clearance above radius + 1, when
+    A*'s exception near the start adds no cell to it (the start is that far from every wall, as
+    every drawn start is: clearance >= radius + mOd); None otherwise. Labels are cached per world
+    and radius, so that a reset finds its drivable set, and its observable mask, in the cache."""
+    if not world.edt[int(y), int(x)] > radius + 1.0 + 2.0 * math.sqrt(2.0):
+        return None
+    key = ("plannable_labels", float(radius))
+    if key not in world._cache:
+        passable = (truth_as_knowledge(world)[1] > (radius + 1.0) ** 2).astype(np.uint8)
+        world._cache[key] = cv2.connectedComponents(passable, connectivity=8)[1]
+    return int(world._cache[key][int(y), int(x)])
+
+
 def drivable_mask(world: World, radius: float, x: float, y: float) -> np.ndarray:
     """Cells the robot can get to from (x, y) on the fully known map, by the planner's own rule
     (``planning.plannable_cells``: clearance above radius + 1, 8-connected)."""
+    label = _plannable_label(world, radius, x, y)
+    if label is not None:  # the same cells as the flood below, from the cached labels
+        return world._cache[("plannable_labels", float(radius))] == label
     grid, d2 = truth_as_knowledge(world)
     return plannable_cells(grid, d2, x, y, radius)
 
@@ -355,9 +372,15 @@ def observable_mask(world: World, radius: float, max_range: float, x: float, y: 
     """
     if not (0 <= int(y) < world.height and 0 <= int(x) < world.width) or not world.free[int(y), int(x)]:
         raise MapError(f"map {world.name!r}: ({x:.1f}, {y:.1f}) is not a free cell")
-    drive = drivable_mask(world, radius, x, y)
-    key = ("observable", float(radius), float(max_range), hashlib.sha1(np.packbits(drive).tobytes()).hexdigest())
+    label = _plannable_label(world, radius, x, y)
     cache = world._cache
+    if label is not None:
+        key = ("observable", float(radius), float(max_range), label)
+        if key in cache:
+            return cache[key]
+    drive = drivable_mask(world, radius, x, y)
+    if label is None:
+        key = ("observable", float(radius), float(max_range), hashlib.sha1(np.packbits(drive).tobytes()).hexdigest())
     if key not in cache:
         candidates = world.reachable_from(x, y) & ~world.thin_free
         off_x, off_y = range_offsets(max_range)
