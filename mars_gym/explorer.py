@@ -22,9 +22,7 @@ from ._jit import njit
 from .config import RobotConfig, preset
 from .controller import Path, choose_wheel_speeds, evade_direction, no_path
 from .knowledge import (
-    D2_FAR,
     FREE,
-    OCCUPIED,
     UNKNOWN,
     accuracy,
     new_knowledge,
@@ -38,7 +36,7 @@ from .markers import (
     remove_known,
     remove_unhostable,
 )
-from .planning import plannable_cells, reachable_cells
+from .planning import plannable_cells
 from .raster import disk_offsets, largest_component, paint_add, paint_disk_at, paint_set
 from .robot import collides, step
 from .selection import free_access_all
@@ -54,7 +52,7 @@ from .state import (
     EV_GROW,
 )
 from .visibility import range_offsets, viewpoints_kernel
-from .world import MapError, World, load_map, observable_mask
+from .world import MapError, World, load_map, observable_mask, truth_as_knowledge
 
 __all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "check_planning", "default_target_pose_cap"]
 
@@ -88,7 +86,7 @@ def block_spot(blocked, mx, my, off_x, off_y, end, local, grid, d2, x, y, radius
     where planning did not, and the disk is blocked. Without ``local``, every end blocks the disk."""
     if local and end != END_REACHED:
         h, w = grid.shape
-        can_get = reachable_cells(grid, d2, x, y, (radius + 1.0) ** 2, radius * radius)
+        can_get = plannable_cells(grid, d2, x, y, radius)
         if not can_get[my, mx]:
             for i in range(off_x.shape[0]):
                 xx = mx + off_x[i]
@@ -417,7 +415,6 @@ class Explorer:
                                            target_pose_cap=self.target_pose_cap, prune=self.prune_unreachable,
                                            local_blocks=blocks == "local")
         self._range_offsets = range_offsets(cfg.max_range)
-        self._truth_plan_maps: tuple[np.ndarray, np.ndarray] | None = None
         #: (n, fn): fn(explorer) is called after every n-th pose (recording, live view); the
         #: kernel then runs in chunks of n poses, which changes nothing in the poses themselves
         self.pose_hook: tuple[int, Callable[[Explorer], None]] | None = None
@@ -556,12 +553,7 @@ class Explorer:
         """What the controller plans on: G, or the ground truth for routes that know the map."""
         if self.plan_on == "knowledge":
             return self.grid, self.d2
-        if self._truth_plan_maps is None:
-            free = self.world.free
-            grid = np.where(free, FREE, OCCUPIED).astype(np.uint8)
-            d2 = np.minimum(np.rint(self.world.edt.astype(np.float64) ** 2), float(D2_FAR)).astype(np.int32)
-            self._truth_plan_maps = (grid, d2)
-        return self._truth_plan_maps
+        return truth_as_knowledge(self.world)
 
     def _add_frontier_markers(self) -> int:
         """The completion check (design §5), run when the list empties: a marker for each unknown

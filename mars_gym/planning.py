@@ -272,7 +272,8 @@ def reachable_cells(grid, d2, x0, y0, block_r2, start_r2):
     return seen
 
 
-def plannable_cells(grid: np.ndarray, d2: np.ndarray, x: float, y: float, radius: float) -> np.ndarray:
+@njit
+def plannable_cells(grid, d2, x, y, radius):
     """Where the robot can get to from (x, y), as A* plans it: known-free cells with clearance
     above radius + 1 (radius near the start), 8-connected to it. The one notion of "the robot
     can get there" (design §1): the completion check floods G with it, and the observable oracle

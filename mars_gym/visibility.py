@@ -25,10 +25,11 @@ __all__ = ["walk_clear", "sees", "range_offsets", "observable_kernel", "viewpoin
 
 
 @njit(inline="always")
-def walk_clear(free, ax, ay, bx, by, x_first):
-    """True when every cell the segment from centre (ax, ay) to centre (bx, by) crosses between
-    its ends is free (``free != 0``); neither end is tested. ``x_first``: at a corner, step x
-    before y (the beam passes the corner on that side)."""
+def _walk(free, ax, ay, bx, by, x_first):
+    """The exact walk from centre (ax, ay) towards centre (bx, by) over the cells between its
+    ends, stopping at the first that is not free (``free == 0``): (all free, the last cell walked,
+    or (ax, ay) when there is none). ``x_first``: at a corner, step x before y (the beam passes
+    the corner on that side)."""
     dx = bx - ax
     dy = by - ay
     sx = 1 if dx > 0 else -1
@@ -49,8 +50,15 @@ def walk_clear(free, ax, ay, bx, by, x_first):
             y += sy
             next_y += 2 * adx
         if free[y, x] == 0:
-            return False
-    return True
+            return False, x, y
+    return True, x, y
+
+
+@njit(inline="always")
+def walk_clear(free, ax, ay, bx, by, x_first):
+    """True when every cell the segment from centre (ax, ay) to centre (bx, by) crosses between
+    its ends is free (``free != 0``); neither end is tested (``_walk``)."""
+    return _walk(free, ax, ay, bx, by, x_first)[0]
 
 
 @njit(inline="always")
@@ -100,24 +108,7 @@ def observable_kernel(free, candidates, drivable, off_x, off_y):
 @njit
 def _cell_before(free, ax, ay, bx, by):
     """The last cell before (bx, by) on a clear walk from (ax, ay) (``sees`` holds): (x, y)."""
-    x_first = walk_clear(free, ax, ay, bx, by, True)
-    dx = bx - ax
-    dy = by - ay
-    sx = 1 if dx > 0 else -1
-    sy = 1 if dy > 0 else -1
-    adx = abs(dx)
-    ady = abs(dy)
-    next_x = ady
-    next_y = adx
-    x = ax
-    y = ay
-    for _ in range(adx + ady - 1):
-        if next_x < next_y or (next_x == next_y and x_first):
-            x += sx
-            next_x += 2 * ady
-        else:
-            y += sy
-            next_y += 2 * adx
+    _, x, y = _walk(free, ax, ay, bx, by, walk_clear(free, ax, ay, bx, by, True))
     return x, y
 
 
