@@ -21,6 +21,7 @@ from . import state
 from ._jit import njit
 from .config import RobotConfig, preset
 from .controller import Path, choose_wheel_speeds, evade_direction, no_path
+from .fusion import fuse, new_log_odds
 from .knowledge import (
     FREE,
     UNKNOWN,
@@ -29,6 +30,7 @@ from .knowledge import (
     unknown_block_counts,
 )
 from .lidar import beam_angles, scan
+from .map_quality import map_quality, pose_errors
 from .markers import (
     MarkerList,
     add_from_scan,
@@ -36,10 +38,21 @@ from .markers import (
     remove_known,
     remove_unhostable,
 )
+from .odometry import POSE_MODES, PoseConfig, odometry_step, pose_preset
 from .planning import plannable_cells
 from .raster import disk_offsets, largest_component, paint_add, paint_disk_at, paint_set
 from .robot import collides, step
+from .scan_matching import likelihood_table, match_scan
 from .selection import free_access_all
+from .sensor import (
+    DEFAULT_CELL_SIZE,
+    NORMALS_PER_BEAM,
+    UNIFORMS_PER_BEAM,
+    SensorConfig,
+    check_cell_size,
+    sense,
+    sensor_preset,
+)
 from .state import (
     END_ABANDONED,
     END_NONE,
@@ -50,6 +63,7 @@ from .state import (
     EV_DECISION,
     EV_DONE,
     EV_GROW,
+    EV_LOST,
 )
 from .visibility import range_offsets, viewpoints_kernel
 from .world import MapError, World, load_map, observable_mask, truth_as_knowledge
@@ -138,18 +152,28 @@ ScanBuffers = namedtuple("ScanBuffers", "readings end_x end_y beam_free rel_angl
 #: disks of offsets the kernels paint or search: around a new obstacle (with squared lengths), a
 #: marker's gamma (A2), a blocked spot (gamma / 2), the cells within reach of a marker
 Offsets = namedtuple("Offsets", "obstacle_x obstacle_y obstacle_d2 gamma_x gamma_y blocked_x blocked_y reach_x reach_y")
+#: the arrays of an imperfect robot (docs/realism.md): the log-odds belief behind G, the true poses
+#: (the believed ones are ``PoseLog``), the noise drawn ahead, which beams returned, and the scan
+#: matcher's likelihood field by squared distance
+RealRobot = namedtuple("RealRobot", "log_odds qx qy qth normals uniforms returned likelihood")
+#: noise slots (of ``sensor.NORMALS_PER_BEAM`` normals) one pose's odometry reads
+_ODOMETRY_SLOTS = 2
+_MATCHED = POSE_MODES.index("matched")
 #: the coverage counters the scan keeps (design §9): each cell's observable / reachable tally,
 #: the counts, and the unknown cells per block of ``block_size``
 Coverage = namedtuple("Coverage", "tally counts unknown_blocks block_size")
 
 
 @njit
-def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offsets, coverage, max_poses):
+def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offsets, coverage, real, max_poses):
     """Simulate up to ``max_poses`` poses; returns (event, path).
 
     ``states`` and ``configs`` hold the episode's state and the robot's settings, one record each
     (``mars_gym.state``; ``st`` and ``cfg`` below). The scan updates G (``rasters.grid``, ``d2``);
-    the controller plans on ``plan_grid`` / ``plan_d2``.
+    the controller plans on ``plan_grid`` / ``plan_d2``. ``poses`` are the poses the robot believes
+    it took, ``real.qx`` ... the true ones (the same arrays when the pose is exact); with
+    ``cfg.realism`` the noisy sensor (``sensor.sense``), the odometry, the scan matcher and the
+    fused map (``fusion.fuse``) replace the paper's exact scan (``lidar.scan``).
     """
     st = states[0]
     cfg = configs[0]
@@ -158,13 +182,18 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
     px, py, pth = poses
     readings, end_x, end_y, beam_free, rel_angles = scan_buffers
     tally, counts, unknown_blocks, block_size = coverage
+    log_odds, qx, qy, qth, normals, uniforms, returned, likelihood = real
     n_beams = rel_angles.shape[0]
     radius = cfg.radius
+    real_on = cfg.realism != 0
+    noise_slots = normals.shape[0] // NORMALS_PER_BEAM
     for _ in range(max_poses):
         k = st.poses
         if k + 2 > px.shape[0] or st.n_markers + n_beams > mx.shape[0]:
             return EV_GROW, path
-        x = px[k]
+        if real_on and st.noise_slot + n_beams + _ODOMETRY_SLOTS > noise_slots:
+            return EV_GROW, path
+        x = px[k]  # the believed pose: all the robot acts on
         y = py[k]
         theta = pth[k]
         cap = cfg.target_pose_cap
@@ -181,24 +210,68 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         if end != END_NONE:
             _drop_target(st, cfg, markers, near_count, blocked, offsets, end, grid, d2, x, y)
             return EV_DECISION, path
-        nx, ny, ntheta, blocked_step = step(truth, edt, x, y, theta, v_left, v_right, cfg.wheel_base, radius)
+        # motion and collisions on the true pose and the truth (the same arrays when the pose is exact)
+        true_x = qx[k]
+        true_y = qy[k]
+        true_theta = qth[k]
+        nqx, nqy, nqth, blocked_step = step(truth, edt, true_x, true_y, true_theta, v_left, v_right, cfg.wheel_base,
+                                            radius)
         if blocked_step:
             st.blocked_steps += 1
+            if st.was_blocked == 0:
+                st.collisions += 1
             if st.evade_phase != 1 and st.retracing == 0:
                 if st.evade_phase == 0:
                     st.evades += 1
                     st.evade_dir = evade_direction(readings, rel_angles)
                 st.evade_phase = 1
+        st.was_blocked = 1 if blocked_step else 0
         k += 1
         if st.target_id != -1:
             st.target_poses += 1
+        qx[k] = nqx
+        qy[k] = nqy
+        qth[k] = nqth
+        st.path_px += math.hypot(nqx - true_x, nqy - true_y)
+        nx = nqx
+        ny = nqy
+        ntheta = nqth
+        if real_on:
+            if cfg.pose_mode != 0:  # the belief integrates the odometry's report of the true motion
+                turned = math.atan2(math.sin(nqth - true_theta), math.cos(nqth - true_theta))
+                nx, ny, ntheta = odometry_step(
+                    x, y, theta, math.hypot(nqx - true_x, nqy - true_y), 0.0, turned, cfg.turn_per_turn,
+                    cfg.turn_per_px, cfg.forward_per_px, cfg.forward_per_turn, cfg.sideways_per_px, normals,
+                    NORMALS_PER_BEAM * st.noise_slot)
+                st.noise_slot += _ODOMETRY_SLOTS
+            st.noise_slot = sense(truth, edt, nqx, nqy, nqth, rel_angles, cfg.max_range, cfg.range_sd, cfg.range_share,
+                                  cfg.angle_sd, cfg.dropout, cfg.spurious, normals, uniforms, st.noise_slot,
+                                  readings, returned)
+            if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0:
+                nx, ny, ntheta, matched = match_scan(d2, likelihood, nx, ny, ntheta, rel_angles, readings, returned,
+                                                     cfg.window_px, cfg.window_rad, cfg.step_px, cfg.step_rad,
+                                                     cfg.match_min_returns, cfg.prior_px, cfg.prior_rad)
+                if matched:
+                    st.scans_matched += 1
+            if not (0.0 <= nx < truth.shape[1] and 0.0 <= ny < truth.shape[0]):
+                px[k] = nx  # the robot believes it has left its map: it is lost
+                py[k] = ny
+                pth[k] = ntheta
+                st.poses = k
+                return EV_LOST, path
+            new_obstacles, n_cleared = fuse(
+                grid, log_odds, d2, nx, ny, ntheta, rel_angles, readings, returned, cfg.max_range,
+                cfg.guard_no_returns != 0, cfg.dropout > 0.0, cfg.wrap_beams != 0, end_x, end_y, beam_free,
+                offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally, counts, unknown_blocks,
+                block_size)
+            st.cleared += n_cleared
+        else:
+            new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, cfg.max_range, readings, end_x,
+                                 end_y, beam_free, offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally,
+                                 counts, unknown_blocks, block_size)
         px[k] = nx
         py[k] = ny
         pth[k] = ntheta
-        st.path_px += math.hypot(nx - x, ny - y)
-        new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, cfg.max_range, readings, end_x,
-                             end_y, beam_free, offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally,
-                             counts, unknown_blocks, block_size)
         reached = math.hypot(st.tx - nx, st.ty - ny) <= st.target_reach
         if st.target_id != -1 and reached and st.rotating == 0:
             if st.look == 1:
@@ -212,6 +285,9 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         n2, next_id = add_from_scan(grid, end_x, end_y, beam_free, k, mx, my, mborn, mid, n, st.next_id,
                                     near_count, blocked, offsets.gamma_x, offsets.gamma_y)
         st.created += n2 - n
+        for i in range(n, n2):
+            if tally[my[i], mx[i]] & 2 == 0:  # no free cell of the truth that the start reaches
+                st.false_markers += 1
         if cfg.prune_unreachable != 0 and (new_obstacles > 0 or n2 > n):
             # only new obstacles can make a spot unreachable, and only near the scan
             n2, dropped, count = remove_unhostable(
@@ -247,6 +323,8 @@ PRUNE_DEFAULT = False
 BLOCK_RULES = ("local", "disk")
 #: a view target (the completion check's) is reached this close to its cell's centre (px)
 VIEW_REACH = 1.0
+#: poses of noise an imperfect robot draws at a time
+NOISE_POSES_AHEAD = 256
 #: poses a wedged robot's retrace reads at a time, going back (any number of chunks)
 RETRACE_CHUNK = 20_000
 #: the pose cap per target, in poses to drive this many times the map's half-perimeter
@@ -380,8 +458,20 @@ class Explorer:
     def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
                  completion_check: bool = False, plan_on: str = "knowledge", end_on_empty: bool = True,
                  target_pose_cap: int | None = None, prune_unreachable: bool = PRUNE_DEFAULT,
-                 blocks: str = "local", retrace: bool = True):
+                 blocks: str = "local", retrace: bool = True, sensor: SensorConfig | str = "ideal",
+                 pose: PoseConfig | str = "exact", cell_size: float | None = None):
         self.world = load_map(world)
+        self.sensor = sensor_preset(sensor) if isinstance(sensor, str) else sensor
+        if not isinstance(self.sensor, SensorConfig):
+            raise TypeError(f"sensor must be a preset name or a SensorConfig, got {type(sensor).__name__}")
+        self.pose_config = pose_preset(pose) if isinstance(pose, str) else pose
+        if not isinstance(self.pose_config, PoseConfig):
+            raise TypeError(f"pose must be a setting's name or a PoseConfig, got {type(pose).__name__}")
+        #: metres per pixel for the sensor's and the odometry's figures (a ROS map's resolution)
+        self.cell_size = check_cell_size(cell_size if cell_size is not None else
+                                         self.world.resolution or DEFAULT_CELL_SIZE)
+        #: the noisy sensor, the fused map and the believed pose run (else the paper's exact loop)
+        self.realism = not (self.sensor.ideal and self.pose_config.exact)
         self.config = preset(config) if isinstance(config, str) else config
         if not isinstance(self.config, RobotConfig):
             raise TypeError(f"config must be a preset name or a RobotConfig, got {type(config).__name__}")
@@ -407,18 +497,52 @@ class Explorer:
         strict = gd2 < cfg.gamma_px ** 2  # A2: a marker closer than gamma blocks a proposal
         rx, ry, rd2 = disk_offsets(cfg.reach_px)
         nearest_first = np.argsort(rd2, kind="stable")
-        self.offsets = Offsets(*disk_offsets(paint_r), gx[strict], gy[strict],
+        ox, oy, od2 = disk_offsets(paint_r)
+        by_length = np.argsort(od2, kind="stable")  # nearest first: fusion.repair_clearance searches so
+        self.offsets = Offsets(ox[by_length], oy[by_length], od2[by_length], gx[strict], gy[strict],
                                *disk_offsets(cfg.gamma_px / 2.0)[:2], rx[nearest_first], ry[nearest_first])
         #: side (px) of the squares whose unknown cells ``unknown_blocks`` counts: a third of mS
         self.block_size = max(1, int(math.ceil(cfg.max_range / 3.0)))
         self._loop_config = cfg.loop_config(planner_index=PLANNERS.index(planner), end_on_empty=self.end_on_empty,
                                            target_pose_cap=self.target_pose_cap, prune=self.prune_unreachable,
                                            local_blocks=blocks == "local")
+        self._fill_realism()
         self._range_offsets = range_offsets(cfg.max_range)
         #: (n, fn): fn(explorer) is called after every n-th pose (recording, live view); the
         #: kernel then runs in chunks of n poses, which changes nothing in the poses themselves
         self.pose_hook: tuple[int, Callable[[Explorer], None]] | None = None
         self._started = False
+
+    def _fill_realism(self) -> None:
+        """The sensor's, the odometry's and the matcher's settings in px and rad, into the loop's
+        config record."""
+        cfg = state.fields_of(self._loop_config)
+        sensor, pose, cell = self.sensor, self.pose_config, self.cell_size
+        cfg.realism = 1 if self.realism else 0
+        cfg.range_sd = sensor.range_sd / cell
+        cfg.range_share = sensor.range_share
+        cfg.angle_sd = math.radians(sensor.angle_sd_deg)
+        cfg.dropout = sensor.dropout
+        cfg.spurious = sensor.spurious
+        cfg.guard_no_returns = 1 if sensor.guard_no_returns else 0
+        cfg.wrap_beams = 1 if self.config.scan_deg >= 360.0 else 0
+        cfg.pose_mode = POSE_MODES.index(pose.mode)
+        cfg.turn_per_turn = pose.turn_per_turn
+        cfg.turn_per_px = pose.turn_per_metre * cell
+        cfg.forward_per_px = pose.forward_per_metre
+        cfg.forward_per_turn = pose.forward_per_turn / cell
+        cfg.sideways_per_px = pose.sideways_per_metre
+        cfg.match_every = pose.match_every
+        cfg.window_px = pose.window_px
+        cfg.window_rad = math.radians(pose.window_deg)
+        cfg.step_px = pose.step_px
+        cfg.step_rad = math.radians(pose.step_deg)
+        cfg.match_min_returns = max(3, self.config.n_beams // 10)
+        cfg.prior_px = pose.prior_px
+        cfg.prior_rad = math.radians(pose.prior_deg)
+        paint_r = int(np.abs(self.offsets.obstacle_x).max())
+        cap = min(paint_r * paint_r, int(math.ceil((3 * pose.match_sigma_px) ** 2)))  # 3 sd: an outlier beyond
+        self._likelihood = likelihood_table(pose.match_sigma_px, cap)
 
     # --- set-up ---------------------------------------------------------------------------------
     def start_candidates(self) -> np.ndarray:
@@ -463,6 +587,8 @@ class Explorer:
         self._n_reachable = int(self._reachable.sum())
         self.counts = np.zeros(3, dtype=np.int64)  # known cells, known-free observable, reachable
         self._accuracy = 100.0
+        self._quality = {"occupied_precision": 1.0, "occupied_recall": 1.0, "false_free": 0.0}
+        self._pose_errors = pose_errors(np.zeros((1, 3)), np.zeros((1, 3)), 1.0)
         self.grid, self.d2 = new_knowledge(self.world.shape)
         self.unknown_blocks = unknown_block_counts(self.world.shape, self.block_size)
         self.near_count = np.zeros(self.world.shape, dtype=np.int16)
@@ -473,11 +599,28 @@ class Explorer:
         self.py = np.zeros(cap)
         self.pth = np.zeros(cap)
         self.px[0], self.py[0], self.pth[0] = x, y, math.atan2(math.sin(theta), math.cos(theta))
+        self.qx = None  # the true poses start where the believed ones do
+        self._alias_true_poses()
+        if self.realism:
+            if rng is None:
+                raise ValueError("an imperfect robot (sensor or pose not ideal) needs an rng for its noise: "
+                                 "reset(rng=..., start=...)")
+            # its own stream, one draw from the episode's: the scans do not shift what else draws
+            self._noise_rng = np.random.default_rng(int(rng.integers(2 ** 63)))
+            self.log_odds = new_log_odds(self.world.shape)
+        else:
+            self._noise_rng = None
+            self.log_odds = np.zeros((1, 1), dtype=np.float32)
+        n_slots = (cfg.n_beams + _ODOMETRY_SLOTS) * NOISE_POSES_AHEAD if self.realism else 0
+        self._normals = np.zeros(NORMALS_PER_BEAM * n_slots)
+        self._uniforms = np.zeros(UNIFORMS_PER_BEAM * n_slots)
+        self._draw_noise()
         n_beams = self.rel_angles.shape[0]
         self.readings = np.full(n_beams, cfg.max_range, dtype=np.float64)
         self.end_x = np.zeros(n_beams, dtype=np.int64)
         self.end_y = np.zeros(n_beams, dtype=np.int64)
         self.beam_free = np.zeros(n_beams, dtype=np.bool_)
+        self.returned = np.ones(n_beams, dtype=np.bool_)
         self._loop_state = state.new_loop_state()
         self._st = state.fields_of(self._loop_state)
         self.path = no_path()
@@ -489,22 +632,43 @@ class Explorer:
         self._plannable: np.ndarray | None = None  # where A* plans to the start from, as _wedged last found it
         self._last_target_xy: tuple[float, float] | None = None
         self._done = False
+        #: the believed pose left the map (an imperfect robot's episode ends there)
+        self.lost = False
         self._started = True
         self.last_event = self.advance(10 * int(math.ceil(2 * math.pi / cfg.turn_rate)) + 10)
         if self._st.rotating:
             raise RuntimeError("the initial rotation did not complete")  # cannot happen: no budget left
 
     # --- the loop -------------------------------------------------------------------------------
+    def _alias_true_poses(self) -> None:
+        """With the exact pose the true poses are the believed ones: the same arrays."""
+        if self.pose_config.exact:
+            self.qx, self.qy, self.qth = self.px, self.py, self.pth
+        elif self.qx is None or self.qx.shape != self.px.shape:
+            self.qx, self.qy, self.qth = self.px.copy(), self.py.copy(), self.pth.copy()
+
+    def _draw_noise(self) -> None:
+        """The next block of the sensor's and the odometry's noise, from the episode's stream."""
+        if self._noise_rng is not None:
+            self._noise_rng.standard_normal(out=self._normals)
+            self._uniforms[:] = self._noise_rng.random(self._uniforms.shape[0])
+
     def _grow(self) -> None:
         k = self.poses
         if k + 2 > self.px.shape[0]:
             size = 2 * self.px.shape[0]
-            for name in ("px", "py", "pth"):
+            names = ("px", "py", "pth") if self.pose_config.exact else ("px", "py", "pth", "qx", "qy", "qth")
+            for name in names:
                 old = getattr(self, name)
                 new = np.zeros(size)
                 new[: old.shape[0]] = old
                 setattr(self, name, new)
+            self._alias_true_poses()
         self.marker_list.ensure(self.n_markers + self.rel_angles.shape[0] + 1)
+        if self.realism and (self._st.noise_slot + self.rel_angles.shape[0] + _ODOMETRY_SLOTS
+                             > self._normals.shape[0] // NORMALS_PER_BEAM):
+            self._draw_noise()
+            self._st.noise_slot = 0
 
     def advance(self, max_poses: int) -> int:
         """Simulate until a decision is needed, the map is done, or ``max_poses`` poses passed.
@@ -528,7 +692,9 @@ class Explorer:
                 MarkerColumns(m.x, m.y, m.born, m.id), PoseLog(self.px, self.py, self.pth),
                 ScanBuffers(self.readings, self.end_x, self.end_y, self.beam_free, self.rel_angles),
                 self.path, self.offsets,
-                Coverage(self._tally, self.counts, self.unknown_blocks, self.block_size), chunk)
+                Coverage(self._tally, self.counts, self.unknown_blocks, self.block_size),
+                RealRobot(self.log_odds, self.qx, self.qy, self.qth, self._normals, self._uniforms, self.returned,
+                          self._likelihood), chunk)
             remaining -= self.poses - k0
             if self.pose_hook is not None and self.poses != k0 and self.poses % self.pose_hook[0] == 0:
                 self.pose_hook[1](self)
@@ -537,6 +703,9 @@ class Explorer:
             if event == state.EV_GROW:
                 self._grow()
                 continue
+            if event == EV_LOST:
+                self.lost = True
+                event = state.EV_DONE
             if event == state.EV_DONE and self.completion_check and self._add_frontier_markers() > 0:
                 event = state.EV_DECISION
             if (event == state.EV_DECISION and self.end_on_empty and self.target_id == -1
@@ -588,6 +757,8 @@ class Explorer:
             m.x[n], m.y[n], m.born[n], m.id[n] = fx[j], fy[j], born, marker_id
             paint_add(self.near_count, int(fx[j]), int(fy[j]), self.offsets.gamma_x, self.offsets.gamma_y, 1)
             self._views[marker_id] = (int(vx[j]), int(vy[j]), int(tx[j]), int(ty[j]))
+            if not self._tally[fy[j], fx[j]] & 2:
+                self._st.false_markers += 1
             self._st.n_markers += 1
             self._st.next_id += 1
             added += 1
@@ -771,9 +942,21 @@ class Explorer:
 
     @property
     def trajectory(self) -> np.ndarray:
-        """Poses P[0..k] as an (k+1, 3) array of x, y, theta (a copy)."""
+        """Poses P[0..k] as the robot believes it took them, an (k+1, 3) array of x, y, theta (a copy)."""
         k = self.poses
         return np.stack([self.px[: k + 1], self.py[: k + 1], self.pth[: k + 1]], axis=1)
+
+    @property
+    def true_pose(self) -> tuple[float, float, float]:
+        """Where the robot really is (``pose`` is where it believes it is; the same when exact)."""
+        k = self.poses
+        return float(self.qx[k]), float(self.qy[k]), float(self.qth[k])
+
+    @property
+    def true_trajectory(self) -> np.ndarray:
+        """The true poses P[0..k], (k+1, 3)."""
+        k = self.poses
+        return np.stack([self.qx[: k + 1], self.qy[: k + 1], self.qth[: k + 1]], axis=1)
 
     @property
     def observable(self) -> np.ndarray:
@@ -813,10 +996,14 @@ class Explorer:
         Completeness comes from counters the LiDAR kernel keeps (and the completion check), so it
         costs nothing per step. Accuracy needs a pass over the map against the ground truth: with
         ``exact=False`` the last exact value is reported (the env does so between reset and the
-        last step; G only ever takes values read from the ground truth, so it cannot change)."""
+        last step): with the ideal robot G only ever takes values read from the ground truth, so
+        accuracy, precision and false free cannot change (recall only grows). An imperfect robot's
+        map and pose can be wrong and change, so they are computed at every call (docs/realism.md)."""
         st = self._st
-        if exact:
+        if exact or self.realism:  # an imperfect robot's G can be wrong, and change
             self._accuracy = accuracy(self.grid, self.world.free)
+            self._quality = map_quality(self.grid, self.world.free, self._observable)
+            self._pose_errors = pose_errors(self.trajectory, self.true_trajectory, self.cell_size)
         known = int(self.counts[0])
         return {
             "poses": self.poses,
@@ -844,4 +1031,11 @@ class Explorer:
             "a5_plans": int(st.a5_plans),
             "astar_plans": int(st.astar_plans),
             "done": bool(self._done),
+            "lost": bool(self.lost),
+            **self._quality,
+            **self._pose_errors,
+            "collisions": int(st.collisions),
+            "false_markers": int(st.false_markers),
+            "scans_matched": int(st.scans_matched),
+            "obstacles_cleared": int(st.cleared),
         }

@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["LOOP_STATE", "LOOP_CONFIG", "new_loop_state", "new_loop_config", "RecordFields", "fields_of", "GOAL_ID",
            "END_NONE", "END_REACHED", "END_REMOVED", "END_ABANDONED", "END_PRUNED",
-           "EV_DECISION", "EV_DONE", "EV_BUDGET", "EV_GROW"]
+           "EV_DECISION", "EV_DONE", "EV_BUDGET", "EV_GROW", "EV_LOST"]
 
 _I = np.int64
 _F = np.float64
@@ -71,6 +71,13 @@ LOOP_STATE = np.dtype([
     ("a5_plans", _I),
     ("astar_plans", _I),
     ("evades", _I),
+    # an imperfect robot (docs/realism.md)
+    ("collisions", _I),  # times the true robot ran into the truth (a run of blocked steps is one)
+    ("was_blocked", _I),  # the last step was blocked
+    ("false_markers", _I),  # markers placed where the truth has no reachable free space
+    ("noise_slot", _I),  # the next unread slot of the noise drawn ahead
+    ("scans_matched", _I),  # scans the matcher corrected the pose with
+    ("cleared", _I),  # obstacle cells of G that later beams cleared
 ], align=True)
 
 #: the robot's settings in px and poses, with the explorer's options that the loop reads
@@ -93,6 +100,29 @@ LOOP_CONFIG = np.dtype([
     ("target_pose_cap", _I),  # poses one target may take before it is abandoned (0: no cap)
     ("prune_unreachable", _I),  # 1: drop markers that G shows the robot cannot reach (beyond the paper)
     ("local_blocks", _I),  # 1: an abandoned target blocks what G shows unreachable; 0: a disk (design §7)
+    # an imperfect robot (docs/realism.md): 0 is the paper's (ideal sensor, exact pose)
+    ("realism", _I),  # 1: the noisy sensor, the fused map and the believed pose run
+    ("range_sd", _F),  # px
+    ("range_share", _F),
+    ("angle_sd", _F),  # rad
+    ("dropout", _F),
+    ("spurious", _F),
+    ("guard_no_returns", _I),
+    ("wrap_beams", _I),  # the beams close a circle (a beam's neighbours wrap around)
+    ("pose_mode", _I),  # index into odometry.POSE_MODES
+    ("turn_per_turn", _F),
+    ("turn_per_px", _F),
+    ("forward_per_px", _F),
+    ("forward_per_turn", _F),  # px per rad
+    ("sideways_per_px", _F),
+    ("match_every", _I),
+    ("window_px", _F),
+    ("window_rad", _F),
+    ("step_px", _F),
+    ("step_rad", _F),
+    ("match_min_returns", _I),
+    ("prior_px", _F),
+    ("prior_rad", _F),
 ], align=True)
 
 
@@ -175,3 +205,4 @@ EV_DECISION = 0  # no target: a marker must be chosen
 EV_DONE = 1  # the marker list is empty after the initial rotation
 EV_BUDGET = 2  # the pose budget of this call ran out
 EV_GROW = 3  # a buffer needs to grow before the next pose
+EV_LOST = 4  # the believed pose left the map: the robot is lost (an imperfect robot only)

@@ -1,0 +1,179 @@
+"""The fused map: G as the thresholded view of a log-odds occupancy belief (docs/realism.md).
+
+Every beam, walked from the *believed* pose at its nominal angle, lowers the log-odds of each cell
+it passes (a miss) and raises that of the cell its return lies in (a hit), clamped, with OctoMap's
+values (``AbstractOccupancyOcTree``: hit 0.7, miss 0.4, clamp 0.1192 and 0.971 in probability).
+A cell of G turns occupied once its belief reaches one hit from unknown (P >= 0.7) and free once it
+falls to one miss (P <= 0.4); in between it keeps what it was, so a wall hit ten times stays a wall
+after one missed beam, and a cell is unknown until a beam has touched it. With the ideal sensor no
+cell is ever both hit and missed, so G is the paper's G, cell for cell.
+
+A beam that returned nothing is the trap of the issue: a dropout looks like an out-of-range beam,
+and MARS places its markers at the end of those. With ``guard`` the mapper trusts a no-return beam
+less than a return: it clears no cell that G already calls occupied (no real beam passes a wall),
+and, where the sensor drops beams (``drops``), it clears no further than the shorter return of its
+two neighbours; either way it then proposes no marker (A2). ROS's costmaps leave this to
+``inf_is_valid`` (default: a no-return clears nothing).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import njit
+from .knowledge import D2_FAR, FREE, OCCUPIED, UNKNOWN
+from .lidar import dda_start
+from .raster import paint_min
+
+__all__ = ["LOG_ODDS_HIT", "LOG_ODDS_MISS", "LOG_ODDS_MIN", "LOG_ODDS_MAX", "fuse", "repair_clearance",
+           "new_log_odds", "logit"]
+
+
+def logit(p: float) -> float:
+    return math.log(p / (1.0 - p))
+
+
+#: OctoMap's sensor model and clamping, in log-odds
+LOG_ODDS_HIT = logit(0.7)  # +0.847
+LOG_ODDS_MISS = logit(0.4)  # -0.405
+LOG_ODDS_MIN = logit(0.1192)  # -2.0
+LOG_ODDS_MAX = logit(0.971)  # +3.5
+_OCCUPIED_AT = LOG_ODDS_HIT - 1e-4  # one hit from unknown
+_FREE_AT = LOG_ODDS_MISS + 1e-4  # one miss from unknown
+
+
+def new_log_odds(shape: tuple[int, int]) -> np.ndarray:
+    """All cells at P = 0.5 (log-odds 0): nothing seen."""
+    return np.zeros(shape, dtype=np.float32)
+
+
+@njit(inline="always")
+def _belief(log_odds_flat, idx, delta):
+    """The cell's log-odds after one hit or miss, clamped."""
+    value = log_odds_flat[idx] + delta
+    if value > LOG_ODDS_MAX:
+        value = LOG_ODDS_MAX
+    elif value < LOG_ODDS_MIN:
+        value = LOG_ODDS_MIN
+    log_odds_flat[idx] = value
+    return value
+
+
+@njit
+def _turn(grid_flat, idx, new, w, d2, off_x, off_y, off_d2, tally_flat, counts, unknown_blocks, block_size,
+          grid, n_cleared):
+    """G's cell ``idx`` turns ``new``: keep the coverage counters, the unknown blocks and the
+    clearance raster with it (``repair_clearance`` where an obstacle was cleared). Rare, so out
+    of line. Returns the new count of cleared obstacle cells."""
+    old = grid_flat[idx]
+    cx = idx % w
+    cy = idx // w
+    bits = tally_flat[idx]
+    if old == UNKNOWN:
+        counts[0] += 1
+        unknown_blocks[cy // block_size, cx // block_size] -= 1
+    elif old == FREE:
+        if bits & 1:
+            counts[1] -= 1
+        if bits & 2:
+            counts[2] -= 1
+    grid_flat[idx] = new
+    if new == FREE:
+        if bits & 1:
+            counts[1] += 1
+        if bits & 2:
+            counts[2] += 1
+        if old == OCCUPIED:
+            repair_clearance(grid, d2, cx, cy, off_x, off_y, off_d2)
+            n_cleared += 1
+    else:
+        paint_min(d2, cx, cy, off_x, off_y, off_d2)
+    return n_cleared
+
+
+@njit
+def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops, wrap,
+         end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts, unknown_blocks, block_size):
+    """Fuse one scan, taken at the believed pose (x, y, theta), into the belief and G.
+
+    Fills ``end_x`` / ``end_y`` / ``beam_free`` for A2 (``beam_free``: a no-return beam trusted
+    as out of range, which may propose its end cell as a marker). Returns (obstacle cells new in
+    G, obstacle cells of G cleared)."""
+    h, w = grid.shape
+    grid_flat = grid.ravel()
+    lo_flat = log_odds.ravel()
+    tally_flat = tally.ravel()
+    n = rel_angles.shape[0]
+    new_obstacles = 0
+    n_cleared = 0
+    for b in range(n):
+        got = returned[b]
+        r = readings[b] if got else max_range
+        limit = r
+        trusted = not got
+        if not got and guard and drops:  # a dropout beside returns: clear no further than they reach
+            for j in (b - 1, b + 1):
+                if wrap:
+                    j = j % n
+                if 0 <= j < n and returned[j] and readings[j] < limit:
+                    limit = readings[j]
+                    trusted = False
+        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, theta + rel_angles[b])
+        last_x = -1
+        last_y = -1
+        reached = False
+        while 0 <= cx < w and 0 <= cy < h:
+            idx = cy * w + cx
+            t_next = t_max_x if t_max_x < t_max_y else t_max_y
+            if got and t_next > r:  # the return lies in this cell
+                if _belief(lo_flat, idx, LOG_ODDS_HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
+                    n_cleared = _turn(grid_flat, idx, OCCUPIED, w, d2, off_x, off_y, off_d2, tally_flat, counts,
+                                      unknown_blocks, block_size, grid, n_cleared)
+                    new_obstacles += 1
+                break
+            if not got and guard and grid_flat[idx] == OCCUPIED:  # no real beam passes a wall
+                trusted = False
+                break
+            if _belief(lo_flat, idx, LOG_ODDS_MISS) <= _FREE_AT and grid_flat[idx] != FREE:
+                n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
+                                  unknown_blocks, block_size, grid, n_cleared)
+            last_x = cx
+            last_y = cy
+            if t_next > limit:
+                reached = True
+                break
+            if t_max_x < t_max_y:
+                t_max_x += t_delta_x
+                cx += step_x
+            else:
+                t_max_y += t_delta_y
+                cy += step_y
+        beam_free[b] = trusted and reached
+        end_x[b] = last_x
+        end_y[b] = last_y
+    return new_obstacles, n_cleared
+
+
+@njit
+def repair_clearance(grid, d2, cx, cy, off_x, off_y, off_d2):
+    """The obstacle cell (cx, cy) of G was cleared: every cell whose clearance it set is given
+    its nearest remaining obstacle again, searched over ``off_x`` / ``off_y`` in order of
+    ``off_d2`` (the explorer sorts its disk so, nearest first), or none. Exact, as if the raster
+    were painted from scratch: a cell whose squared distance to (cx, cy) is above its value had
+    a nearer obstacle, which is still there."""
+    h, w = grid.shape
+    for i in range(off_x.shape[0]):
+        qx = cx + off_x[i]
+        qy = cy + off_y[i]
+        if not (0 <= qx < w and 0 <= qy < h) or d2[qy, qx] != off_d2[i]:
+            continue
+        value = D2_FAR
+        for j in range(off_x.shape[0]):
+            ox = qx + off_x[j]
+            oy = qy + off_y[j]
+            if 0 <= ox < w and 0 <= oy < h and grid[oy, ox] == OCCUPIED:
+                value = off_d2[j]
+                break
+        d2[qy, qx] = value

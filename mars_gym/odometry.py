@@ -1,0 +1,143 @@
+"""Where the robot believes it is: exact, dead-reckoned from noisy wheel odometry, or odometry
+corrected by scan matching (docs/realism.md; the paper's robot knows its pose exactly).
+
+The odometry error is Probabilistic Robotics' odometry motion model (Thrun, Burgard, Fox 2005,
+Table 5.6) with standard deviations linear in the motion, as GMapping's srr/srt/str/stt are: one
+pose's true motion, a turn ``rot1`` onto the direction driven, a translation ``trans`` and a turn
+``rot2``, is reported as
+
+    rot1' = rot1 + N(0, turn_per_turn |rot1| + turn_per_metre trans)
+    trans' = trans + N(0, forward_per_metre trans + forward_per_turn (|rot1| + |rot2|))
+    rot2' = rot2 + N(0, turn_per_turn |rot2| + turn_per_metre trans)
+
+with a sideways slip N(0, sideways_per_metre trans) across the direction driven, and the belief
+integrates the reported motion. The error of each pose is independent, so the belief drifts as a
+random walk (its spread grows with the square root of the distance) and its heading error turns
+into a position error that grows faster still. A translation blocked by an obstacle is not
+reported: the wheels stall. The true motion is the commanded one, as before.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from dataclasses import dataclass
+
+from ._jit import njit
+
+__all__ = ["PoseConfig", "POSE_MODES", "POSE_PRESETS", "pose_preset", "pose_names", "odometry_step",
+           "NORMALS_PER_POSE"]
+
+#: how the robot knows its pose: the truth; dead reckoning; odometry corrected by scan matching
+POSE_MODES = ("exact", "odometry", "matched")
+#: the noise one pose's odometry draws
+NORMALS_PER_POSE = 4
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """How the robot's believed pose is kept (``mode``, one of ``POSE_MODES``), the odometry's
+    error (see the module docstring; metres and radians, per metre driven and per radian turned)
+    and the scan matcher's search (``scan_matching``): every ``match_every`` poses, a window of
+    +-``window_px`` and +-``window_deg`` searched at ``step_px`` / ``step_deg``, then refined, on a
+    likelihood field of sd ``match_sigma_px``, with a prior of sd ``prior_px`` / ``prior_deg`` around
+    the odometry's prediction."""
+
+    name: str
+    mode: str = "exact"
+    turn_per_turn: float = 0.05  # rad per rad turned (alpha1)
+    turn_per_metre: float = 0.02  # rad per m driven (alpha2)
+    forward_per_metre: float = 0.05  # m per m driven (alpha3)
+    forward_per_turn: float = 0.0  # m per rad turned (alpha4)
+    sideways_per_metre: float = 0.01  # m per m driven
+    match_every: int = 1
+    window_px: float = 1.0
+    window_deg: float = 1.0
+    step_px: float = 0.5
+    step_deg: float = 0.25
+    match_sigma_px: float = 1.0
+    prior_px: float = 2.0
+    prior_deg: float = 2.0
+
+    def __post_init__(self):
+        if self.mode not in POSE_MODES:
+            raise ValueError(f"pose {self.name!r}: mode must be one of {list(POSE_MODES)}, got {self.mode!r}")
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name in ("name", "mode"):
+                continue
+            if f.name == "match_every":
+                if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+                    raise ValueError(f"pose {self.name!r}: match_every must be an integer >= 1, got {value!r}")
+                object.__setattr__(self, f.name, int(value))
+                continue
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"pose {self.name!r}: {f.name} must be a number >= 0, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+        for f in ("step_px", "step_deg", "match_sigma_px", "prior_px", "prior_deg"):
+            if getattr(self, f) <= 0:
+                raise ValueError(f"pose {self.name!r}: {f} must be > 0, got {getattr(self, f)!r}")
+
+    @property
+    def exact(self) -> bool:
+        return self.mode == "exact"
+
+    def replace(self, **overrides) -> PoseConfig:
+        known = {f.name for f in dataclasses.fields(self)} - {"name"}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown pose parameter(s) {unknown}; known: {sorted(known)}")
+        return dataclasses.replace(self, **overrides)
+
+    def key(self) -> str:
+        """The pose setting as it goes into a run's key: the preset's name, or the fields changed."""
+        base = POSE_PRESETS.get(self.name)
+        if base == self:
+            return self.name
+        changed = [f"{f.name}={getattr(self, f.name)}" for f in dataclasses.fields(self)
+                   if f.name != "name" and (base is None or getattr(base, f.name) != getattr(self, f.name))]
+        return f"{self.name}(" + ",".join(changed) + ")"
+
+
+#: the odometry figures (ours: 5 % of distance, 5 % of turn, 0.02 rad per metre) are those the
+#: replay issue names; Stage's default odom_error is 3 % / 3 % / 5 % of x, y and heading
+POSE_PRESETS: dict[str, PoseConfig] = {
+    "exact": PoseConfig("exact"),
+    "odometry": PoseConfig("odometry", mode="odometry"),
+    "matched": PoseConfig("matched", mode="matched"),
+}
+
+
+def pose_names() -> list[str]:
+    return list(POSE_PRESETS)
+
+
+def pose_preset(name: str | PoseConfig = "exact", /, **overrides) -> PoseConfig:
+    """The pose preset ``name`` (``POSE_MODES``) with ``overrides`` applied."""
+    if isinstance(name, PoseConfig):
+        base = name
+    else:
+        if name not in POSE_PRESETS:
+            raise ValueError(f"unknown pose setting {name!r}; known: {pose_names()}")
+        base = POSE_PRESETS[name]
+    return base.replace(**overrides) if overrides else base
+
+
+@njit
+def odometry_step(bx, by, btheta, trans, rot1, rot2, turn_per_turn, turn_per_px, forward_per_px,
+                  forward_per_turn_px, sideways_per_px, normals, first):
+    """The believed pose after one pose's motion (``rot1``, ``trans`` px, ``rot2``) is reported with
+    the error of the module docstring; ``normals[first:first + NORMALS_PER_POSE]`` is its noise."""
+    i = first
+    a1 = abs(rot1)
+    a2 = abs(rot2)
+    r1 = rot1 + (turn_per_turn * a1 + turn_per_px * trans) * normals[i]
+    t = trans + (forward_per_px * trans + forward_per_turn_px * (a1 + a2)) * normals[i + 1]
+    r2 = rot2 + (turn_per_turn * a2 + turn_per_px * trans) * normals[i + 2]
+    s = sideways_per_px * trans * normals[i + 3]
+    heading = btheta + r1
+    nx = bx + t * math.cos(heading) - s * math.sin(heading)
+    ny = by + t * math.sin(heading) + s * math.cos(heading)
+    nth = heading + r2
+    return nx, ny, math.atan2(math.sin(nth), math.cos(nth))
