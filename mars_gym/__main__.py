@@ -1,6 +1,7 @@
 """Watch and record one run.
 
     python -m mars_gym run --map NAME|PATH [--preset P] [--agent NAME] [--seed S] [--out DIR]
+                           [--sensor PRESET] [--pose exact|odometry|matched] [--cell-size M]
                            [--show] [--video FILE] [--every N] [--log FILE] [--ros-map PREFIX]
 
 Runs one episode, prints its metrics as a short table and writes the final map as PNG. ``--show``
@@ -18,7 +19,9 @@ from pathlib import Path
 from . import __version__
 from .config import default_preset_name, parse_overrides
 from .files import check_writable
+from .odometry import pose_names
 from .ros import DEFAULT_RESOLUTION
+from .sensor import DEFAULT_CELL_SIZE, sensor_names
 from .trajectory import LOG_SUFFIXES
 from .world import MapError, load_map
 
@@ -53,7 +56,8 @@ def run(args: argparse.Namespace) -> dict:
     video = VideoRecorder(args.video) if args.video else None  # bad names fail before the run
     viewer = HumanViewer(f"mars_gym: {world.name} / {args.agent}") if args.show else None
     options = dict(agent.env_options)
-    env = MarsExploreEnv(map=world, preset=name, robot=parse_overrides(args.set), **options)
+    env = MarsExploreEnv(map=world, preset=name, robot=parse_overrides(args.set), sensor=args.sensor,
+                         pose=args.pose, cell_size=args.cell_size, **options)
     recorder = TrajectoryRecorder() if args.log else None
 
     def frame_hook(explorer):
@@ -80,9 +84,12 @@ def run(args: argparse.Namespace) -> dict:
     out = Path(args.out)
     image = env.unwrapped.save_map(out / f"{world.name}_{args.agent}_seed{args.seed}.png")
     print(f"map {world.name} ({world.width}x{world.height}), preset {name}, agent {args.agent}, seed {args.seed}")
-    for key in ("poses", "completeness", "completeness_reachable", "accuracy", "path_px", "markers_created",
-                "markers_abandoned", "decisions", "pt_s", "nt_s", "terminated", "truncated"):
-        value = metrics[key]
+    quality = ex.metrics()
+    print(f"sensor {args.sensor}, pose {args.pose}")
+    for key in ("poses", "completeness", "completeness_reachable", "accuracy", "occupied_precision",
+                "occupied_recall", "false_free", "pose_error_rms_px", "collisions", "false_markers", "path_px",
+                "markers_created", "markers_abandoned", "decisions", "pt_s", "nt_s", "terminated", "truncated"):
+        value = metrics[key] if key in metrics else quality[key]
         text = f"{value:.2f}" if isinstance(value, float) else str(value)
         print(f"  {key:<24}{text:>14}")
     print(f"final map: {image}")
@@ -113,6 +120,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agent", default="msp", metavar="NAME[:KEY=VALUE,...]",
                    help="an agent of agents.make, with parameters as in eval.py: msp, mst:rho=5, ...")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sensor", choices=sensor_names(), default="ideal",
+                   help="the LiDAR: a hardware preset (docs/realism.md); ideal is the paper's")
+    p.add_argument("--pose", choices=pose_names(), default="exact",
+                   help="how the robot knows its pose: exact (the paper's), odometry or matched")
+    p.add_argument("--cell-size", type=float, default=None, metavar="M",
+                   help=f"metres per pixel for the sensor's figures (default: the map's, else {DEFAULT_CELL_SIZE})")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides, e.g. max_range=70")
     p.add_argument("--out", default="results/run", help="folder for the final map")
     p.add_argument("--show", action="store_true", help="live window (needs pygame and a display)")

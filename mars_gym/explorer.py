@@ -246,7 +246,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                 st.noise_slot += _ODOMETRY_SLOTS
             st.noise_slot = sense(truth, edt, nqx, nqy, nqth, rel_angles, cfg.max_range, cfg.range_sd, cfg.range_share,
                                   cfg.angle_sd, cfg.dropout, cfg.spurious, normals, uniforms, st.noise_slot,
-                                  readings, returned)
+                                  readings, returned, cfg.exact_walk != 0)
             if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0:
                 nx, ny, ntheta, matched = match_scan(d2, likelihood, nx, ny, ntheta, rel_angles, readings, returned,
                                                      cfg.window_px, cfg.window_rad, cfg.step_px, cfg.step_rad,
@@ -261,7 +261,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                 return EV_LOST, path
             new_obstacles, n_cleared = fuse(
                 grid, log_odds, d2, nx, ny, ntheta, rel_angles, readings, returned, cfg.max_range,
-                cfg.guard_no_returns != 0, cfg.dropout > 0.0, cfg.wrap_beams != 0, end_x, end_y, beam_free,
+                cfg.guard_no_returns != 0, cfg.dropout > 0.0, cfg.wrap_beams != 0, cfg.range_sd, cfg.range_share,
+                end_x, end_y, beam_free,
                 offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally, counts, unknown_blocks,
                 block_size)
             st.cleared += n_cleared
@@ -519,6 +520,7 @@ class Explorer:
         cfg = state.fields_of(self._loop_config)
         sensor, pose, cell = self.sensor, self.pose_config, self.cell_size
         cfg.realism = 1 if self.realism else 0
+        cfg.exact_walk = 1 if sensor.ideal else 0
         cfg.range_sd = sensor.range_sd / cell
         cfg.range_share = sensor.range_share
         cfg.angle_sd = math.radians(sensor.angle_sd_deg)
@@ -998,9 +1000,10 @@ class Explorer:
         ``exact=False`` the last exact value is reported (the env does so between reset and the
         last step): with the ideal robot G only ever takes values read from the ground truth, so
         accuracy, precision and false free cannot change (recall only grows). An imperfect robot's
-        map and pose can be wrong and change, so they are computed at every call (docs/realism.md)."""
+        map and pose can be wrong and change: between exact calls its figures are the last exact
+        ones (a pass over the map and the poses costs more than a step; docs/realism.md)."""
         st = self._st
-        if exact or self.realism:  # an imperfect robot's G can be wrong, and change
+        if exact:
             self._accuracy = accuracy(self.grid, self.world.free)
             self._quality = map_quality(self.grid, self.world.free, self._observable)
             self._pose_errors = pose_errors(self.trajectory, self.true_trajectory, self.cell_size)

@@ -42,6 +42,9 @@ LOG_ODDS_MIN = logit(0.1192)  # -2.0
 LOG_ODDS_MAX = logit(0.971)  # +3.5
 _OCCUPIED_AT = LOG_ODDS_HIT - 1e-4  # one hit from unknown
 _FREE_AT = LOG_ODDS_MISS + 1e-4  # one miss from unknown
+#: an exact range ends where its beam enters the obstacle cell: within this of a cell's exit
+#: (rounding), the return belongs to the next cell
+_ON_BOUNDARY = 1e-6
 
 
 def new_log_odds(shape: tuple[int, int]) -> np.ndarray:
@@ -95,12 +98,17 @@ def _turn(grid_flat, idx, new, w, d2, off_x, off_y, off_d2, tally_flat, counts, 
 
 @njit
 def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops, wrap,
-         end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts, unknown_blocks, block_size):
+         range_sd, range_share, end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts, unknown_blocks,
+         block_size):
     """Fuse one scan, taken at the believed pose (x, y, theta), into the belief and G.
 
     Fills ``end_x`` / ``end_y`` / ``beam_free`` for A2 (``beam_free``: a no-return beam trusted
     as out of range, which may propose its end cell as a marker). Returns (obstacle cells new in
-    G, obstacle cells of G cleared)."""
+    G, obstacle cells of G cleared).
+
+    A return's range is uncertain by ``range_sd + range_share * range`` (px): the cells within one
+    such sd before its end are not missed (the inverse sensor model's band around the return),
+    so that a reading long by the noise does not free the wall it passed."""
     h, w = grid.shape
     grid_flat = grid.ravel()
     lo_flat = log_odds.ravel()
@@ -112,6 +120,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
         got = returned[b]
         r = readings[b] if got else max_range
         limit = r
+        sure_until = r - (range_sd + range_share * r) if got else math.inf
         trusted = not got
         if not got and guard and drops:  # a dropout beside returns: clear no further than they reach
             for j in (b - 1, b + 1):
@@ -127,7 +136,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
         while 0 <= cx < w and 0 <= cy < h:
             idx = cy * w + cx
             t_next = t_max_x if t_max_x < t_max_y else t_max_y
-            if got and t_next > r:  # the return lies in this cell
+            if got and t_next > r + _ON_BOUNDARY:  # the return lies in this cell
                 if _belief(lo_flat, idx, LOG_ODDS_HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
                     n_cleared = _turn(grid_flat, idx, OCCUPIED, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                       unknown_blocks, block_size, grid, n_cleared)
@@ -136,7 +145,9 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
             if not got and guard and grid_flat[idx] == OCCUPIED:  # no real beam passes a wall
                 trusted = False
                 break
-            if _belief(lo_flat, idx, LOG_ODDS_MISS) <= _FREE_AT and grid_flat[idx] != FREE:
+            if t_next > sure_until:  # within the return's noise: neither free nor hit
+                pass
+            elif _belief(lo_flat, idx, LOG_ODDS_MISS) <= _FREE_AT and grid_flat[idx] != FREE:
                 n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                   unknown_blocks, block_size, grid, n_cleared)
             last_x = cx

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jit import njit
-from .lidar import dda_next, dda_start
+from .lidar import cast_ray, dda_next, dda_start
 
 __all__ = ["SensorConfig", "SENSOR_PRESETS", "sensor_preset", "sensor_names", "DEFAULT_CELL_SIZE",
            "check_cell_size", "sense", "cast_on_truth", "NORMALS_PER_BEAM", "UNIFORMS_PER_BEAM"]
@@ -190,10 +190,12 @@ def cast_on_truth(truth, edt, x, y, angle, max_range):
 
 @njit
 def sense(truth, edt, x, y, theta, rel_angles, max_range, range_sd_px, range_share, angle_sd, dropout, spurious,
-          normals, uniforms, slot, readings, returned):
+          normals, uniforms, slot, readings, returned, exact_walk=False):
     """One scan of the noisy LiDAR from the true pose (x, y, theta); fills ``readings`` (px) and
     ``returned`` (False: nothing came back) and returns the next noise slot. A range pushed to
-    ``max_range`` or beyond by the noise is a no-return, as a real sensor reports it."""
+    ``max_range`` or beyond by the noise is a no-return, as a real sensor reports it.
+    ``exact_walk`` (the ideal sensor's) walks every cell as ``lidar.scan`` does instead of leaping
+    (``cast_on_truth``), so that an ideal scan fused at the true pose is the paper's G bit for bit."""
     for b in range(rel_angles.shape[0]):
         i = slot + b
         n0 = normals[NORMALS_PER_BEAM * i]
@@ -202,7 +204,10 @@ def sense(truth, edt, x, y, theta, rel_angles, max_range, range_sd_px, range_sha
         u_spur = uniforms[UNIFORMS_PER_BEAM * i + 1]
         u_where = uniforms[UNIFORMS_PER_BEAM * i + 2]
         angle = theta + rel_angles[b] + angle_sd * n0
-        t, hit = cast_on_truth(truth, edt, x, y, angle, max_range)
+        if exact_walk:  # the paper's walk, cell by cell: the same ranges as lidar.scan to the last bit
+            t, _, _, hit = cast_ray(truth, x, y, angle, max_range)
+        else:
+            t, hit = cast_on_truth(truth, edt, x, y, angle, max_range)
         r = max_range
         got = False
         if u_spur < spurious:

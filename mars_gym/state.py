@@ -108,6 +108,7 @@ LOOP_CONFIG = np.dtype([
     ("dropout", _F),
     ("spurious", _F),
     ("guard_no_returns", _I),
+    ("exact_walk", _I),  # the ideal sensor walks cell by cell (sensor.sense)
     ("wrap_beams", _I),  # the beams close a circle (a beam's neighbours wrap around)
     ("pose_mode", _I),  # index into odometry.POSE_MODES
     ("turn_per_turn", _F),

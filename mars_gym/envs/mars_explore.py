@@ -15,8 +15,10 @@ from ..config import RobotConfig, default_preset_name, preset
 from ..explorer import BLOCK_RULES, PRUNE_DEFAULT, Explorer, MarkerView, check_planning
 from ..markers import cluster_labels
 from ..observation import CLUSTER_LINK_GAMMAS, Slots, make_observation
+from ..odometry import PoseConfig, pose_preset
 from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
 from ..selection import ttr_among
+from ..sensor import SensorConfig, check_cell_size, sensor_preset
 from ..world import World, load_map
 from .action import make_action
 
@@ -147,6 +149,15 @@ class MarsExploreEnv(gym.Env):
     - ``decision``: ``"target"`` (default, Algorithm 1: the agent is asked at every target's end)
       or ``"region"`` (the choice holds for the chosen marker's cluster, see Episode End; slot
       and marker actions only). Every agent compared must run under the same setting.
+    - ``sensor``: the LiDAR, a preset of ``sensor.SENSOR_PRESETS`` (``"ideal"``, the default and
+      the paper's; ``"lds01"``, ``"rplidar_a1"``, ``"utm30lx"``, ``"lms200"``) or a
+      ``SensorConfig``; ``sensor_settings`` changes its fields (``{"dropout": 0.05}``).
+    - ``pose``: how the robot knows its pose, ``"exact"`` (default), ``"odometry"`` or
+      ``"matched"`` (``odometry.POSE_PRESETS``), or a ``PoseConfig``; ``pose_settings`` changes
+      its fields. With either not ideal, G is fused from noisy scans at the believed pose, the
+      robot acts on its belief and moves by the truth (docs/realism.md).
+    - ``cell_size``: metres per pixel for the sensor's and the odometry's figures; default the
+      map's own (a ROS YAML's ``resolution``), else 0.05 m.
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (a pygame window, drawn after
       every step; pygame is an optional extra and a display is needed).
 
@@ -158,7 +169,10 @@ class MarsExploreEnv(gym.Env):
     ``markers_abandoned``, ``markers_alive``, ``decisions`` (targets set), ``map`` (the map's name)
     and ``potential`` (phi of the shaping, see Rewards). ``step`` adds ``invalid_action`` (an empty
     slot, a marker not alive or a point off the map was asked for: see Action Space),
-    ``targets`` (targets the step set: 1, more with ``decision="region"``)
+    ``targets`` (targets the step set: 1, more with ``decision="region"``), the map's and the
+    pose's quality (``occupied_precision``, ``occupied_recall``, ``false_free``,
+    ``pose_error_rms_px``, ``collisions``, ``false_markers``, and ``lost``: the belief left the map,
+    which ends the episode),
     and ``target_end``, how the step's (last) target ended: ``state.END_REACHED`` 1,
     ``END_REMOVED`` 2 (A4 removed it), ``END_ABANDONED`` 3 (replans, paths or the pose cap ran out;
     its spot is blocked), ``END_PRUNED`` 4 (the pruning rule dropped it), 0 when the step had no
@@ -203,6 +217,11 @@ class MarsExploreEnv(gym.Env):
         end_on_empty: bool = True,
         observation: str = "v2",
         marker_features: tuple[str, ...] = (),
+        sensor: str | SensorConfig = "ideal",
+        sensor_settings: dict | None = None,
+        pose: str | PoseConfig = "exact",
+        pose_settings: dict | None = None,
+        cell_size: float | None = None,
         action_type: str = "slot",
         decision: str = "target",
         render_mode: str | None = None,
@@ -249,6 +268,12 @@ class MarsExploreEnv(gym.Env):
         self.max_markers = max_markers
         self.reward_scale = float(reward_scale)
         self.coverage_penalty = bool(coverage_penalty)
+        for name, value in (("sensor_settings", sensor_settings), ("pose_settings", pose_settings)):
+            if value is not None and not isinstance(value, dict):
+                raise ValueError(f"{name} must be a dict of settings (e.g. {{'dropout': 0.05}}), got {value!r}")
+        self.sensor = sensor_preset(sensor, **(sensor_settings or {}))
+        self.pose = pose_preset(pose, **(pose_settings or {}))
+        self.cell_size = None if cell_size is None else check_cell_size(cell_size)
         self._worlds = self._load_maps(map)
         if preset is None:
             preset = _default_preset(self._worlds)
@@ -314,7 +339,7 @@ class MarsExploreEnv(gym.Env):
                                 completion_check=self.completion_check, plan_on=self.plan_on,
                                 end_on_empty=self.end_on_empty, target_pose_cap=self.target_pose_cap_arg,
                                 prune_unreachable=self.prune_unreachable, blocks=self.blocks,
-                                retrace=self.retrace)
+                                retrace=self.retrace, sensor=self.sensor, pose=self.pose, cell_size=self.cell_size)
             if index >= 0:
                 self._explorers[index] = explorer
         explorer.pose_hook = options.get("pose_hook")
@@ -440,6 +465,14 @@ class MarsExploreEnv(gym.Env):
             "markers_alive": m["markers_alive"],
             "decisions": m["decisions"],
             "map": self.explorer.world.name,
+            # how right the map and the pose are (docs/realism.md); exact and 1.0 with the ideal robot
+            "occupied_precision": m["occupied_precision"],
+            "occupied_recall": m["occupied_recall"],
+            "false_free": m["false_free"],
+            "pose_error_rms_px": m["pose_error_rms_px"],
+            "collisions": m["collisions"],
+            "false_markers": m["false_markers"],
+            "lost": m["lost"],
         }
 
     def action_masks(self) -> np.ndarray:

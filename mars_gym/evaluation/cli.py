@@ -34,6 +34,8 @@ from mars_gym.config import preset as make_preset
 from mars_gym.envs.mars_explore import DECISIONS
 from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
 from mars_gym.files import check_writable, write_atomic
+from mars_gym.odometry import pose_names
+from mars_gym.sensor import sensor_names
 from mars_gym.world import MapError, World
 
 from .backends import BACKENDS, check_ray, run_here, run_pool, run_ray
@@ -55,10 +57,14 @@ def expected_poses(world: World, cfg) -> float:
     return float(world.free.sum()) / (cfg.max_range * cfg.speed_px)
 
 
-def settings_key(preset: str, overrides: dict, prune: bool, decision: str = "target") -> str:
+def settings_key(preset: str, overrides: dict, prune: bool, decision: str = "target", sensor: str = "ideal",
+                 pose: str = "exact") -> str:
     settings = {"preset": preset, "set": overrides, "prune": prune}
     if decision != "target":  # keys of runs made before the setting existed stay valid
         settings["decision"] = decision
+    if sensor != "ideal" or pose != "exact":  # likewise
+        settings["sensor"] = sensor
+        settings["pose"] = pose
     text = json.dumps(settings, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
@@ -88,6 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--preset", default=None,
                         help="robot preset for every map (default: a built-in map's own, every other map2)")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="robot preset overrides")
+    parser.add_argument("--sensor", choices=sensor_names(), default="ideal",
+                        help="the LiDAR of every run: a hardware preset (docs/realism.md); ideal is the paper's")
+    parser.add_argument("--pose", choices=pose_names(), default="exact",
+                        help="how every run's robot knows its pose: exact (the paper's), odometry, matched")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                         help="workers of the pool / local Ray; 0: every run in this process, one after another "
                              "(for a debugger)")
@@ -128,7 +138,8 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
         name = args.preset or default_preset_name(entry.world.builtin_name)
         cfg = make_preset(name, **overrides)  # bad keys or values fail here
         Explorer(entry.world, cfg).start_candidates()  # a map no robot fits fails here, naming both
-        robots.append((name, expected_poses(entry.world, cfg), settings_key(name, overrides, prune, args.decision)))
+        robots.append((name, expected_poses(entry.world, cfg),
+                       settings_key(name, overrides, prune, args.decision, args.sensor, args.pose)))
     specs = [parse_agent(text) for text in (args.agents or agents.names())]
     if any(s.name == "ppo" for s in specs):
         from agents.ppo import DEFAULT_MODEL
@@ -165,7 +176,7 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
                                          path=entry.source, preset=name, agent=label, agent_name=spec.name,
                                          params=spec.params, agent_params=spec.params_json,
                                          env={**env, "prune_unreachable": prune}, seed=seed, settings=key,
-                                         overrides=overrides, cost=cost))
+                                         overrides=overrides, cost=cost, sensor=args.sensor, pose=args.pose))
     labels = list(dict.fromkeys(labels))
     if args.reference != DEFAULT_REFERENCE and args.reference not in labels:
         raise ValueError(f"--reference {args.reference!r}: not an agent of this sweep ({labels})")

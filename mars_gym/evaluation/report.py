@@ -14,10 +14,14 @@ from mars_gym.files import write_atomic
 
 from .stats import paired_poses, ratio_summary
 
-COLUMNS = ["map", "map_digest", "map_set", "preset", "agent", "agent_params", "seed", "settings", "planner",
-           "prune", "poses", "completeness", "completeness_reachable", "accuracy", "path_px", "markers_created",
-           "markers_abandoned", "targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned", "decisions",
-           "pt_s", "nt_s", "tt_s", "terminated", "truncated", "error"]
+COLUMNS = ["map", "map_digest", "map_set", "preset", "agent", "agent_params", "seed", "settings", "sensor", "pose",
+           "planner", "prune", "poses", "completeness", "completeness_reachable", "accuracy", "occupied_precision",
+           "occupied_recall", "false_free", "pose_error_rms_px", "pose_error_max_px", "collisions", "false_markers",
+           "lost", "path_px", "markers_created", "markers_abandoned", "targets_capped", "markers_pruned",
+           "poses_abandoned", "poses_pruned", "decisions", "pt_s", "nt_s", "tt_s", "terminated", "truncated", "error"]
+#: the map's and the pose's quality against the truth (docs/realism.md), from ``Explorer.metrics``
+QUALITY_COLUMNS = ("occupied_precision", "occupied_recall", "false_free", "pose_error_rms_px", "pose_error_max_px",
+                   "collisions", "false_markers", "lost")
 
 # design §11: the paper's figures (10 runs each), NP mean and std, and MC where below 100 %.
 PAPER_NP = {

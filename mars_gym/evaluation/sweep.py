@@ -163,11 +163,13 @@ class RunTask:
     overrides: dict  # robot overrides
     cost: float = 0.0  # a rough size, to start the longest first
     image: bool = False  # also render the final map
+    sensor: str = "ideal"  # the LiDAR's preset (part of the settings key when not ideal)
+    pose: str = "exact"  # how the robot knows its pose (likewise)
 
     def row(self) -> dict:
         """The fields a runs.csv row keeps of its task."""
         return {k: getattr(self, k) for k in ("map", "map_digest", "map_set", "preset", "agent", "agent_params",
-                                              "seed", "settings")}
+                                              "seed", "settings", "sensor", "pose")}
 
     def slot(self) -> tuple:
         return run_slot(self.row())
@@ -203,6 +205,7 @@ def run_task(task: RunTask, world: World | None = None) -> dict:
 
 def _run(task: RunTask, world: World | None) -> dict:
     from mars_gym.envs import MarsExploreEnv
+    from mars_gym.evaluation.report import QUALITY_COLUMNS
     from mars_gym.render import encode_png, render_frame
 
     agent = agents.make(task.agent_name, seed=task.seed, **task.params)
@@ -211,7 +214,8 @@ def _run(task: RunTask, world: World | None) -> dict:
     world = world if world is not None else World.from_file(task.path)
     if world.digest() != task.map_digest:
         raise MapError(f"map {task.path!r} changed on disk since the sweep started")
-    env = MarsExploreEnv(map=world, preset=task.preset, robot=task.overrides, **options)
+    env = MarsExploreEnv(map=world, preset=task.preset, robot=task.overrides, sensor=task.sensor, pose=task.pose,
+                         **options)
     result = agents.run_episode(agent, env, seed=task.seed)
     out = {"planner": env.planner, "prune": int(env.prune_unreachable)}
     if task.image:
@@ -219,7 +223,9 @@ def _run(task: RunTask, world: World | None) -> dict:
         # machine of a cluster could not write into the sweep's folder
         out["image_png"] = encode_png(render_frame(env.unwrapped.explorer, scale=0.5))
     metrics = env.unwrapped.metrics()
-    out.update({k: metrics[k] for k in ("targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned")})
+    out.update({k: metrics[k] for k in ("targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned",
+                                        *QUALITY_COLUMNS)})
+    out["lost"] = int(out["lost"])
     out.update(result)
     env.close()
     return out

@@ -1,0 +1,270 @@
+"""An imperfect robot (docs/realism.md): the noisy LiDAR, the odometry, the fused map, and the paper's
+robot kept pose for pose."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mars_gym  # noqa: F401  (registers the env)
+from mars_gym.explorer import Explorer
+from mars_gym.fusion import LOG_ODDS_HIT, LOG_ODDS_MAX, fuse, repair_clearance
+from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
+from mars_gym.odometry import odometry_step, pose_preset
+from mars_gym.raster import clearance, disk_offsets, paint_min
+from mars_gym.sensor import NORMALS_PER_BEAM, UNIFORMS_PER_BEAM, sense, sensor_preset
+
+
+def _corridor(length=60, wall_x=40):
+    """A free strip 9 px high with a wall across it at ``wall_x``."""
+    free = np.zeros((9, length), dtype=bool)
+    free[1:8, 1:wall_x] = True
+    return free
+
+
+def _scans(free, x, y, n_scans, range_sd_px, range_share, dropout, spurious, angle_sd=0.0, seed=0):
+    """``n_scans`` one-beam scans straight along the strip; (readings, returned)."""
+    truth = free.astype(np.uint8)
+    edt = clearance(free)
+    rng = np.random.default_rng(seed)
+    normals = rng.standard_normal(NORMALS_PER_BEAM * n_scans)
+    uniforms = rng.random(UNIFORMS_PER_BEAM * n_scans)
+    readings = np.zeros(n_scans)
+    returned = np.zeros(n_scans, dtype=bool)
+    one = np.zeros(1)
+    r, got = np.zeros(1), np.zeros(1, dtype=bool)
+    for i in range(n_scans):
+        sense(truth, edt, x, y, 0.0, one, 60.0, range_sd_px, range_share, angle_sd, dropout, spurious, normals,
+              uniforms, i, r, got)
+        readings[i], returned[i] = r[0], got[0]
+    return readings, returned
+
+
+def test_range_noise_has_the_settings_mean_and_sd():
+    free = _corridor()
+    x = 5.5  # the wall's first cell is x = 40: the true range is 34.5 px
+    readings, returned = _scans(free, x, 4.5, 20_000, range_sd_px=0.4, range_share=0.02, dropout=0.0, spurious=0.0)
+    assert returned.all()
+    error = readings - 34.5
+    expected_sd = 0.4 + 0.02 * 34.5
+    assert abs(error.mean()) < 4 * expected_sd / math.sqrt(error.size)
+    assert error.std() == pytest.approx(expected_sd, rel=0.03)
+
+
+def test_dropouts_and_spurious_returns_come_at_their_rates():
+    free = _corridor()
+    readings, returned = _scans(free, 5.5, 4.5, 40_000, 0.0, 0.0, dropout=0.1, spurious=0.05)
+    short = returned & (readings < 34.5 - 1e-9)
+    # a spurious return comes first (chance 0.05); a dropout takes 0.1 of the rest
+    assert short.mean() == pytest.approx(0.05, abs=0.005)
+    assert (~returned).mean() == pytest.approx(0.95 * 0.1, abs=0.006)
+    assert np.all(readings[short] >= 0.0)
+    exact = returned & ~short
+    assert np.allclose(readings[exact], 34.5)
+
+
+def test_the_ideal_sensor_reads_the_exact_range_and_a_range_past_the_limit_returns_nothing():
+    free = _corridor()
+    readings, returned = _scans(free, 5.5, 4.5, 10, 0.0, 0.0, 0.0, 0.0)
+    assert returned.all() and np.allclose(readings, 34.5)
+    truth, edt = free.astype(np.uint8), clearance(free)
+    r, got = np.zeros(1), np.zeros(1, dtype=bool)
+    sense(truth, edt, 5.5, 4.5, 0.0, np.zeros(1), 20.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(2), np.ones(3), 0, r, got)
+    assert not got[0] and r[0] == 20.0
+
+
+def test_odometry_drift_grows_with_the_distance_driven():
+    """Dead reckoning of a straight drive, over many runs: the belief's spread grows with the
+    distance (a random walk in position, fed by a random walk in heading)."""
+    rng = np.random.default_rng(3)
+    runs, poses, step = 400, 2000, 0.3
+    spread = {}
+    ends = np.zeros((runs, 2, 2))
+    for r in range(runs):
+        normals = rng.standard_normal(4 * poses)
+        x = y = th = 0.0
+        for k in range(poses):
+            x, y, th = odometry_step(x, y, th, step, 0.0, 0.0, 0.05, 0.02 * 0.05, 0.05, 0.0, 0.01, normals, 4 * k)
+            if k + 1 == poses // 4:
+                ends[r, 0] = (x - step * (k + 1), y)
+        ends[r, 1] = (x - step * poses, y)
+    for i, name in enumerate(("quarter", "whole")):
+        spread[name] = float(np.sqrt((ends[:, i] ** 2).sum(axis=1).mean()))
+    # no bias across the way (along it, a heading error can only shorten the drive: cos < 1)
+    assert abs(ends[:, 1, 1].mean()) < 3 * ends[:, 1, 1].std() / math.sqrt(runs)
+    assert ends[:, 1, 0].mean() <= 0.0
+    assert spread["whole"] > 2.0 * spread["quarter"]  # at least the square root of 4, heading error on top
+
+
+def test_a_blocked_or_still_robot_reports_no_translation():
+    x, y, th = odometry_step(1.0, 2.0, 0.3, 0.0, 0.0, 0.0, 0.05, 0.001, 0.05, 0.0, 0.01, np.ones(4), 0)
+    assert (x, y, th) == (1.0, 2.0, 0.3)
+
+
+def _one_beam_world(width=30):
+    grid, d2 = new_knowledge((5, width))
+    log_odds = np.zeros((5, width), dtype=np.float32)
+    tally = np.ones((5, width), dtype=np.uint8) * 3
+    counts = np.zeros(3, dtype=np.int64)
+    blocks = np.full((1, 1), 5 * width, dtype=np.int32)
+    ox, oy, od2 = disk_offsets(3.0)
+    order = np.argsort(od2, kind="stable")
+    return grid, d2, log_odds, tally, counts, blocks, (ox[order], oy[order], od2[order])
+
+
+def _fuse(world, readings, returned, angles, guard=True, drops=True, max_range=20.0):
+    grid, d2, log_odds, tally, counts, blocks, (ox, oy, od2) = world
+    n = len(angles)
+    end_x, end_y, beam_free = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, bool)
+    fuse(grid, log_odds, d2, 0.5, 2.5, 0.0, np.asarray(angles, float), np.asarray(readings, float),
+         np.asarray(returned, bool), max_range, guard, drops, False, 0.0, 0.0, end_x, end_y, beam_free, ox, oy, od2,
+         tally, counts, blocks, 100)
+    return beam_free, end_x
+
+
+def test_a_wall_hit_ten_times_and_missed_once_by_a_dropout_stays_occupied():
+    world = _one_beam_world()
+    grid, log_odds = world[0], world[2]
+    for _ in range(10):
+        _fuse(world, [9.5], [True], [0.0])  # the return lies in cell x = 10
+    assert grid[2, 10] == OCCUPIED and log_odds[2, 10] == pytest.approx(LOG_ODDS_MAX)
+    assert np.all(grid[2, :10] == FREE) and grid[2, 11] == UNKNOWN
+    beam_free, _ = _fuse(world, [20.0], [False], [0.0], guard=False)  # a dropout, trusted as out of range
+    assert grid[2, 10] == OCCUPIED  # one miss against ten hits
+    assert beam_free[0]  # unguarded, it even proposes a marker behind the wall: the trap
+    world = _one_beam_world()
+    for _ in range(10):
+        _fuse(world, [9.5], [True], [0.0])
+    beam_free, _ = _fuse(world, [20.0], [False], [0.0], guard=True)
+    assert world[0][2, 10] == OCCUPIED and world[0][2, 11] == UNKNOWN  # the guard clears nothing past the wall
+    assert not beam_free[0]  # and places no marker
+
+
+def test_a_dropout_beside_returns_clears_no_further_than_they_reach():
+    world = _one_beam_world()
+    angles = [-0.01, 0.0, 0.01]
+    beam_free, end_x = _fuse(world, [9.5, 20.0, 9.5], [True, False, True], angles, guard=True, drops=True)
+    assert not beam_free[1] and end_x[1] <= 10
+    assert world[0][2, 12] == UNKNOWN
+
+
+def test_a_cell_seen_free_often_enough_becomes_free_and_unknown_before():
+    world = _one_beam_world()
+    grid = world[0]
+    assert grid[2, 5] == UNKNOWN
+    _fuse(world, [4.5], [True], [0.0])  # a (spurious) return in cell 5
+    assert grid[2, 5] == OCCUPIED
+    turned = None
+    for i in range(1, 8):
+        _fuse(world, [15.5], [True], [0.0])  # beams that pass it
+        if grid[2, 5] == FREE:
+            turned = i
+            break
+    # one hit (+0.85) needs four misses (-0.41 each) to fall to one miss from unknown (-0.41)
+    assert turned == 4
+    assert world[1][2, 5] > 0  # its clearance was repaired: no obstacle at distance 0 any more
+
+
+def test_repair_clearance_equals_painting_from_scratch():
+    rng = np.random.default_rng(7)
+    shape = (40, 50)
+    ox, oy, od2 = disk_offsets(6.0)
+    order = np.argsort(od2, kind="stable")
+    ox, oy, od2 = ox[order], oy[order], od2[order]
+    grid = np.where(rng.random(shape) < 0.08, OCCUPIED, FREE).astype(np.uint8)
+
+    def painted(g):
+        _, d2 = new_knowledge(shape)
+        for cy, cx in np.argwhere(g == OCCUPIED):
+            paint_min(d2, cx, cy, ox, oy, od2)
+        return d2
+
+    d2 = painted(grid)
+    for cy, cx in np.argwhere(grid == OCCUPIED)[::3]:
+        grid[cy, cx] = FREE
+        repair_clearance(grid, d2, cx, cy, ox, oy, od2)
+    assert np.array_equal(d2, painted(grid))
+
+
+def test_the_fused_map_of_an_ideal_sensor_is_the_papers_map():
+    """With the ideal sensor and error-free odometry the fused loop (sense, odometry, fuse) runs the
+    paper's episode: the same poses and the same G as the exact kernel. (The odometry's turn-drive-
+    turn decomposition rounds in the last bits, 1e-13 px after a thousand poses, so that a tie in a
+    later decision may break the other way: the comparison stops at 1,000 poses.)"""
+    still = pose_preset("odometry", turn_per_turn=0.0, turn_per_metre=0.0, forward_per_metre=0.0,
+                        sideways_per_metre=0.0)
+    runs = []
+    for pose in ("exact", still):
+        ex = Explorer("map2", "map2", pose=pose)
+        ex.reset(np.random.default_rng(0))
+        assert ex.realism == (pose != "exact")
+
+        def nearest(e):
+            v = e.markers()
+            return int(v.ids[np.argmin(v.distance)])
+
+        ex.run(nearest, max_poses=1000)
+        runs.append((ex.trajectory, ex.grid.copy(), ex.metrics()))
+    (traj_a, grid_a, m_a), (traj_b, grid_b, m_b) = runs
+    assert np.allclose(traj_a, traj_b, atol=1e-9)
+    assert np.array_equal(grid_a, grid_b)
+    assert m_b["occupied_precision"] == 1.0 and m_b["false_free"] == 0.0 and m_b["pose_error_rms_px"] < 1e-9
+
+
+def test_a_noisy_robot_reports_its_maps_quality_and_keeps_its_counters():
+    env = gym.make("MarsExplore-v0", map="map2", sensor="lds01", pose="odometry")
+    _, info = env.reset(seed=1)
+    for key in ("occupied_precision", "occupied_recall", "false_free", "pose_error_rms_px", "collisions",
+                "false_markers", "lost"):
+        assert key in info
+    ex = env.unwrapped.explorer
+    assert ex.realism and ex.cell_size == 0.05
+    for _ in range(5):
+        _, _, terminated, truncated, info = env.step(0)
+        if terminated or truncated:
+            break
+    m = ex.metrics()
+    # the counters the fused loop keeps agree with G
+    assert int(ex.counts[0]) == int(np.count_nonzero(ex.grid != UNKNOWN))
+    assert int(ex.counts[1]) == int(np.count_nonzero((ex.grid == FREE) & ex.observable))
+    assert 0.0 <= m["false_free"] <= 1.0 and 0.0 <= m["occupied_precision"] <= 1.0
+    assert m["pose_error_rms_px"] > 0.0  # dead reckoning drifts
+    assert np.allclose(ex.true_trajectory[0], ex.trajectory[0])  # both start at the true start
+
+
+def test_the_same_seed_gives_the_same_noisy_episode():
+    def episode():
+        env = gym.make("MarsExplore-v0", map="map2", sensor="rplidar_a1", pose="odometry")
+        env.reset(seed=4)
+        for _ in range(3):
+            env.step(0)
+        return env.unwrapped.explorer.true_trajectory, env.unwrapped.explorer.trajectory
+
+    a, b = episode(), episode()
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"sensor": "lidar9000"}, "unknown sensor preset"),
+    ({"sensor_settings": {"range_sd": -0.1}}, "range_sd must be >= 0"),
+    ({"sensor_settings": {"dropout": 1.0}}, "dropout must lie in [0, 1)"),
+    ({"sensor_settings": {"beams": 3}}, "unknown sensor parameter"),
+    ({"pose": "gps"}, "unknown pose setting"),
+    ({"pose_settings": {"match_every": 0}}, "match_every must be an integer >= 1"),
+    ({"cell_size": 0.0}, "cell_size must be a number of metres per pixel > 0"),
+    ({"cell_size": -1}, "cell_size"),
+])
+def test_bad_realism_settings_are_named_before_any_work(kwargs, message):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
+        gym.make("MarsExplore-v0", **kwargs)
+
+
+def test_presets_cite_their_hardware_and_ideal_is_exact():
+    assert sensor_preset("ideal").ideal
+    for name in ("lds01", "rplidar_a1", "utm30lx", "lms200"):
+        assert not sensor_preset(name).ideal
+    assert sensor_preset("lds01", dropout=0.05).key() == "lds01(dropout=0.05)"
+    assert sensor_preset("lds01").key() == "lds01"
+    assert pose_preset("matched").mode == "matched"
+    assert LOG_ODDS_HIT == pytest.approx(math.log(0.7 / 0.3))
