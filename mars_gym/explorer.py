@@ -38,11 +38,11 @@ from .markers import (
     remove_known,
     remove_unhostable,
 )
-from .odometry import POSE_MODES, PoseConfig, odometry_step, pose_preset
+from .odometry import POSE_MODES, PoseConfig, odometry_step, pose_preset, propagate_covariance
 from .planning import plannable_cells
 from .raster import disk_offsets, largest_component, paint_add, paint_disk_at, paint_set
 from .robot import collides, step
-from .scan_matching import likelihood_table, match_scan
+from .scan_matching import match_scan
 from .selection import free_access_all
 from .sensor import (
     DEFAULT_CELL_SIZE,
@@ -154,8 +154,8 @@ ScanBuffers = namedtuple("ScanBuffers", "readings end_x end_y beam_free rel_angl
 Offsets = namedtuple("Offsets", "obstacle_x obstacle_y obstacle_d2 gamma_x gamma_y blocked_x blocked_y reach_x reach_y")
 #: the arrays of an imperfect robot (docs/realism.md): the log-odds belief behind G, the true poses
 #: (the believed ones are ``PoseLog``), the noise drawn ahead, which beams returned, and the scan
-#: matcher's likelihood field by squared distance
-RealRobot = namedtuple("RealRobot", "log_odds qx qy qth normals uniforms returned likelihood")
+#: matcher's scratch (a weight and an inlier flag per beam), and the belief's covariance (x, y, theta)
+RealRobot = namedtuple("RealRobot", "log_odds qx qy qth normals uniforms returned match_weights match_inlier pose_cov")
 #: noise slots (of ``sensor.NORMALS_PER_BEAM`` normals) one pose's odometry reads
 _ODOMETRY_SLOTS = 2
 _MATCHED = POSE_MODES.index("matched")
@@ -182,7 +182,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
     px, py, pth = poses
     readings, end_x, end_y, beam_free, rel_angles = scan_buffers
     tally, counts, unknown_blocks, block_size = coverage
-    log_odds, qx, qy, qth, normals, uniforms, returned, likelihood = real
+    log_odds, qx, qy, qth, normals, uniforms, returned, match_weights, match_inlier, pose_cov = real
     n_beams = rel_angles.shape[0]
     radius = cfg.radius
     real_on = cfg.realism != 0
@@ -239,18 +239,22 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         if real_on:
             if cfg.pose_mode != 0:  # the belief integrates the odometry's report of the true motion
                 turned = math.atan2(math.sin(nqth - true_theta), math.cos(nqth - true_theta))
+                moved = math.hypot(nqx - true_x, nqy - true_y)
                 nx, ny, ntheta = odometry_step(
-                    x, y, theta, math.hypot(nqx - true_x, nqy - true_y), 0.0, turned, cfg.turn_per_turn,
-                    cfg.turn_per_px, cfg.forward_per_px, cfg.forward_per_turn, cfg.sideways_per_px, normals,
-                    NORMALS_PER_BEAM * st.noise_slot)
+                    x, y, theta, moved, 0.0, turned, cfg.turn_per_turn, cfg.turn_per_px, cfg.forward_per_px,
+                    cfg.forward_per_turn, cfg.sideways_per_px, normals, NORMALS_PER_BEAM * st.noise_slot)
                 st.noise_slot += _ODOMETRY_SLOTS
+                propagate_covariance(pose_cov, theta, moved, turned, cfg.turn_per_turn, cfg.turn_per_px,
+                                     cfg.forward_per_px, cfg.forward_per_turn, cfg.sideways_per_px)
             st.noise_slot = sense(truth, edt, nqx, nqy, nqth, rel_angles, cfg.max_range, cfg.range_sd, cfg.range_share,
                                   cfg.angle_sd, cfg.dropout, cfg.spurious, normals, uniforms, st.noise_slot,
                                   readings, returned, cfg.exact_walk != 0)
             if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0:
-                nx, ny, ntheta, matched = match_scan(d2, likelihood, nx, ny, ntheta, rel_angles, readings, returned,
-                                                     cfg.window_px, cfg.window_rad, cfg.step_px, cfg.step_rad,
-                                                     cfg.match_min_returns, cfg.prior_px, cfg.prior_rad)
+                nx, ny, ntheta, matched = match_scan(grid, nx, ny, ntheta, rel_angles, readings, returned,
+                                                     match_weights, match_inlier, pose_cov, cfg.window_px,
+                                                     cfg.window_rad, cfg.step_px, cfg.step_rad, cfg.match_min_returns,
+                                                     cfg.match_sigma_px, cfg.range_sd, cfg.range_share,
+                                                     cfg.prior_px, cfg.prior_rad)
                 if matched:
                     st.scans_matched += 1
             if not (0.0 <= nx < truth.shape[1] and 0.0 <= ny < truth.shape[0]):
@@ -262,7 +266,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
             new_obstacles, n_cleared = fuse(
                 grid, log_odds, d2, nx, ny, ntheta, rel_angles, readings, returned, cfg.max_range,
                 cfg.guard_no_returns != 0, cfg.dropout > 0.0, cfg.wrap_beams != 0, cfg.range_sd, cfg.range_share,
-                end_x, end_y, beam_free,
+                math.sqrt(max(pose_cov[0, 0] + pose_cov[1, 1], 0.0)), end_x, end_y, beam_free,
                 offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally, counts, unknown_blocks,
                 block_size)
             st.cleared += n_cleared
@@ -539,12 +543,13 @@ class Explorer:
         cfg.window_rad = math.radians(pose.window_deg)
         cfg.step_px = pose.step_px
         cfg.step_rad = math.radians(pose.step_deg)
-        cfg.match_min_returns = max(3, self.config.n_beams // 10)
+        cfg.match_min_returns = 3
         cfg.prior_px = pose.prior_px
         cfg.prior_rad = math.radians(pose.prior_deg)
-        paint_r = int(np.abs(self.offsets.obstacle_x).max())
-        cap = min(paint_r * paint_r, int(math.ceil((3 * pose.match_sigma_px) ** 2)))  # 3 sd: an outlier beyond
-        self._likelihood = likelihood_table(pose.match_sigma_px, cap)
+        cfg.match_sigma_px = pose.match_sigma_px
+        n = self.rel_angles.shape[0]
+        self._match_weights = np.zeros(n)
+        self._match_inlier = np.zeros(n, dtype=np.bool_)
 
     # --- set-up ---------------------------------------------------------------------------------
     def start_candidates(self) -> np.ndarray:
@@ -617,6 +622,8 @@ class Explorer:
         self._normals = np.zeros(NORMALS_PER_BEAM * n_slots)
         self._uniforms = np.zeros(UNIFORMS_PER_BEAM * n_slots)
         self._draw_noise()
+        #: the believed pose's covariance (px and rad): zero at the start, which defines the map's frame
+        self.pose_covariance = np.zeros((3, 3))
         n_beams = self.rel_angles.shape[0]
         self.readings = np.full(n_beams, cfg.max_range, dtype=np.float64)
         self.end_x = np.zeros(n_beams, dtype=np.int64)
@@ -696,7 +703,7 @@ class Explorer:
                 self.path, self.offsets,
                 Coverage(self._tally, self.counts, self.unknown_blocks, self.block_size),
                 RealRobot(self.log_odds, self.qx, self.qy, self.qth, self._normals, self._uniforms, self.returned,
-                          self._likelihood), chunk)
+                          self._match_weights, self._match_inlier, self.pose_covariance), chunk)
             remaining -= self.poses - k0
             if self.pose_hook is not None and self.poses != k0 and self.poses % self.pose_hook[0] == 0:
                 self.pose_hook[1](self)

@@ -42,9 +42,11 @@ LOG_ODDS_MIN = logit(0.1192)  # -2.0
 LOG_ODDS_MAX = logit(0.971)  # +3.5
 _OCCUPIED_AT = LOG_ODDS_HIT - 1e-4  # one hit from unknown
 _FREE_AT = LOG_ODDS_MISS + 1e-4  # one miss from unknown
-#: an exact range ends where its beam enters the obstacle cell: within this of a cell's exit
-#: (rounding), the return belongs to the next cell
-_ON_BOUNDARY = 1e-6
+#: a return's hit is the cell its beam is in this far (px) beyond the range. An exact range ends
+#: where the beam enters its obstacle cell, on the boundary: a believed pose off by a thousandth
+#: of a pixel would otherwise give the hit to the free cell before it, and walls would creep
+#: towards the robot one cell per error's sign (the scan matcher then follows them)
+HIT_DEPTH = 0.5
 
 
 def new_log_odds(shape: tuple[int, int]) -> np.ndarray:
@@ -96,10 +98,39 @@ def _turn(grid_flat, idx, new, w, d2, off_x, off_y, off_d2, tally_flat, counts, 
     return n_cleared
 
 
+#: the incidence's sine is read no lower than this (a band of at most 20 x the pose's sd)
+_MIN_SIN_INCIDENCE = 0.05
+
+
+@njit(inline="always")
+def _sin_incidence(readings, returned, rel_angles, b, n, wrap):
+    """The sine of the angle at which beam ``b`` meets its wall, from the line through its
+    neighbours' returns (1 where they are missing: no evidence of a graze)."""
+    i = b - 1
+    j = b + 1
+    if wrap:
+        i %= n
+        j %= n
+    if not (0 <= i < n and 0 <= j < n and returned[i] and returned[j]):
+        return 1.0
+    ax = readings[i] * math.cos(rel_angles[i])
+    ay = readings[i] * math.sin(rel_angles[i])
+    bx = readings[j] * math.cos(rel_angles[j])
+    by = readings[j] * math.sin(rel_angles[j])
+    wx = bx - ax
+    wy = by - ay
+    length = math.hypot(wx, wy)
+    if length == 0.0:
+        return 1.0
+    # |sin| of the angle between the wall (a -> b) and the beam's direction
+    value = abs(wx * math.sin(rel_angles[b]) - wy * math.cos(rel_angles[b])) / length
+    return max(value, _MIN_SIN_INCIDENCE)
+
+
 @njit
 def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops, wrap,
-         range_sd, range_share, end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts, unknown_blocks,
-         block_size):
+         range_sd, range_share, pose_sd, end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts,
+         unknown_blocks, block_size):
     """Fuse one scan, taken at the believed pose (x, y, theta), into the belief and G.
 
     Fills ``end_x`` / ``end_y`` / ``beam_free`` for A2 (``beam_free``: a no-return beam trusted
@@ -108,7 +139,10 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
 
     A return's range is uncertain by ``range_sd + range_share * range`` (px): the cells within one
     such sd before its end are not missed (the inverse sensor model's band around the return),
-    so that a reading long by the noise does not free the wall it passed."""
+    so that a reading long by the noise does not free the wall it passed. So is the stretch that
+    the believed pose's own uncertainty (``pose_sd`` px) can move onto the wall: ``pose_sd`` across
+    the beam is ``pose_sd / sin(incidence)`` along it, long for a beam that grazes its wall (the
+    incidence read from the neighbours' returns), which would otherwise carve the wall's cells."""
     h, w = grid.shape
     grid_flat = grid.ravel()
     lo_flat = log_odds.ravel()
@@ -120,7 +154,10 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
         got = returned[b]
         r = readings[b] if got else max_range
         limit = r
-        sure_until = r - (range_sd + range_share * r) if got else math.inf
+        band = range_sd + range_share * r
+        if got and pose_sd > 0.0:
+            band = max(band, pose_sd / _sin_incidence(readings, returned, rel_angles, b, n, wrap))
+        sure_until = r - band if got else math.inf
         trusted = not got
         if not got and guard and drops:  # a dropout beside returns: clear no further than they reach
             for j in (b - 1, b + 1):
@@ -136,7 +173,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
         while 0 <= cx < w and 0 <= cy < h:
             idx = cy * w + cx
             t_next = t_max_x if t_max_x < t_max_y else t_max_y
-            if got and t_next > r + _ON_BOUNDARY:  # the return lies in this cell
+            if got and t_next > r + HIT_DEPTH:  # the return lies in this cell
                 if _belief(lo_flat, idx, LOG_ODDS_HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
                     n_cleared = _turn(grid_flat, idx, OCCUPIED, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                       unknown_blocks, block_size, grid, n_cleared)
@@ -145,7 +182,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
             if not got and guard and grid_flat[idx] == OCCUPIED:  # no real beam passes a wall
                 trusted = False
                 break
-            if t_next > sure_until:  # within the return's noise: neither free nor hit
+            if t_next > sure_until:  # within the return's noise (or its last half cell): neither free nor hit
                 pass
             elif _belief(lo_flat, idx, LOG_ODDS_MISS) <= _FREE_AT and grid_flat[idx] != FREE:
                 n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from ._jit import njit
 
 __all__ = ["PoseConfig", "POSE_MODES", "POSE_PRESETS", "pose_preset", "pose_names", "odometry_step",
-           "NORMALS_PER_POSE"]
+           "propagate_covariance", "NORMALS_PER_POSE"]
 
 #: how the robot knows its pose: the truth; dead reckoning; odometry corrected by scan matching
 POSE_MODES = ("exact", "odometry", "matched")
@@ -39,10 +39,11 @@ NORMALS_PER_POSE = 4
 class PoseConfig:
     """How the robot's believed pose is kept (``mode``, one of ``POSE_MODES``), the odometry's
     error (see the module docstring; metres and radians, per metre driven and per radian turned)
-    and the scan matcher's search (``scan_matching``): every ``match_every`` poses, a window of
-    +-``window_px`` and +-``window_deg`` searched at ``step_px`` / ``step_deg``, then refined, on a
-    likelihood field of sd ``match_sigma_px``, with a prior of sd ``prior_px`` / ``prior_deg`` around
-    the odometry's prediction."""
+    and the scan matcher's (``scan_matching``): every ``match_every`` poses, Gauss-Newton on the
+    returns' distances to G's boundary, each of sd ``match_sigma_px`` (the map's own, a cell's
+    quantisation) on top of the sensor's; the prior is the odometry's covariance widened by
+    ``prior_px`` / ``prior_deg``; a poor fit falls back to a lattice over +-``window_px`` and
+    +-``window_deg`` at ``step_px`` / ``step_deg``."""
 
     name: str
     mode: str = "exact"
@@ -56,9 +57,9 @@ class PoseConfig:
     window_deg: float = 1.0
     step_px: float = 0.5
     step_deg: float = 0.25
-    match_sigma_px: float = 1.0
-    prior_px: float = 2.0
-    prior_deg: float = 2.0
+    match_sigma_px: float = 0.3
+    prior_px: float = 0.1
+    prior_deg: float = 0.1
 
     def __post_init__(self):
         if self.mode not in POSE_MODES:
@@ -141,3 +142,36 @@ def odometry_step(bx, by, btheta, trans, rot1, rot2, turn_per_turn, turn_per_px,
     ny = by + t * math.sin(heading) + s * math.cos(heading)
     nth = heading + r2
     return nx, ny, math.atan2(math.sin(nth), math.cos(nth))
+
+
+@njit
+def propagate_covariance(cov, btheta, trans, rot, turn_per_turn, turn_per_px, forward_per_px, forward_per_turn_px,
+                         sideways_per_px):
+    """The belief's covariance ``cov`` (3 x 3: x, y, theta; px and rad) after one pose's motion of
+    ``trans`` px and a turn ``rot`` from heading ``btheta``, in place: ``F cov F^T + Q`` with the
+    motion's Jacobian F and the model's own variances Q (the module docstring), as an EKF's
+    prediction step. The scan matcher reads it as its prior (``scan_matching.match_scan``)."""
+    c = math.cos(btheta)
+    s = math.sin(btheta)
+    fx = -trans * s  # d(x)/d(theta)
+    fy = trans * c  # d(y)/d(theta)
+    # F cov F^T, F = [[1, 0, fx], [0, 1, fy], [0, 0, 1]]
+    c02 = cov[0, 2] + fx * cov[2, 2]
+    c12 = cov[1, 2] + fy * cov[2, 2]
+    c00 = cov[0, 0] + 2.0 * fx * cov[0, 2] + fx * fx * cov[2, 2]
+    c11 = cov[1, 1] + 2.0 * fy * cov[1, 2] + fy * fy * cov[2, 2]
+    c01 = cov[0, 1] + fx * cov[1, 2] + fy * cov[0, 2] + fx * fy * cov[2, 2]
+    a = abs(rot)
+    var_forward = (forward_per_px * trans + forward_per_turn_px * a) ** 2
+    var_side = (sideways_per_px * trans) ** 2
+    # the turn before the translation (rot1 = 0 here) and the one after it, as odometry_step draws them
+    var_turn = (turn_per_px * trans) ** 2 + (turn_per_turn * a + turn_per_px * trans) ** 2
+    cov[0, 0] = c00 + c * c * var_forward + s * s * var_side
+    cov[1, 1] = c11 + s * s * var_forward + c * c * var_side
+    cov[0, 1] = c01 + c * s * (var_forward - var_side)
+    cov[1, 0] = cov[0, 1]
+    cov[0, 2] = c02
+    cov[2, 0] = c02
+    cov[1, 2] = c12
+    cov[2, 1] = c12
+    cov[2, 2] = cov[2, 2] + var_turn

@@ -122,6 +122,7 @@ LOOP_CONFIG = np.dtype([
     ("step_px", _F),
     ("step_rad", _F),
     ("match_min_returns", _I),
+    ("match_sigma_px", _F),
     ("prior_px", _F),
     ("prior_rad", _F),
 ], align=True)

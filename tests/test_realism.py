@@ -118,8 +118,8 @@ def _fuse(world, readings, returned, angles, guard=True, drops=True, max_range=2
     n = len(angles)
     end_x, end_y, beam_free = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, bool)
     fuse(grid, log_odds, d2, 0.5, 2.5, 0.0, np.asarray(angles, float), np.asarray(readings, float),
-         np.asarray(returned, bool), max_range, guard, drops, False, 0.0, 0.0, end_x, end_y, beam_free, ox, oy, od2,
-         tally, counts, blocks, 100)
+         np.asarray(returned, bool), max_range, guard, drops, False, 0.0, 0.0, 0.0, end_x, end_y, beam_free,
+         ox, oy, od2, tally, counts, blocks, 100)
     return beam_free, end_x
 
 
@@ -268,3 +268,54 @@ def test_presets_cite_their_hardware_and_ideal_is_exact():
     assert sensor_preset("lds01").key() == "lds01"
     assert pose_preset("matched").mode == "matched"
     assert LOG_ODDS_HIT == pytest.approx(math.log(0.7 / 0.3))
+
+
+def test_the_covariance_propagation_matches_the_odometrys_spread():
+    from mars_gym.odometry import propagate_covariance
+
+    cfg = pose_preset("odometry")
+    trans, turned, steps, runs = 1.0, 0.05, 60, 3000
+    args = (cfg.turn_per_turn, cfg.turn_per_metre * 0.05, cfg.forward_per_metre, 0.0, cfg.sideways_per_metre)
+    rng = np.random.default_rng(3)
+    ends = np.zeros((runs, 3))
+    for i in range(runs):
+        x = y = th = 0.0
+        normals = rng.standard_normal(4 * steps)
+        for k in range(steps):
+            x, y, th = odometry_step(x, y, th, trans, 0.0, turned, *args, normals, 4 * k)
+        ends[i] = x, y, th
+    cov = np.zeros((3, 3))
+    th = 0.0
+    for _ in range(steps):
+        propagate_covariance(cov, th, trans, turned, *args)
+        th += turned
+    measured = np.cov(ends.T)
+    # the EKF's linearised covariance against 3,000 dead-reckoned runs: within sampling error
+    np.testing.assert_allclose(np.sqrt(np.diag(cov)), np.sqrt(np.diag(measured)), rtol=0.1)
+
+
+def test_the_scan_matcher_corrects_an_offset_prediction_against_an_exact_map():
+    from mars_gym.scan_matching import match_scan
+
+    ex = Explorer("map1", "map1", sensor="ideal", pose="exact")
+    ex.reset(np.random.default_rng(0))  # the initial rotation: a full view of the start room
+    x, y, th = ex.pose
+    n = ex.rel_angles.shape[0]
+    weights, inlier = np.zeros(n), np.zeros(n, dtype=bool)
+    returned = ex.readings < ex.config.max_range
+    for dx, dy, dth in [(0.4, -0.3, 0.0), (-0.2, 0.2, 0.01), (0.0, 0.0, -0.015)]:
+        cov = np.diag([1.0, 1.0, 0.03 ** 2])  # a loose prior: the scan must do the work
+        mx, my, mth, matched = match_scan(ex.grid, x + dx, y + dy, th + dth, ex.rel_angles, ex.readings, returned,
+                                          weights, inlier, cov, 1.0, math.radians(1), 0.5, math.radians(0.25), 3,
+                                          0.3, 0.0, 0.0, 0.1, math.radians(0.1))
+        assert matched and inlier.sum() > 20
+        assert math.hypot(mx - x, my - y) < 0.05 and abs(mth - th) < 2e-3
+        assert cov[0, 0] < 0.25 and cov[1, 1] < 0.25  # tighter than the loose prior (1 px^2) it replaced
+
+
+def test_matching_with_exact_odometry_increments_keeps_the_pose():
+    ex = Explorer("map2", "map2", sensor="ideal", pose=pose_preset(
+        "matched", turn_per_turn=0.0, turn_per_metre=0.0, forward_per_metre=0.0, sideways_per_metre=0.0))
+    ex.reset(np.random.default_rng(0))
+    ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=3000)
+    assert ex.metrics()["pose_error_rms_px"] < 0.2
