@@ -30,7 +30,7 @@ from .knowledge import (
     unknown_block_counts,
 )
 from .lidar import beam_angles, scan
-from .map_quality import map_quality, pose_errors
+from .map_quality import map_errors, map_quality, pose_errors
 from .markers import (
     MarkerList,
     add_from_scan,
@@ -994,6 +994,11 @@ class Explorer:
     def completeness(self) -> float:
         """MC %, from the counters the LiDAR kernel keeps: free to read at every pose."""
         return 100.0 * int(self.counts[1]) / max(1, self._n_observable)
+
+    def map_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """G's mistakes against the truth as masks: (false free, missed obstacles); see
+        ``map_quality.map_errors``."""
+        return map_errors(self.grid, self.world.free, self._observable)
 
     def metrics_known_fraction(self) -> float:
         """Share of G that is known (what the robot can tell of its progress)."""

@@ -42,11 +42,15 @@ LOG_ODDS_MIN = logit(0.1192)  # -2.0
 LOG_ODDS_MAX = logit(0.971)  # +3.5
 _OCCUPIED_AT = LOG_ODDS_HIT - 1e-4  # one hit from unknown
 _FREE_AT = LOG_ODDS_MISS + 1e-4  # one miss from unknown
-#: a return's hit is the cell its beam is in this far (px) beyond the range. An exact range ends
-#: where the beam enters its obstacle cell, on the boundary: a believed pose off by a thousandth
-#: of a pixel would otherwise give the hit to the free cell before it, and walls would creep
-#: towards the robot one cell per error's sign (the scan matcher then follows them)
+#: a cell at the lower clamp (float32 rounding allowed): a miss changes nothing
+_SATURATED_FREE = LOG_ODDS_MIN + 1e-4
+#: a return's hit is the cell its beam is in a little beyond the range: ``_ON_BOUNDARY`` with the
+#: exact pose (an exact range ends where the beam enters its obstacle cell), and up to
+#: ``HIT_DEPTH`` px, two of the believed pose's sds, where the pose is uncertain: a pose off by a
+#: thousandth of a pixel would otherwise give the hit to the free cell before the wall, and walls
+#: would creep towards the robot (the scan matcher then follows them)
 HIT_DEPTH = 0.5
+_ON_BOUNDARY = 1e-6
 
 
 def new_log_odds(shape: tuple[int, int]) -> np.ndarray:
@@ -150,10 +154,11 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
     n = rel_angles.shape[0]
     new_obstacles = 0
     n_cleared = 0
+    hit_depth = min(HIT_DEPTH, _ON_BOUNDARY + 2.0 * pose_sd)
     for b in range(n):
         got = returned[b]
         r = readings[b] if got else max_range
-        limit = r
+        limit = r if not got else math.inf  # a return ends at its hit
         band = range_sd + range_share * r
         if got and pose_sd > 0.0:
             band = max(band, pose_sd / _sin_incidence(readings, returned, rel_angles, b, n, wrap))
@@ -166,41 +171,50 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
                 if 0 <= j < n and returned[j] and readings[j] < limit:
                     limit = readings[j]
                     trusted = False
-        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, theta + rel_angles[b])
-        last_x = -1
-        last_y = -1
+        angle = theta + rel_angles[b]
+        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, angle)
+        # a beam whose whole walk lies inside the map skips the bounds test (as lidar.scan does)
+        reach = min(limit, r + hit_depth) + 1.5
+        inside = (0.0 <= x + reach * math.cos(angle) < w - 1 and 0.0 <= y + reach * math.sin(angle) < h - 1
+                  and 0 <= cx < w and 0 <= cy < h)
+        hit_at = r + hit_depth if got else math.inf
+        guarded = guard and not got
+        idx = cy * w + cx
+        step_row = step_y * w
+        last = -1
         reached = False
-        while 0 <= cx < w and 0 <= cy < h:
-            idx = cy * w + cx
+        while inside or (0 <= cx < w and 0 <= cy < h):
             t_next = t_max_x if t_max_x < t_max_y else t_max_y
-            if got and t_next > r + HIT_DEPTH:  # the return lies in this cell
+            if t_next > hit_at:  # the return lies in this cell
                 if _belief(lo_flat, idx, LOG_ODDS_HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
                     n_cleared = _turn(grid_flat, idx, OCCUPIED, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                       unknown_blocks, block_size, grid, n_cleared)
                     new_obstacles += 1
                 break
-            if not got and guard and grid_flat[idx] == OCCUPIED:  # no real beam passes a wall
+            if guarded and grid_flat[idx] == OCCUPIED:  # no real beam passes a wall
                 trusted = False
                 break
-            if t_next > sure_until:  # within the return's noise (or its last half cell): neither free nor hit
-                pass
-            elif _belief(lo_flat, idx, LOG_ODDS_MISS) <= _FREE_AT and grid_flat[idx] != FREE:
-                n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
-                                  unknown_blocks, block_size, grid, n_cleared)
-            last_x = cx
-            last_y = cy
+            # within the return's noise (or its last half cell): neither free nor hit; a cell already
+            # as free as the clamp allows stays so without a write (most of a long beam's walk)
+            if t_next <= sure_until and lo_flat[idx] > _SATURATED_FREE:
+                if _belief(lo_flat, idx, LOG_ODDS_MISS) <= _FREE_AT and grid_flat[idx] != FREE:
+                    n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
+                                      unknown_blocks, block_size, grid, n_cleared)
+            last = idx
             if t_next > limit:
                 reached = True
                 break
             if t_max_x < t_max_y:
                 t_max_x += t_delta_x
                 cx += step_x
+                idx += step_x
             else:
                 t_max_y += t_delta_y
                 cy += step_y
+                idx += step_row
         beam_free[b] = trusted and reached
-        end_x[b] = last_x
-        end_y[b] = last_y
+        end_x[b] = last % w if last >= 0 else -1
+        end_y[b] = last // w if last >= 0 else -1
     return new_obstacles, n_cleared
 
 

@@ -15,13 +15,23 @@ import numpy as np
 
 from .knowledge import FREE, OCCUPIED
 
-__all__ = ["map_quality", "pose_errors"]
+__all__ = ["map_quality", "map_errors", "pose_errors"]
 
 _SQUARE = np.ones((3, 3), np.uint8)
 
 
 def _within_one(mask: np.ndarray) -> np.ndarray:
     return cv2.dilate(mask.view(np.uint8), _SQUARE) > 0
+
+
+def map_errors(grid: np.ndarray, free: np.ndarray, observable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where G is wrong, as masks: (false_free, missed). False free: G calls the cell free, the
+    truth has an obstacle. Missed: an obstacle of the truth that bounds the observable free space
+    with no obstacle of G within one cell (what ``occupied_recall`` counts against)."""
+    obstacle = ~free
+    false_free = (grid == FREE) & obstacle
+    missed = obstacle & _within_one(observable) & ~_within_one(grid == OCCUPIED)
+    return false_free, missed
 
 
 def map_quality(grid: np.ndarray, free: np.ndarray, observable: np.ndarray) -> dict[str, float]:

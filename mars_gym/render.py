@@ -19,6 +19,10 @@ PATH = (40, 90, 230)
 PLAN = (250, 160, 0)
 ROBOT = (0, 170, 0)
 TARGET = (255, 0, 255)
+#: an imperfect robot's final map: G's mistakes against the truth, and the path it really drove
+FALSE_FREE = (255, 140, 0)
+MISSED = (0, 200, 200)
+TRUE_PATH = (120, 200, 60)
 
 
 def render_frame(explorer, scale: float = 1.0, path: bool = True) -> np.ndarray:
@@ -69,9 +73,26 @@ def write_png(path: str | os.PathLike, rgb: np.ndarray) -> Path:
     return write_atomic(path, encode_png(rgb))
 
 
-def write_final_map(explorer, path: str | os.PathLike, scale: float = 1.0) -> Path:
-    """The Fig. 6 style final map of an explorer, as PNG."""
-    return write_png(path, render_frame(explorer, scale=scale))
+def write_final_map(explorer, path: str | os.PathLike, scale: float = 1.0, errors: bool | None = None) -> Path:
+    """The Fig. 6 style final map of an explorer, as PNG. With ``errors`` (the default for an
+    imperfect robot) G's mistakes against the truth have colours of their own: cells G calls free
+    that are obstacles (``FALSE_FREE``) and obstacles bounding the observable space that G missed
+    (``MISSED``), and the true path is drawn beside the believed one (``TRUE_PATH``)."""
+    rgb = render_frame(explorer, scale=scale)
+    if errors is None:
+        errors = explorer.realism
+    if errors:
+        if explorer.poses > 0:
+            traj = explorer.true_trajectory[:, :2] * scale
+            pts = np.round(traj).astype(np.int32).reshape(-1, 1, 2)
+            cv2.polylines(rgb, [pts], False, TRUE_PATH, 1, lineType=cv2.LINE_AA)
+        false_free, missed = explorer.map_errors()
+        for mask, colour in ((missed, MISSED), (false_free, FALSE_FREE)):  # on top: what the image is for
+            if scale != 1.0:
+                mask = cv2.resize(mask.view(np.uint8), (rgb.shape[1], rgb.shape[0]),
+                                  interpolation=cv2.INTER_NEAREST) > 0
+            rgb[mask] = colour
+    return write_png(path, rgb)
 
 
 class PygameMissing(RuntimeError):

@@ -1,5 +1,7 @@
 """Speed of the simulator: ``python -m mars_gym.simulator_speed [--json]``; with ``--decisions``, the cost
-per decision of each feature of the observation (v2) instead.
+per decision of each feature of the observation (v2) instead; with ``--robots ideal lds01
+lds01+matched ...`` (a sensor preset, and a pose mode after ``+``), the whole loop's speed of each
+robot beside the ideal one's, in the same process (docs/realism.md).
 
 Per preset, on the built-in 900 x 1600 map of the same name, one process measures:
 - ``poses_per_s``: the whole pose loop (controller, move, scan, G, A4, A2, free access, planning)
@@ -28,7 +30,9 @@ from .config import preset, preset_names
 from .explorer import Explorer
 from .knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge, unknown_block_counts
 from .lidar import scan
+from .odometry import POSE_MODES
 from .selection import select
+from .sensor import sensor_names
 
 __all__ = ["measure", "measure_decisions", "ReferenceSimulator", "main"]
 
@@ -158,6 +162,33 @@ def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float =
     }
 
 
+def parse_robot(text: str) -> tuple[str, str]:
+    """``SENSOR[+POSE]`` (``lds01+matched``) as (sensor, pose), or a ValueError that names it."""
+    sensor, _, pose = text.partition("+")
+    pose = pose or "exact"
+    if sensor not in sensor_names() or pose not in POSE_MODES:
+        raise ValueError(f"robot {text!r}: give SENSOR[+POSE], a sensor of {sensor_names()} and a pose of "
+                         f"{list(POSE_MODES)}")
+    return sensor, pose
+
+
+def measure_robot(preset_name: str, sensor: str, pose: str, max_poses: int = 20000, seed: int = 0,
+                  repeats: int = 3) -> dict:
+    """Poses per second of the whole loop of an MSP run with this sensor and pose, on the
+    built-in map ``preset_name``; best of ``repeats``."""
+    ex = Explorer(preset_name, preset_name, sensor=sensor, pose=pose)
+    ex.reset(np.random.default_rng(seed))
+    ex.run(_msp(seed), max_poses=ex.poses + 200)  # compile
+    loop_s = math.inf
+    for _ in range(repeats):
+        ex.reset(np.random.default_rng(seed))
+        t0 = time.process_time()
+        ex.run(_msp(seed), max_poses=max_poses)
+        loop_s = min(loop_s, time.process_time() - t0)
+    return {"poses": int(ex.poses), "poses_per_s": ex.poses / loop_s,
+            "pose_error_rms_px": ex.metrics()["pose_error_rms_px"]}
+
+
 def measure_decisions(preset_name: str, decisions: int = 300, seed: int = 0) -> dict:
     """Per-decision cost (ms) of each feature of observation v2 (the path distance extra
     included), over the decisions of an MSP run on the built-in map of the preset's name."""
@@ -187,14 +218,36 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--reference-seconds", type=float, default=3.0)
     parser.add_argument("--decisions", type=int, nargs="?", const=300, default=None, metavar="N",
                         help="instead: the cost per decision of each observation feature (v2), over N decisions")
+    parser.add_argument("--robots", nargs="+", default=None, metavar="SENSOR[+POSE]",
+                        help="instead: the whole loop's poses/s of each robot (a sensor preset of "
+                             f"{sensor_names()}, a pose of {list(POSE_MODES)}), ideal measured beside them")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    try:
+        robots = [parse_robot(r) for r in args.robots] if args.robots else None
+    except ValueError as exc:
+        parser.error(f"--robots: {exc}")
     unknown = [name for name in args.presets if name not in preset_names()]
     if unknown:
         parser.error(f"--presets: unknown {unknown}; known: {preset_names()}")
     if args.poses < 1 or args.reference_seconds <= 0 or (args.decisions is not None and args.decisions < 1):
         parser.error("--poses and --decisions must be >= 1, --reference-seconds > 0")
     results = {}
+    if robots is not None:
+        for name in args.presets:
+            rows = {}
+            for sensor, pose in [("ideal", "exact")] + [r for r in robots if r != ("ideal", "exact")]:
+                r = measure_robot(name, sensor, pose, args.poses)
+                r["of_ideal"] = r["poses_per_s"] / rows["ideal+exact"]["poses_per_s"] if rows else 1.0
+                rows[f"{sensor}+{pose}"] = r
+                if not args.json:
+                    print(f"{name} {sensor}+{pose}: {r['poses_per_s']:,.0f} poses/s ({r['of_ideal']:.2f}x ideal), "
+                          f"pose error {r['pose_error_rms_px']:.2f} px RMS over {r['poses']} poses", flush=True)
+            results[name] = rows
+        if args.json:
+            json.dump(results, sys.stdout)
+            print()
+        return
     if args.decisions is not None:
         for name in args.presets:
             r = measure_decisions(name, args.decisions)

@@ -1,7 +1,9 @@
 """The paper's trajectory record (Sec. 4, 4.6): one row per pose, written as Parquet or CSV.
 
-Columns: pose, time_s, x, y, theta, target (marker id; -1 none, -2 a point goal), markers_alive,
-coverage (% of the observable free space known free), beam_000 .. beam_N (LiDAR readings, px).
+Columns: pose, time_s, x, y, theta (the pose the robot believes, px and rad), true_x, true_y,
+true_theta (where it is: the same under the exact pose, docs/realism.md), target (marker id; -1
+none, -2 a point goal), markers_alive, coverage (% of the observable free space known free),
+beam_000 .. beam_N (LiDAR readings, px).
 """
 
 from __future__ import annotations
@@ -30,15 +32,17 @@ class TrajectoryRecorder:
         if self.dt is None:  # set at the episode's first pose
             self.dt = explorer.config.dt
         x, y, theta = explorer.pose
+        true_x, true_y, true_theta = explorer.true_pose
         coverage = explorer.completeness  # the kernel's counters: no pass over the map per pose
-        self.rows.append((explorer.poses, explorer.poses * self.dt, x, y, theta, explorer.target_id,
-                          explorer.n_markers, coverage))
+        self.rows.append((explorer.poses, explorer.poses * self.dt, x, y, theta, true_x, true_y, true_theta,
+                          explorer.target_id, explorer.n_markers, coverage))
         self.readings.append(explorer.readings.astype(np.float32))
 
     def frame(self):
         import pandas as pd
 
-        cols = ["pose", "time_s", "x", "y", "theta", "target", "markers_alive", "coverage"]
+        cols = ["pose", "time_s", "x", "y", "theta", "true_x", "true_y", "true_theta", "target", "markers_alive",
+                "coverage"]
         df = pd.DataFrame(self.rows, columns=cols)
         if self.readings:
             beams = np.stack(self.readings)

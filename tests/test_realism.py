@@ -319,3 +319,51 @@ def test_matching_with_exact_odometry_increments_keeps_the_pose():
     ex.reset(np.random.default_rng(0))
     ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=3000)
     assert ex.metrics()["pose_error_rms_px"] < 0.2
+
+
+def test_the_trajectory_log_and_the_final_map_show_the_truth_beside_the_belief(tmp_path):
+    import cv2
+
+    from mars_gym.render import FALSE_FREE, MISSED, write_final_map
+    from mars_gym.trajectory import TrajectoryRecorder
+
+    ex = Explorer("map1", "map1", sensor="lds01", pose="odometry")
+    recorder = TrajectoryRecorder()
+    ex.pose_hook = (1, recorder)
+    ex.reset(np.random.default_rng(2))
+    ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=4000)
+    log = recorder.frame()
+    assert {"x", "y", "theta", "true_x", "true_y", "true_theta"} <= set(log)
+    k = log["pose"].to_numpy()
+    np.testing.assert_allclose(log[["true_x", "true_y", "true_theta"]].to_numpy(), ex.true_trajectory[k])
+    drift = np.hypot(log["x"] - log["true_x"], log["y"] - log["true_y"])
+    assert drift.iloc[0] == 0.0 and drift.iloc[-1] > 0.0  # dead reckoning leaves the truth
+    false_free, missed = ex.map_errors()
+    assert false_free.any() and missed.any()
+    image = cv2.cvtColor(cv2.imread(str(write_final_map(ex, tmp_path / "final.png"))), cv2.COLOR_BGR2RGB)
+    for mask, colour in ((false_free, FALSE_FREE), (missed & ~false_free, MISSED)):  # false free drawn on top
+        assert (image[mask] == colour).all(axis=1).all()  # each mistake in its own colour
+    plain = cv2.imread(str(write_final_map(ex, tmp_path / "plain.png", errors=False)))
+    assert not (cv2.cvtColor(plain, cv2.COLOR_BGR2RGB) == FALSE_FREE).all(axis=2).any()
+
+
+def test_summary_keeps_an_imperfect_robots_runs_apart_with_their_accuracy():
+    from mars_gym.evaluation.report import COLUMNS, summary_markdown
+
+    def row(seed, sensor, pose, poses, precision):
+        r = dict.fromkeys(COLUMNS, "0")
+        r.update(map="map1", map_digest="abc", map_set="maps", agent="msp", seed=str(seed), sensor=sensor, pose=pose,
+                 poses=str(poses), completeness="99.5", occupied_precision=str(precision), occupied_recall="0.99",
+                 false_free="0.0005", pose_error_rms_px="0.7", collisions="1", false_markers="3", error="")
+        return r
+
+    rows = [row(s, "ideal", "exact", 1000 + s, 1.0) for s in range(3)]
+    rows += [row(s, "lds01", "matched", 1100 + s, 0.97) for s in range(3)]
+    text = summary_markdown(rows, ["msp"], reference="msp")
+    ideal = next(line for line in text.splitlines() if line.startswith("| map1 | msp | 3 |"))
+    noisy = next(line for line in text.splitlines() if line.startswith("| map1 | msp@lds01+matched | 3 |"))
+    assert "| 1.000 | 0.990 | 0.050 | 0.70 | 1.0 | 3 |" in ideal
+    assert "| 0.970 | 0.990 | 0.050 | 0.70 | 1.0 | 3 |" in noisy
+    # the imperfect robot's poses paired with the paper's robot's, seed for seed
+    paired = next(line for line in text.splitlines() if line.startswith("| maps | msp@lds01+matched |"))
+    assert "| 1 | 3 | 1.100 |" in paired

@@ -125,3 +125,27 @@ def test_a_run_goes_on_only_under_its_own_config_or_one_with_stages_appended():
     assert "'ppo'" in resume_problem(saved, {**saved, "ppo": {"gamma": 0.9}})
     changed = {**saved, "curriculum": [{"timesteps": 20, "envs": [{}]}]}
     assert "changes the run's stages" in resume_problem(saved, changed)
+
+
+def test_training_takes_the_sensor_and_pose_and_the_model_records_them(tmp_path):
+    from mars_gym.training.config import env_kwargs, load_config, resume_problem
+    from mars_gym.training.train import main
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY))
+    cfg = load_config(config, env_overrides={"sensor": "lds01", "pose": "matched"})
+    kwargs = env_kwargs(cfg)
+    assert kwargs["sensor"] == "lds01" and kwargs["pose"] == "matched"
+    env = MarsExploreEnv(**{**kwargs, "map": "map3"})
+    env.reset(seed=0)
+    assert env.explorer.realism and env.explorer.pose_config.mode == "matched"
+    assert env_kwargs(load_config(config))["sensor"] == "ideal"  # the default: the paper's robot
+    # a run saved before the settings existed ran the ideal robot and may go on under the defaults
+    old = yaml.safe_load(yaml.safe_dump(load_config(config)))
+    for key in ("sensor", "pose"):
+        del old["env"][key]
+    assert resume_problem(old, load_config(config)) is None
+    assert "'env'" in resume_problem(old, cfg)
+    with pytest.raises(SystemExit):  # an unknown preset is refused by the command line, before any work
+        main(["--config", str(config), "--run", str(tmp_path / "run"), "--sensor", "nope"])
+    assert not (tmp_path / "run").exists()

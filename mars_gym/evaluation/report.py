@@ -76,11 +76,29 @@ def display_rows(rows: list[dict]) -> list[dict]:
     """The rows that finished (no error), with a map label that tells maps of one name apart: a
     label that names two contents (two files of one name, or a map edited between sweeps) gets
     the start of each one's digest."""
-    ok = [r for r in rows if not r.get("error")]
+    ok = [{**r, "agent": robot_label(r)} for r in rows if not r.get("error")]
     digests = defaultdict(set)
     for r in ok:
         digests[r["map"]].add(r["map_digest"])
     return [{**r, "map": f"{r['map']} ({r['map_digest'][:6]})"} if len(digests[r["map"]]) > 1 else r for r in ok]
+
+
+def robot_label(row: dict) -> str:
+    """The agent's name, with the sensor and pose where they are not the paper's (``msp@lds01+matched``):
+    the tables keep an imperfect robot's runs apart, and pair them with the ideal robot's."""
+    sensor, pose = row.get("sensor") or "ideal", row.get("pose") or "exact"
+    if sensor == "ideal" and pose == "exact":
+        return row["agent"]
+    return f"{row['agent']}@{sensor}+{pose}"
+
+
+def _quality_cells(g: list[dict]) -> str:
+    """The accuracy columns of Table 4: occupied precision and recall, false free (%), pose error
+    (RMS px), collisions and false markers (docs/realism.md)."""
+    def mean(key):
+        return float(np.mean([float(r[key]) for r in g if r.get(key) not in (None, "")] or [math.nan]))
+    return (f"{mean('occupied_precision'):.3f} | {mean('occupied_recall'):.3f} | {100 * mean('false_free'):.3f} | "
+            f"{mean('pose_error_rms_px'):.2f} | {mean('collisions'):.1f} | {mean('false_markers'):.0f}")
 
 
 def uncertainty_markdown(rows: list[dict], agents_order: list[str], reference: str) -> list[str]:
@@ -127,8 +145,12 @@ def summary_markdown(rows: list[dict], agents_order: list[str], reference: str =
              "are not published; our maps follow Fig. 5's description, so compare orders and ratios, not values.",
              ""]
     lines += ["## Table 4: number of poses (NP) and mapping completeness (MC)", "",
-              "| map | agent | runs | NP | MC % | abandoned (capped) | pruned | paper NP | paper MC % |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "Accuracy against the truth (docs/realism.md): occupied precision and recall (1 px tolerance),",
+              "false free (% of G's free cells that are obstacles), pose error (RMS, px), collisions and false",
+              "markers, means over the runs. An agent named `agent@sensor+pose` ran an imperfect robot.", "",
+              "| map | agent | runs | NP | MC % | precision | recall | false free % | pose RMS px | collisions | "
+              "false markers | abandoned (capped) | pruned | paper NP | paper MC % |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in maps:
         for a in agents_present:
             g = groups.get((m, a))
@@ -141,7 +163,8 @@ def summary_markdown(rows: list[dict], agents_order: list[str], reference: str =
             pruned = sum(int(float(r["markers_pruned"])) for r in g)
             p_np = PAPER_NP.get(m, {}).get(a)
             p_mc = PAPER_MC.get(m, {}).get(a, (100.0, 0.0) if p_np else None)
-            lines.append(f"| {m} | {a} | {len(g)} | {_fmt(*np_)} | {_fmt(*mc, 2)} | {ab} ({capped}) | {pruned} | "
+            lines.append(f"| {m} | {a} | {len(g)} | {_fmt(*np_)} | {_fmt(*mc, 2)} | {_quality_cells(g)} | "
+                         f"{ab} ({capped}) | {pruned} | "
                          f"{_fmt(*p_np) if p_np else '-'} | {_fmt(*p_mc, 1) if p_mc else '-'} |")
     lines += ["", "## Table 5: preprocessing (PT), navigation (NT) and total (TT) time, seconds", "",
               "| map | agent | PT | NT | TT | paper PT |", "|---|---|---|---|---|---|"]

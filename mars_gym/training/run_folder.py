@@ -66,7 +66,9 @@ def export(run: Path, cfg: dict, target: Path) -> None:
         shutil.copyfile(source, tmp)
     e = cfg["env"]
     kwargs = env_kwargs(cfg, maps=())  # the settings the model reads; no maps drawn
-    robots = sorted({json.dumps({"preset": env["preset"], "robot": env.get("robot") or {}}, sort_keys=True)
+    robots = sorted({json.dumps({"preset": env["preset"], "robot": env.get("robot") or {},
+                                 "sensor": env.get("sensor", "ideal"), "pose": env.get("pose", "exact")},
+                                sort_keys=True)
                      for _, _, envs in stages(cfg) for env in envs})
     rows = read_validation(run)
     best = [r for r in rows if r["best"] == "1"]
@@ -79,7 +81,8 @@ def export(run: Path, cfg: dict, target: Path) -> None:
                            "timesteps": int(best[-1]["timesteps"]) if best and source.name == "best_model.zip"
                            else total_timesteps(cfg)},
             "validation": {"map_seeds": cfg["validation"]["map_seeds"], "size": e["size"], "style": e["style"],
-                           "preset": kwargs["preset"], "robot": kwargs["robot"],
+                           "preset": kwargs["preset"], "robot": kwargs["robot"], "sensor": kwargs["sensor"],
+                           "pose": kwargs["pose"],
                            "ratio_to_rule": float(best[-1]["ratio"]) if best else None},
             "source": source.name}
     meta["trained_on"]["sizes"] = [list(s) for s in meta["trained_on"]["sizes"]]

@@ -1,7 +1,7 @@
 """Train the learned marker selector: MaskablePPO (sb3-contrib) with ``MarkerSetPolicy``.
 
     python train/train.py [--config CONFIG.yaml] [--run runs/ppo] [--resume]
-                          [--export agents/models/ppo_selector.zip]
+                          [--export agents/models/ppo_selector.zip] [--sensor lds01] [--pose matched]
     mars-gym-train ...    (the same, installed as a console script)
 
 On generated maps only:
@@ -38,6 +38,8 @@ import yaml
 
 from mars_gym import __version__
 from mars_gym.files import check_writable, write_atomic
+from mars_gym.odometry import POSE_MODES
+from mars_gym.sensor import sensor_names
 
 from .config import DEFAULT_CONFIG, load_config, policy_kwargs, resume_problem, stages
 from .environments import make_vec_env
@@ -58,6 +60,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --run")
     parser.add_argument("--export", default=None, help="copy the best model here when done")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--sensor", default=None, choices=sensor_names(),
+                        help="the LiDAR of every worker (sets env.sensor; docs/realism.md)")
+    parser.add_argument("--pose", default=None, choices=list(POSE_MODES),
+                        help="how every worker knows its pose (sets env.pose)")
     args = parser.parse_args(argv)
 
     run = Path(args.run)
@@ -79,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     if config is None:
         config = run / "config.yaml" if args.resume and (run / "config.yaml").is_file() else DEFAULT_CONFIG
     try:
-        cfg = load_config(Path(config))
+        cfg = load_config(Path(config), env_overrides={k: v for k, v in (("sensor", args.sensor),
+                                                                         ("pose", args.pose)) if v is not None})
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
