@@ -715,7 +715,9 @@ class Explorer:
             if event == EV_LOST:
                 self.lost = True
                 event = state.EV_DONE
-            if event == state.EV_DONE and self.completion_check and self._add_frontier_markers() > 0:
+            # a lost robot's episode is over: its belief is off the map, nothing is left to check
+            if event == state.EV_DONE and self.completion_check and not self.lost \
+                    and self._add_frontier_markers() > 0:
                 event = state.EV_DECISION
             if (event == state.EV_DECISION and self.end_on_empty and self.target_id == -1
                     and self.n_markers == 0):

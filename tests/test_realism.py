@@ -367,3 +367,15 @@ def test_summary_keeps_an_imperfect_robots_runs_apart_with_their_accuracy():
     # the imperfect robot's poses paired with the paper's robot's, seed for seed
     paired = next(line for line in text.splitlines() if line.startswith("| maps | msp@lds01+matched |"))
     assert "| 1 | 3 | 1.100 |" in paired
+
+
+def test_a_lost_robot_ends_its_episode_even_with_the_completion_check():
+    # this seed's matcher drifts off map1 (docs/realism.md); the completion check must not go on
+    ex = Explorer("map1", "map1", sensor="lds01", pose="matched", completion_check=True)
+    ex.reset(np.random.default_rng(0))
+    ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=300_000)
+    h, w = ex.world.shape
+    xs, ys = ex.trajectory[:, 0], ex.trajectory[:, 1]
+    inside = (0 <= xs) & (xs < w) & (0 <= ys) & (ys < h)
+    assert ex.lost and ex.done and ex.metrics()["lost"]
+    assert inside[:-1].all() and not inside[-1]  # it ended at the first pose its belief left the map
