@@ -617,7 +617,7 @@ class Explorer:
             self.log_odds = new_log_odds(self.world.shape)
         else:
             self._noise_rng = None
-            self.log_odds = np.zeros((1, 1), dtype=np.float32)
+            self.log_odds = np.zeros((1, 1), dtype=np.int8)
         n_slots = (cfg.n_beams + _ODOMETRY_SLOTS) * NOISE_POSES_AHEAD if self.realism else 0
         self._normals = np.zeros(NORMALS_PER_BEAM * n_slots)
         self._uniforms = np.zeros(UNIFORMS_PER_BEAM * n_slots)
@@ -660,7 +660,7 @@ class Explorer:
         """The next block of the sensor's and the odometry's noise, from the episode's stream."""
         if self._noise_rng is not None:
             self._noise_rng.standard_normal(out=self._normals)
-            self._uniforms[:] = self._noise_rng.random(self._uniforms.shape[0])
+            self._noise_rng.random(out=self._uniforms)
 
     def _grow(self) -> None:
         k = self.poses

@@ -27,8 +27,8 @@ from .knowledge import D2_FAR, FREE, OCCUPIED, UNKNOWN
 from .lidar import dda_start
 from .raster import paint_min
 
-__all__ = ["LOG_ODDS_HIT", "LOG_ODDS_MISS", "LOG_ODDS_MIN", "LOG_ODDS_MAX", "fuse", "repair_clearance",
-           "new_log_odds", "logit"]
+__all__ = ["LOG_ODDS_HIT", "LOG_ODDS_MISS", "LOG_ODDS_MIN", "LOG_ODDS_MAX", "LOG_ODDS_SCALE", "fuse",
+           "repair_clearance", "new_log_odds", "logit"]
 
 
 def logit(p: float) -> float:
@@ -40,10 +40,16 @@ LOG_ODDS_HIT = logit(0.7)  # +0.847
 LOG_ODDS_MISS = logit(0.4)  # -0.405
 LOG_ODDS_MIN = logit(0.1192)  # -2.0
 LOG_ODDS_MAX = logit(0.971)  # +3.5
-_OCCUPIED_AT = LOG_ODDS_HIT - 1e-4  # one hit from unknown
-_FREE_AT = LOG_ODDS_MISS + 1e-4  # one miss from unknown
-#: a cell at the lower clamp (float32 rounding allowed): a miss changes nothing
-_SATURATED_FREE = LOG_ODDS_MIN + 1e-4
+#: the belief is stored as int8 in 1/32ths of a log-odds unit (a quarter of the memory a float32
+#: takes: the fusion's walk reads a cell per step, and on a large map that is its cost); OctoMap's
+#: values round to hit 27, miss -13, clamp -64 .. 112 (0.844, -0.406, -2.0, 3.5)
+LOG_ODDS_SCALE = 32
+_HIT = round(LOG_ODDS_HIT * LOG_ODDS_SCALE)
+_MISS = round(LOG_ODDS_MISS * LOG_ODDS_SCALE)
+_MIN = round(LOG_ODDS_MIN * LOG_ODDS_SCALE)
+_MAX = round(LOG_ODDS_MAX * LOG_ODDS_SCALE)
+_OCCUPIED_AT = _HIT  # one hit from unknown
+_FREE_AT = _MISS  # one miss from unknown
 #: a return's hit is the cell its beam is in a little beyond the range: ``_ON_BOUNDARY`` with the
 #: exact pose (an exact range ends where the beam enters its obstacle cell), and up to
 #: ``HIT_DEPTH`` px, two of the believed pose's sds, where the pose is uncertain: a pose off by a
@@ -54,18 +60,18 @@ _ON_BOUNDARY = 1e-6
 
 
 def new_log_odds(shape: tuple[int, int]) -> np.ndarray:
-    """All cells at P = 0.5 (log-odds 0): nothing seen."""
-    return np.zeros(shape, dtype=np.float32)
+    """All cells at P = 0.5 (log-odds 0): nothing seen. In 1/``LOG_ODDS_SCALE`` units, int8."""
+    return np.zeros(shape, dtype=np.int8)
 
 
 @njit(inline="always")
 def _belief(log_odds_flat, idx, delta):
-    """The cell's log-odds after one hit or miss, clamped."""
-    value = log_odds_flat[idx] + delta
-    if value > LOG_ODDS_MAX:
-        value = LOG_ODDS_MAX
-    elif value < LOG_ODDS_MIN:
-        value = LOG_ODDS_MIN
+    """The cell's log-odds (1/32 units) after one hit or miss, clamped."""
+    value = int(log_odds_flat[idx]) + delta
+    if value > _MAX:
+        value = _MAX
+    elif value < _MIN:
+        value = _MIN
     log_odds_flat[idx] = value
     return value
 
@@ -186,7 +192,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
         while inside or (0 <= cx < w and 0 <= cy < h):
             t_next = t_max_x if t_max_x < t_max_y else t_max_y
             if t_next > hit_at:  # the return lies in this cell
-                if _belief(lo_flat, idx, LOG_ODDS_HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
+                if _belief(lo_flat, idx, _HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
                     n_cleared = _turn(grid_flat, idx, OCCUPIED, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                       unknown_blocks, block_size, grid, n_cleared)
                     new_obstacles += 1
@@ -196,8 +202,8 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
                 break
             # within the return's noise (or its last half cell): neither free nor hit; a cell already
             # as free as the clamp allows stays so without a write (most of a long beam's walk)
-            if t_next <= sure_until and lo_flat[idx] > _SATURATED_FREE:
-                if _belief(lo_flat, idx, LOG_ODDS_MISS) <= _FREE_AT and grid_flat[idx] != FREE:
+            if t_next <= sure_until and lo_flat[idx] > _MIN:
+                if _belief(lo_flat, idx, _MISS) <= _FREE_AT and grid_flat[idx] != FREE:
                     n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                       unknown_blocks, block_size, grid, n_cleared)
             last = idx

@@ -9,7 +9,7 @@ import pytest
 
 import mars_gym  # noqa: F401  (registers the env)
 from mars_gym.explorer import Explorer
-from mars_gym.fusion import LOG_ODDS_HIT, LOG_ODDS_MAX, fuse, repair_clearance
+from mars_gym.fusion import LOG_ODDS_HIT, LOG_ODDS_MAX, LOG_ODDS_SCALE, fuse, new_log_odds, repair_clearance
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
 from mars_gym.odometry import odometry_step, pose_preset
 from mars_gym.raster import clearance, disk_offsets, paint_min
@@ -104,7 +104,7 @@ def test_a_blocked_or_still_robot_reports_no_translation():
 
 def _one_beam_world(width=30):
     grid, d2 = new_knowledge((5, width))
-    log_odds = np.zeros((5, width), dtype=np.float32)
+    log_odds = new_log_odds((5, width))
     tally = np.ones((5, width), dtype=np.uint8) * 3
     counts = np.zeros(3, dtype=np.int64)
     blocks = np.full((1, 1), 5 * width, dtype=np.int32)
@@ -128,7 +128,7 @@ def test_a_wall_hit_ten_times_and_missed_once_by_a_dropout_stays_occupied():
     grid, log_odds = world[0], world[2]
     for _ in range(10):
         _fuse(world, [9.5], [True], [0.0])  # the return lies in cell x = 10
-    assert grid[2, 10] == OCCUPIED and log_odds[2, 10] == pytest.approx(LOG_ODDS_MAX)
+    assert grid[2, 10] == OCCUPIED and log_odds[2, 10] / LOG_ODDS_SCALE == pytest.approx(LOG_ODDS_MAX, abs=1 / 64)
     assert np.all(grid[2, :10] == FREE) and grid[2, 11] == UNKNOWN
     beam_free, _ = _fuse(world, [20.0], [False], [0.0], guard=False)  # a dropout, trusted as out of range
     assert grid[2, 10] == OCCUPIED  # one miss against ten hits
