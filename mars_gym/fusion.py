@@ -108,8 +108,11 @@ def _turn(grid_flat, idx, new, w, d2, off_x, off_y, off_d2, tally_flat, counts, 
     return n_cleared
 
 
-#: the incidence's sine is read no lower than this (a band of at most 20 x the pose's sd)
+#: the incidence's sine is read no lower than this (a band of at most 20 x the pose's sd) ...
 _MIN_SIN_INCIDENCE = 0.05
+#: ... and the band no longer than this (px): a dead-reckoned pose's sd grows without bound, and a
+#: band as long would free no cell before any return
+_MAX_POSE_BAND = 2.0
 
 
 @njit(inline="always")
@@ -167,7 +170,8 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
         limit = r if not got else math.inf  # a return ends at its hit
         band = range_sd + range_share * r
         if got and pose_sd > 0.0:
-            band = max(band, pose_sd / _sin_incidence(readings, returned, rel_angles, b, n, wrap))
+            band = max(band, min(pose_sd / _sin_incidence(readings, returned, rel_angles, b, n, wrap),
+                                 _MAX_POSE_BAND))
         sure_until = r - band if got else math.inf
         trusted = not got
         if not got and guard and drops:  # a dropout beside returns: clear no further than they reach

@@ -113,14 +113,25 @@ def _one_beam_world(width=30):
     return grid, d2, log_odds, tally, counts, blocks, (ox[order], oy[order], od2[order])
 
 
-def _fuse(world, readings, returned, angles, guard=True, drops=True, max_range=20.0):
+def _fuse(world, readings, returned, angles, guard=True, drops=True, max_range=20.0, pose_sd=0.0):
     grid, d2, log_odds, tally, counts, blocks, (ox, oy, od2) = world
     n = len(angles)
     end_x, end_y, beam_free = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, bool)
     fuse(grid, log_odds, d2, 0.5, 2.5, 0.0, np.asarray(angles, float), np.asarray(readings, float),
-         np.asarray(returned, bool), max_range, guard, drops, False, 0.0, 0.0, 0.0, end_x, end_y, beam_free,
+         np.asarray(returned, bool), max_range, guard, drops, False, 0.0, 0.0, pose_sd, end_x, end_y, beam_free,
          ox, oy, od2, tally, counts, blocks, 100)
     return beam_free, end_x
+
+
+def test_an_uncertain_pose_leaves_the_cells_before_a_return_unmissed_but_only_so_far():
+    world = _one_beam_world()
+    _fuse(world, [9.5], [True], [0.0], pose_sd=0.3)  # from x = 0.5 the return ends at x = 10, cell 10's face
+    grid = world[0]
+    # the hit is half a cell deep (two pose sds, capped): wall cell 10; the band (0.3 px, head-on) spares cell 9
+    assert grid[2, 10] == OCCUPIED and grid[2, 9] == UNKNOWN and np.all(grid[2, :9] == FREE)
+    world = _one_beam_world()
+    _fuse(world, [9.5], [True], [0.0], pose_sd=50.0)  # dead reckoning's sd: the band stops at 2 px
+    assert np.all(world[0][2, :8] == FREE) and world[0][2, 8] == UNKNOWN
 
 
 def test_a_wall_hit_ten_times_and_missed_once_by_a_dropout_stays_occupied():
