@@ -169,15 +169,32 @@ def preset_names() -> list[str]:
     return sorted(PRESETS)
 
 
-def preset(name: str | RobotConfig = "map1", /, **overrides) -> RobotConfig:
-    """The preset ``name`` (map1, map2, map3) with ``overrides`` applied."""
-    if isinstance(name, RobotConfig):
+def named_preset(presets: dict, name, kind: type, what: str, overrides: dict):
+    """``presets[name]`` (or ``name`` itself where it is a ``kind`` already) with ``overrides``
+    applied by its ``replace``; an unknown name is a ValueError that names it as ``what`` and lists
+    the known ones. The robot's, the sensor's and the pose's presets are looked up so."""
+    if isinstance(name, kind):
         base = name
     else:
-        if name not in PRESETS:
-            raise ValueError(f"unknown preset {name!r}; known presets: {preset_names()}")
-        base = PRESETS[name]
+        if name not in presets:
+            raise ValueError(f"unknown {what} {name!r}; known: {sorted(presets)}")
+        base = presets[name]
     return base.replace(**overrides) if overrides else base
+
+
+def replace_known(config, what: str, overrides: dict):
+    """A copy of the dataclass ``config`` with ``overrides``; a name it has no field of (or its own
+    ``name``) is a ValueError that lists the known ones."""
+    known = {f.name for f in dataclasses.fields(config)} - {"name"}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"unknown {what} parameter(s) {unknown}; known: {sorted(known)}")
+    return dataclasses.replace(config, **overrides)
+
+
+def preset(name: str | RobotConfig = "map1", /, **overrides) -> RobotConfig:
+    """The preset ``name`` (map1, map2, map3) with ``overrides`` applied."""
+    return named_preset(PRESETS, name, RobotConfig, "preset", overrides)
 
 
 def default_preset_name(builtin_name: str | None) -> str:

@@ -617,7 +617,7 @@ class Explorer:
             self.log_odds = new_log_odds(self.world.shape)
         else:
             self._noise_rng = None
-            self.log_odds = np.zeros((1, 1), dtype=np.int8)
+            self.log_odds = new_log_odds((1, 1))  # unused by the paper's kernel
         n_slots = (cfg.n_beams + _ODOMETRY_SLOTS) * NOISE_POSES_AHEAD if self.realism else 0
         self._normals = np.zeros(NORMALS_PER_BEAM * n_slots)
         self._uniforms = np.zeros(UNIFORMS_PER_BEAM * n_slots)

@@ -25,6 +25,7 @@ import numbers
 from dataclasses import dataclass
 
 from ._jit import njit
+from .config import named_preset, replace_known
 
 __all__ = ["PoseConfig", "POSE_MODES", "POSE_PRESETS", "pose_preset", "pose_names", "odometry_step",
            "propagate_covariance", "NORMALS_PER_POSE"]
@@ -85,11 +86,7 @@ class PoseConfig:
         return self.mode == "exact"
 
     def replace(self, **overrides) -> PoseConfig:
-        known = {f.name for f in dataclasses.fields(self)} - {"name"}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise ValueError(f"unknown pose parameter(s) {unknown}; known: {sorted(known)}")
-        return dataclasses.replace(self, **overrides)
+        return replace_known(self, "pose", overrides)
 
     def key(self) -> str:
         """The pose setting as it goes into a run's key: the preset's name, or the fields changed."""
@@ -116,13 +113,7 @@ def pose_names() -> list[str]:
 
 def pose_preset(name: str | PoseConfig = "exact", /, **overrides) -> PoseConfig:
     """The pose preset ``name`` (``POSE_MODES``) with ``overrides`` applied."""
-    if isinstance(name, PoseConfig):
-        base = name
-    else:
-        if name not in POSE_PRESETS:
-            raise ValueError(f"unknown pose setting {name!r}; known: {pose_names()}")
-        base = POSE_PRESETS[name]
-    return base.replace(**overrides) if overrides else base
+    return named_preset(POSE_PRESETS, name, PoseConfig, "pose setting", overrides)
 
 
 @njit

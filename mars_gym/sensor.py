@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jit import njit
+from .config import named_preset, replace_known
 from .lidar import cast_ray, dda_next, dda_start
 
 __all__ = ["SensorConfig", "SENSOR_PRESETS", "sensor_preset", "sensor_names", "DEFAULT_CELL_SIZE",
@@ -88,11 +89,7 @@ class SensorConfig:
 
     def replace(self, **overrides) -> SensorConfig:
         """A copy with some fields changed; unknown names are an error that lists the known ones."""
-        known = {f.name for f in dataclasses.fields(self)} - {"name"}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise ValueError(f"unknown sensor parameter(s) {unknown}; known: {sorted(known)}")
-        return dataclasses.replace(self, **overrides)
+        return replace_known(self, "sensor", overrides)
 
     def key(self) -> str:
         """The sensor as it goes into a run's key: the preset's name, or every field when changed."""
@@ -133,13 +130,7 @@ def sensor_names() -> list[str]:
 
 def sensor_preset(name: str | SensorConfig = "ideal", /, **overrides) -> SensorConfig:
     """The sensor preset ``name`` with ``overrides`` applied (``sensor_preset("lds01", dropout=0.05)``)."""
-    if isinstance(name, SensorConfig):
-        base = name
-    else:
-        if name not in SENSOR_PRESETS:
-            raise ValueError(f"unknown sensor preset {name!r}; known: {sensor_names()}")
-        base = SENSOR_PRESETS[name]
-    return base.replace(**overrides) if overrides else base
+    return named_preset(SENSOR_PRESETS, name, SensorConfig, "sensor preset", overrides)
 
 
 def check_cell_size(cell_size) -> float:
