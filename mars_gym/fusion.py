@@ -50,11 +50,12 @@ _MIN = round(LOG_ODDS_MIN * LOG_ODDS_SCALE)
 _MAX = round(LOG_ODDS_MAX * LOG_ODDS_SCALE)
 _OCCUPIED_AT = _HIT  # one hit from unknown
 _FREE_AT = _MISS  # one miss from unknown
-#: a return's hit is the cell its beam is in a little beyond the range: ``_ON_BOUNDARY`` with the
-#: exact pose (an exact range ends where the beam enters its obstacle cell), and up to
-#: ``HIT_DEPTH`` px, two of the believed pose's sds, where the pose is uncertain: a pose off by a
-#: thousandth of a pixel would otherwise give the hit to the free cell before the wall, and walls
-#: would creep towards the robot (the scan matcher then follows them)
+#: a return's hit is the cell its beam is in a little beyond the range: ``_ON_BOUNDARY`` with an
+#: exact range at the exact pose (an exact range ends where the beam enters its obstacle cell),
+#: and up to ``HIT_DEPTH`` px, two sds of the range and the believed pose together, where either
+#: is uncertain: an exact range ends on its wall cell's face, so a reading short by any noise at
+#: all (or a pose off by a thousandth of a pixel) would give the hit to the free cell before the
+#: wall, walls would grow towards the robot and the scan matcher would follow them
 HIT_DEPTH = 0.5
 _ON_BOUNDARY = 1e-6
 
@@ -163,12 +164,12 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
     n = rel_angles.shape[0]
     new_obstacles = 0
     n_cleared = 0
-    hit_depth = min(HIT_DEPTH, _ON_BOUNDARY + 2.0 * pose_sd)
     for b in range(n):
         got = returned[b]
         r = readings[b] if got else max_range
         limit = r if not got else math.inf  # a return ends at its hit
         band = range_sd + range_share * r
+        hit_depth = min(HIT_DEPTH, _ON_BOUNDARY + 2.0 * math.sqrt(pose_sd * pose_sd + band * band))
         if got and pose_sd > 0.0:
             band = max(band, min(pose_sd / _sin_incidence(readings, returned, rel_angles, b, n, wrap),
                                  _MAX_POSE_BAND))

@@ -134,6 +134,17 @@ def test_an_uncertain_pose_leaves_the_cells_before_a_return_unmissed_but_only_so
     assert np.all(world[0][2, :8] == FREE) and world[0][2, 8] == UNKNOWN
 
 
+def test_a_short_reading_gives_its_hit_to_the_wall_not_to_the_cell_before_it():
+    # an exact range ends on the face of its wall's cell, so a reading short by any noise at all
+    # ends in the free cell before it; its hit goes half a cell deeper (two sds of the range)
+    ex = Explorer("map2", "map2", sensor="lms200")  # 0.1 px range sd
+    ex.reset(np.random.default_rng(0))
+    ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=2000)
+    occupied = ex.grid == OCCUPIED
+    assert occupied.sum() > 300
+    assert (occupied & ex.world.free).sum() < 0.05 * occupied.sum()  # was 42 %: walls two cells thick
+
+
 def test_a_wall_hit_ten_times_and_missed_once_by_a_dropout_stays_occupied():
     world = _one_beam_world()
     grid, log_odds = world[0], world[2]
@@ -382,7 +393,7 @@ def test_summary_keeps_an_imperfect_robots_runs_apart_with_their_accuracy():
 
 def test_a_lost_robot_ends_its_episode_even_with_the_completion_check():
     # this seed's matcher drifts off map1 (docs/realism.md); the completion check must not go on
-    ex = Explorer("map1", "map1", sensor="lds01", pose="matched", completion_check=True)
+    ex = Explorer("map1", "map1", sensor="rplidar_a1", pose="matched", completion_check=True)
     ex.reset(np.random.default_rng(0))
     ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=300_000)
     h, w = ex.world.shape
