@@ -21,9 +21,10 @@ from . import state
 from ._jit import njit
 from .config import RobotConfig, preset
 from .controller import Path, choose_wheel_speeds, evade_direction, no_path
-from .fusion import fuse, new_log_odds
+from .fusion import fuse, fuse_exact_scan, new_log_odds
 from .knowledge import (
     FREE,
+    OCCUPIED,
     UNKNOWN,
     accuracy,
     new_knowledge,
@@ -38,6 +39,7 @@ from .markers import (
     remove_known,
     remove_unhostable,
 )
+from .movers import MoverConfig, move_crowd, mover_preset, new_crowd, no_crowd, touches_crowd
 from .odometry import POSE_MODES, PoseConfig, odometry_step, pose_preset, propagate_covariance
 from .planning import plannable_cells
 from .raster import disk_offsets, largest_component, paint_add, paint_disk_at, paint_set
@@ -165,7 +167,7 @@ Coverage = namedtuple("Coverage", "tally counts unknown_blocks block_size")
 
 
 @njit
-def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offsets, coverage, real, max_poses):
+def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offsets, coverage, real, crowd, max_poses):
     """Simulate up to ``max_poses`` poses; returns (event, path).
 
     ``states`` and ``configs`` hold the episode's state and the robot's settings, one record each
@@ -173,7 +175,9 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
     the controller plans on ``plan_grid`` / ``plan_d2``. ``poses`` are the poses the robot believes
     it took, ``real.qx`` ... the true ones (the same arrays when the pose is exact); with
     ``cfg.realism`` the noisy sensor (``sensor.sense``), the odometry, the scan matcher and the
-    fused map (``fusion.fuse``) replace the paper's exact scan (``lidar.scan``).
+    fused map (``fusion.fuse``) replace the paper's exact scan (``lidar.scan``). ``crowd`` holds
+    the movers (``movers.Crowd``; none in the paper's static world): each pose they walk first,
+    then the robot moves (blocked by them) and its LiDAR sees them.
     """
     st = states[0]
     cfg = configs[0]
@@ -186,6 +190,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
     n_beams = rel_angles.shape[0]
     radius = cfg.radius
     real_on = cfg.realism != 0
+    n_movers = crowd.x.shape[0]
     noise_slots = normals.shape[0] // NORMALS_PER_BEAM
     for _ in range(max_poses):
         k = st.poses
@@ -214,12 +219,24 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         true_x = qx[k]
         true_y = qy[k]
         true_theta = qth[k]
+        if n_movers > 0:  # the world moves first: the people walk (and keep clear of the robot)
+            move_crowd(crowd.x, crowd.y, crowd.radius, crowd.speed, crowd.pause, crowd.waited, crowd.route,
+                       crowd.pauses, crowd.leg, crowd.waypoint_x, crowd.waypoint_y, crowd.next_hop, true_x, true_y,
+                       radius)
         nqx, nqy, nqth, blocked_step = step(truth, edt, true_x, true_y, true_theta, v_left, v_right, cfg.wheel_base,
                                             radius)
+        by_mover = False
+        if n_movers > 0 and not blocked_step and touches_crowd(crowd.x, crowd.y, crowd.radius, nqx, nqy, radius):
+            nqx = true_x  # a mover stands where the robot would go: the translation is blocked
+            nqy = true_y
+            blocked_step = True
+            by_mover = True
         if blocked_step:
             st.blocked_steps += 1
             if st.was_blocked == 0:
                 st.collisions += 1
+                if by_mover:
+                    st.mover_collisions += 1
             if st.evade_phase != 1 and st.retracing == 0:
                 if st.evade_phase == 0:
                     st.evades += 1
@@ -236,7 +253,13 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         nx = nqx
         ny = nqy
         ntheta = nqth
-        if real_on:
+        if real_on and cfg.exact_fuse != 0:
+            new_obstacles, n_cleared = fuse_exact_scan(
+                truth, grid, log_odds, d2, nx, ny, ntheta, rel_angles, cfg.max_range, crowd.x, crowd.y, crowd.radius,
+                readings, returned, end_x, end_y, beam_free, offsets.obstacle_x, offsets.obstacle_y,
+                offsets.obstacle_d2, tally, counts, unknown_blocks, block_size)
+            st.cleared += n_cleared
+        elif real_on:
             if cfg.pose_mode != 0:  # the belief integrates the odometry's report of the true motion
                 turned = math.atan2(math.sin(nqth - true_theta), math.cos(nqth - true_theta))
                 moved = math.hypot(nqx - true_x, nqy - true_y)
@@ -248,7 +271,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                                      cfg.forward_per_px, cfg.forward_per_turn, cfg.sideways_per_px)
             st.noise_slot = sense(truth, edt, nqx, nqy, nqth, rel_angles, cfg.max_range, cfg.range_sd, cfg.range_share,
                                   cfg.angle_sd, cfg.dropout, cfg.spurious, normals, uniforms, st.noise_slot,
-                                  readings, returned, cfg.exact_walk != 0)
+                                  readings, returned, cfg.exact_walk != 0, crowd.x, crowd.y, crowd.radius)
             if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0:
                 nx, ny, ntheta, matched = match_scan(grid, nx, ny, ntheta, rel_angles, readings, returned,
                                                      match_weights, match_inlier, pose_cov, cfg.window_px,
@@ -326,6 +349,8 @@ PRUNE_DEFAULT = False
 #: what an abandoned target blocks for new markers (design §7): ``local``, the cells near it that G
 #: shows the robot cannot get to; ``disk``, every cell within gamma / 2 (the rule before)
 BLOCK_RULES = ("local", "disk")
+#: the ghosts' peak is counted at a decision this many poses after the last count at most
+GHOST_SAMPLE_POSES = 1000
 #: a view target (the completion check's) is reached this close to its cell's centre (px)
 VIEW_REACH = 1.0
 #: poses of noise an imperfect robot draws at a time
@@ -464,8 +489,12 @@ class Explorer:
                  completion_check: bool = False, plan_on: str = "knowledge", end_on_empty: bool = True,
                  target_pose_cap: int | None = None, prune_unreachable: bool = PRUNE_DEFAULT,
                  blocks: str = "local", retrace: bool = True, sensor: SensorConfig | str = "ideal",
-                 pose: PoseConfig | str = "exact", cell_size: float | None = None):
+                 pose: PoseConfig | str = "exact", cell_size: float | None = None,
+                 movers: MoverConfig | str = "static"):
         self.world = load_map(world)
+        self.movers_config = mover_preset(movers) if isinstance(movers, str) else movers
+        if not isinstance(self.movers_config, MoverConfig):
+            raise TypeError(f"movers must be a preset name or a MoverConfig, got {type(movers).__name__}")
         self.sensor = sensor_preset(sensor) if isinstance(sensor, str) else sensor
         if not isinstance(self.sensor, SensorConfig):
             raise TypeError(f"sensor must be a preset name or a SensorConfig, got {type(sensor).__name__}")
@@ -475,8 +504,11 @@ class Explorer:
         #: metres per pixel for the sensor's and the odometry's figures (a ROS map's resolution)
         self.cell_size = check_cell_size(cell_size if cell_size is not None else
                                          self.world.resolution or DEFAULT_CELL_SIZE)
-        #: the noisy sensor, the fused map and the believed pose run (else the paper's exact loop)
-        self.realism = not (self.sensor.ideal and self.pose_config.exact)
+        #: the sensor or the odometry draws noise
+        self.noisy = not (self.sensor.ideal and self.pose_config.exact)
+        #: the noisy sensor, the fused map and the believed pose run (else the paper's exact loop);
+        #: movers need the fused map too, which clears what later beams see through
+        self.realism = self.noisy or not self.movers_config.static
         self.config = preset(config) if isinstance(config, str) else config
         if not isinstance(self.config, RobotConfig):
             raise TypeError(f"config must be a preset name or a RobotConfig, got {type(config).__name__}")
@@ -524,7 +556,10 @@ class Explorer:
         cfg = state.fields_of(self._loop_config)
         sensor, pose, cell = self.sensor, self.pose_config, self.cell_size
         cfg.realism = 1 if self.realism else 0
-        cfg.exact_walk = 1 if sensor.ideal else 0
+        # the paper's cell-by-cell walk, so that the ideal robot's fused G is the paper's bit for bit;
+        # a world with movers differs from the paper's anyway, and leaps (``sensor.cast_on_truth``)
+        cfg.exact_walk = 1 if sensor.ideal and self.movers_config.static else 0
+        cfg.exact_fuse = 1 if not self.noisy and not self.movers_config.static else 0
         cfg.range_sd = sensor.range_sd / cell
         cfg.range_share = sensor.range_share
         cfg.angle_sd = math.radians(sensor.angle_sd_deg)
@@ -610,10 +645,10 @@ class Explorer:
         self._alias_true_poses()
         if self.realism:
             if rng is None:
-                raise ValueError("an imperfect robot (sensor or pose not ideal) needs an rng for its noise: "
-                                 "reset(rng=..., start=...)")
+                raise ValueError("an imperfect robot (sensor or pose not ideal) or a world with movers needs an "
+                                 "rng for its noise and its movers: reset(rng=..., start=...)")
             # its own stream, one draw from the episode's: the scans do not shift what else draws
-            self._noise_rng = np.random.default_rng(int(rng.integers(2 ** 63)))
+            self._noise_rng = np.random.default_rng(int(rng.integers(2 ** 63))) if self.noisy else None
             self.log_odds = new_log_odds(self.world.shape)
         else:
             self._noise_rng = None
@@ -624,6 +659,17 @@ class Explorer:
         self._draw_noise()
         #: the believed pose's covariance (px and rad): zero at the start, which defines the map's frame
         self.pose_covariance = np.zeros((3, 3))
+        #: the people walking through the map (``movers``), drawn from the episode's rng
+        self.crowd = no_crowd() if self.movers_config.static else new_crowd(
+            self.movers_config, self.world.free, self.world.edt, x, y, cfg.radius, cfg.speed_px, rng, self.world.name)
+        #: ghost cells (G occupied, the static truth free), their most at a decision so far; targets
+        #: abandoned where a mover's ghost stood; their spots waiting for a retry (``retry_blocked``)
+        self.ghost_cells_peak = 0
+        self.abandoned_by_movers = 0
+        self.movers_retried = 0
+        self._ghost_cells = 0
+        self._next_ghost_count = 0
+        self._retry_spots: list[tuple[int, int, np.ndarray, np.ndarray]] = []
         n_beams = self.rel_angles.shape[0]
         self.readings = np.full(n_beams, cfg.max_range, dtype=np.float64)
         self.end_x = np.zeros(n_beams, dtype=np.int64)
@@ -688,6 +734,7 @@ class Explorer:
         if self._done:
             return state.EV_DONE
         remaining = int(max_poses)
+        target_before = self.target_id
         while True:
             k0 = self.poses
             chunk = remaining
@@ -703,7 +750,7 @@ class Explorer:
                 self.path, self.offsets,
                 Coverage(self._tally, self.counts, self.unknown_blocks, self.block_size),
                 RealRobot(self.log_odds, self.qx, self.qy, self.qth, self._normals, self._uniforms, self.returned,
-                          self._match_weights, self._match_inlier, self.pose_covariance), chunk)
+                          self._match_weights, self._match_inlier, self.pose_covariance), self.crowd, chunk)
             remaining -= self.poses - k0
             if self.pose_hook is not None and self.poses != k0 and self.poses % self.pose_hook[0] == 0:
                 self.pose_hook[1](self)
@@ -715,6 +762,8 @@ class Explorer:
             if event == EV_LOST:
                 self.lost = True
                 event = state.EV_DONE
+            if not self.movers_config.static:
+                event = self._after_movers(event, target_before)
             # a lost robot's episode is over: its belief is off the map, nothing is left to check
             if event == state.EV_DONE and self.completion_check and not self.lost \
                     and self._add_frontier_markers() > 0:
@@ -728,6 +777,74 @@ class Explorer:
                 self._done = True
             self.last_event = event
             return event
+
+    def ghosts(self) -> np.ndarray:
+        """Ghost cells as a mask: G calls them occupied, the static truth has them free (where a
+        mover was seen and no later beam has passed; noise leaves some too)."""
+        return (self.grid == OCCUPIED) & self.world.free
+
+    def _after_movers(self, event: int, target_before: int) -> int:
+        """The movers' books at a return of the pose loop: the ghosts' peak (counted every
+        ``GHOST_SAMPLE_POSES`` poses at most); a target abandoned with
+        a ghost near its spot (``abandoned_by_movers``: within mOd + r of it), whose spot the retry
+        rule keeps; and the rule's retries. Returns the event (a retry turns ``EV_DONE`` back into
+        a decision)."""
+        if event not in (state.EV_DECISION, state.EV_DONE) or self.lost:
+            return event
+        if self.poses >= self._next_ghost_count:  # a pass over the map: sampled, not at every decision
+            self._next_ghost_count = self.poses + GHOST_SAMPLE_POSES
+            self.ghost_cells_peak = max(self.ghost_cells_peak, int(np.count_nonzero(self.ghosts())))
+        cfg = self.config
+        if target_before != -1 and self.target_id == -1 and self.target_end == state.END_ABANDONED:
+            sx, sy = (int(v) for v in self._last_target_xy)
+            near = self._disk_cells(sx, sy, cfg.obstacle_dist + cfg.radius)
+            if ((self.grid[near] == OCCUPIED) & self.world.free[near]).any():
+                self.abandoned_by_movers += 1
+                if self.movers_config.retry_blocked and target_before >= 0:
+                    seen = near[0][self.grid[near] == OCCUPIED], near[1][self.grid[near] == OCCUPIED]
+                    self._retry_spots.append((sx, sy, seen[0], seen[1]))
+        if self._retry_spots and self._retry() and event == state.EV_DONE:
+            event = state.EV_DECISION
+        return event
+
+    def _disk_cells(self, cx: int, cy: int, r: float) -> tuple[np.ndarray, np.ndarray]:
+        """The cells (ys, xs) of the map within ``r`` of cell (cx, cy)."""
+        h, w = self.world.shape
+        ri = int(math.ceil(r))
+        ys, xs = np.mgrid[max(cy - ri, 0):min(cy + ri + 1, h), max(cx - ri, 0):min(cx + ri + 1, w)]
+        inside = (xs - cx) ** 2 + (ys - cy) ** 2 <= r * r
+        return ys[inside], xs[inside]
+
+    def _retry(self) -> int:
+        """The retry rule (``MoverConfig.retry_blocked``, off by default): a spot abandoned where a
+        mover's ghost stood gets its marker back once G shows a cell free that was an obstacle
+        near it then (the robot has seen through where the mover stood). Returns markers added."""
+        added = 0
+        keep = []
+        for sx, sy, ys, xs in self._retry_spots:
+            if not (self.grid[ys, xs] == FREE).any():
+                keep.append((sx, sy, ys, xs))
+                continue
+            paint_set(self.blocked, sx, sy, self.offsets.blocked_x, self.offsets.blocked_y, 0)
+            if self.grid[sy, sx] == OCCUPIED or self.near_count[sy, sx] > 0:
+                continue  # an obstacle there after all, or a marker near it already
+            m = self.marker_list
+            n = self.n_markers
+            m.ensure(n + 1)
+            m.x[n], m.y[n], m.born[n], m.id[n] = sx, sy, self.poses, int(self._st.next_id)
+            paint_add(self.near_count, sx, sy, self.offsets.gamma_x, self.offsets.gamma_y, 1)
+            self._st.n_markers += 1
+            self._st.next_id += 1
+            self._st.created += 1
+            added += 1
+        self._retry_spots = keep
+        self.movers_retried += added
+        return added
+
+    @property
+    def mover_positions(self) -> np.ndarray:
+        """Where the movers stand now, (n, 2) px (a copy; empty in a static world)."""
+        return np.stack([self.crowd.x, self.crowd.y], axis=1) if self.crowd.x.size else np.zeros((0, 2))
 
     def _plan_maps(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controller plans on: G, or the ground truth for routes that know the map."""
@@ -1002,6 +1119,17 @@ class Explorer:
         ``map_quality.map_errors``."""
         return map_errors(self.grid, self.world.free, self._observable)
 
+    def _mover_metrics(self, exact: bool) -> dict:
+        """The movers' figures (docs/movers.md): ghost cells now and at their peak, their share of
+        the truth's free space the robot starts in, collisions with movers, targets abandoned by
+        movers and the retry rule's retries."""
+        if exact:
+            self._ghost_cells = int(np.count_nonzero(self.ghosts())) if self.realism else 0
+        self.ghost_cells_peak = max(self.ghost_cells_peak, self._ghost_cells)
+        return {"ghost_cells": self._ghost_cells, "ghost_share": self._ghost_cells / max(1, self._n_reachable),
+                "ghost_cells_peak": self.ghost_cells_peak, "mover_collisions": int(self._st.mover_collisions),
+                "abandoned_by_movers": self.abandoned_by_movers, "movers_retried": self.movers_retried}
+
     def metrics_known_fraction(self) -> float:
         """Share of G that is known (what the robot can tell of its progress)."""
         return int(self.counts[0]) / self.grid.size
@@ -1052,6 +1180,7 @@ class Explorer:
             **self._quality,
             **self._pose_errors,
             "collisions": int(st.collisions),
+            **self._mover_metrics(exact),
             "false_markers": int(st.false_markers),
             "scans_matched": int(st.scans_matched),
             "obstacles_cleared": int(st.cleared),

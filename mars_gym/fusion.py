@@ -25,9 +25,10 @@ import numpy as np
 from ._jit import njit
 from .knowledge import D2_FAR, FREE, OCCUPIED, UNKNOWN
 from .lidar import dda_start
+from .movers import disc_range
 from .raster import paint_min
 
-__all__ = ["LOG_ODDS_HIT", "LOG_ODDS_MISS", "LOG_ODDS_MIN", "LOG_ODDS_MAX", "LOG_ODDS_SCALE", "fuse",
+__all__ = ["LOG_ODDS_HIT", "LOG_ODDS_MISS", "LOG_ODDS_MIN", "LOG_ODDS_MAX", "LOG_ODDS_SCALE", "fuse", "fuse_exact_scan",
            "repair_clearance", "new_log_odds", "logit"]
 
 
@@ -250,3 +251,76 @@ def repair_clearance(grid, d2, cx, cy, off_x, off_y, off_d2):
                 value = off_d2[j]
                 break
         d2[qy, qx] = value
+
+
+@njit
+def fuse_exact_scan(truth, grid, log_odds, d2, x, y, theta, rel_angles, max_range, crowd_x, crowd_y, crowd_radius,
+                    readings, returned, end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts, unknown_blocks,
+                    block_size):
+    """The ideal sensor at the exact pose in a world with movers, in one pass: the paper's walk
+    over the truth (``lidar.scan``), stopped by a mover's disc too (``movers.disc_range``), fused
+    into the belief as ``fuse`` fuses an exact return (a miss for each cell before the hit, a hit
+    for the cell it ends in, the same log-odds and clamps), so that a cell where a mover was seen
+    turns free again once later beams pass it. Fills the scan's buffers as ``lidar.scan`` does;
+    returns (obstacle cells new in G, obstacle cells of G cleared). One walk instead of
+    ``sensor.sense``'s and ``fuse``'s two (measured: 1.6x)."""
+    h, w = truth.shape
+    truth_flat = truth.ravel()
+    grid_flat = grid.ravel()
+    lo_flat = log_odds.ravel()
+    tally_flat = tally.ravel()
+    new_obstacles = 0
+    n_cleared = 0
+    for b in range(rel_angles.shape[0]):
+        angle = theta + rel_angles[b]
+        disc = disc_range(crowd_x, crowd_y, crowd_radius, x, y, angle, max_range + 1.0)
+        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, angle)
+        far_x = x + max_range * math.cos(angle)
+        far_y = y + max_range * math.sin(angle)
+        inside = 0.0 <= far_x < w - 1 and 0.0 <= far_y < h - 1 and 0 <= cx < w and 0 <= cy < h
+        idx = cy * w + cx
+        step_row = step_y * w
+        t = 0.0
+        hit = False
+        last = idx
+        while True:
+            if not inside and (cx < 0 or cy < 0 or cx >= w or cy >= h):
+                hit = True  # the map's edge is a wall
+                break
+            t_next = t_max_x if t_max_x < t_max_y else t_max_y
+            on_disc = disc <= max_range and t_next > disc + _ON_BOUNDARY
+            if truth_flat[idx] == 0 or on_disc:
+                hit = True
+                if on_disc and truth_flat[idx] != 0:
+                    t = disc
+                if _belief(lo_flat, idx, _HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
+                    n_cleared = _turn(grid_flat, idx, OCCUPIED, w, d2, off_x, off_y, off_d2, tally_flat, counts,
+                                      unknown_blocks, block_size, grid, n_cleared)
+                    new_obstacles += 1
+                break
+            if lo_flat[idx] > _MIN and _belief(lo_flat, idx, _MISS) <= _FREE_AT and grid_flat[idx] != FREE:
+                n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
+                                  unknown_blocks, block_size, grid, n_cleared)
+            last = idx
+            t = t_next
+            if t_max_x < t_max_y:
+                t_max_x += t_delta_x
+                idx += step_x
+                cx += step_x
+            else:
+                t_max_y += t_delta_y
+                idx += step_row
+                cy += step_y
+            if t > max_range:
+                break
+        returned[b] = hit
+        beam_free[b] = not hit
+        if hit:
+            readings[b] = t
+            end_x[b] = cx
+            end_y[b] = cy
+        else:
+            readings[b] = max_range
+            end_x[b] = last % w
+            end_y[b] = last // w
+    return new_obstacles, n_cleared

@@ -22,6 +22,7 @@ import numpy as np
 from ._jit import njit
 from .config import named_preset, replace_known
 from .lidar import cast_ray, dda_next, dda_start
+from .movers import disc_range
 
 __all__ = ["SensorConfig", "SENSOR_PRESETS", "sensor_preset", "sensor_names", "DEFAULT_CELL_SIZE",
            "check_cell_size", "sense", "cast_on_truth", "NORMALS_PER_BEAM", "UNIFORMS_PER_BEAM"]
@@ -181,12 +182,14 @@ def cast_on_truth(truth, edt, x, y, angle, max_range):
 
 @njit
 def sense(truth, edt, x, y, theta, rel_angles, max_range, range_sd_px, range_share, angle_sd, dropout, spurious,
-          normals, uniforms, slot, readings, returned, exact_walk=False):
+          normals, uniforms, slot, readings, returned, exact_walk, crowd_x, crowd_y, crowd_radius):
     """One scan of the noisy LiDAR from the true pose (x, y, theta); fills ``readings`` (px) and
     ``returned`` (False: nothing came back) and returns the next noise slot. A range pushed to
     ``max_range`` or beyond by the noise is a no-return, as a real sensor reports it.
     ``exact_walk`` (the ideal sensor's) walks every cell as ``lidar.scan`` does instead of leaping
-    (``cast_on_truth``), so that an ideal scan fused at the true pose is the paper's G bit for bit."""
+    (``cast_on_truth``), so that an ideal scan fused at the true pose is the paper's G bit for bit.
+    The movers' discs (``crowd_x``, ``crowd_y``, ``crowd_radius``; empty in a static world) stop
+    a beam as a wall does (``movers.disc_range``)."""
     for b in range(rel_angles.shape[0]):
         i = slot + b
         n0 = normals[NORMALS_PER_BEAM * i]
@@ -199,6 +202,11 @@ def sense(truth, edt, x, y, theta, rel_angles, max_range, range_sd_px, range_sha
             t, _, _, hit = cast_ray(truth, x, y, angle, max_range)
         else:
             t, hit = cast_on_truth(truth, edt, x, y, angle, max_range)
+        if crowd_x.shape[0] > 0:
+            t_disc = disc_range(crowd_x, crowd_y, crowd_radius, x, y, angle, t if hit else max_range)
+            if t_disc < (t if hit else max_range):
+                t = t_disc
+                hit = True
         r = max_range
         got = False
         if u_spur < spurious:

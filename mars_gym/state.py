@@ -73,6 +73,7 @@ LOOP_STATE = np.dtype([
     ("evades", _I),
     # an imperfect robot (docs/realism.md)
     ("collisions", _I),  # times the true robot ran into the truth (a run of blocked steps is one)
+    ("mover_collisions", _I),  # of those, times it ran into a mover
     ("was_blocked", _I),  # the last step was blocked
     ("false_markers", _I),  # markers placed where the truth has no reachable free space
     ("noise_slot", _I),  # the next unread slot of the noise drawn ahead
@@ -109,6 +110,7 @@ LOOP_CONFIG = np.dtype([
     ("spurious", _F),
     ("guard_no_returns", _I),
     ("exact_walk", _I),  # the ideal sensor walks cell by cell (sensor.sense)
+    ("exact_fuse", _I),  # the ideal sensor at the exact pose among movers: one walk (fusion.fuse_exact_scan)
     ("wrap_beams", _I),  # the beams close a circle (a beam's neighbours wrap around)
     ("pose_mode", _I),  # index into odometry.POSE_MODES
     ("turn_per_turn", _F),

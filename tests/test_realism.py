@@ -15,6 +15,8 @@ from mars_gym.odometry import odometry_step, pose_preset
 from mars_gym.raster import clearance, disk_offsets, paint_min
 from mars_gym.sensor import NORMALS_PER_BEAM, UNIFORMS_PER_BEAM, sense, sensor_preset
 
+_NO_MOVER = np.zeros(0)  # a static world: no mover for sense() to see
+
 
 def _corridor(length=60, wall_x=40):
     """A free strip 9 px high with a wall across it at ``wall_x``."""
@@ -36,7 +38,7 @@ def _scans(free, x, y, n_scans, range_sd_px, range_share, dropout, spurious, ang
     r, got = np.zeros(1), np.zeros(1, dtype=bool)
     for i in range(n_scans):
         sense(truth, edt, x, y, 0.0, one, 60.0, range_sd_px, range_share, angle_sd, dropout, spurious, normals,
-              uniforms, i, r, got)
+              uniforms, i, r, got, False, _NO_MOVER, _NO_MOVER, 0.0)
         readings[i], returned[i] = r[0], got[0]
     return readings, returned
 
@@ -70,7 +72,8 @@ def test_the_ideal_sensor_reads_the_exact_range_and_a_range_past_the_limit_retur
     assert returned.all() and np.allclose(readings, 34.5)
     truth, edt = free.astype(np.uint8), clearance(free)
     r, got = np.zeros(1), np.zeros(1, dtype=bool)
-    sense(truth, edt, 5.5, 4.5, 0.0, np.zeros(1), 20.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(2), np.ones(3), 0, r, got)
+    sense(truth, edt, 5.5, 4.5, 0.0, np.zeros(1), 20.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(2), np.ones(3), 0, r, got,
+          False, _NO_MOVER, _NO_MOVER, 0.0)
     assert not got[0] and r[0] == 20.0
 
 
