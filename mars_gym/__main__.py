@@ -2,6 +2,7 @@
 
     python -m mars_gym run --map NAME|PATH [--preset P] [--agent NAME] [--seed S] [--out DIR]
                            [--sensor PRESET] [--pose exact|odometry|matched] [--cell-size M]
+                           [--movers static|office|crowd]
                            [--show] [--video FILE] [--every N] [--log FILE] [--ros-map PREFIX]
 
 Runs one episode, prints its metrics as a short table and writes the final map as PNG. ``--show``
@@ -19,6 +20,7 @@ from pathlib import Path
 from . import __version__
 from .config import default_preset_name, parse_overrides
 from .files import check_writable
+from .movers import mover_names
 from .odometry import pose_names
 from .ros import DEFAULT_RESOLUTION
 from .sensor import DEFAULT_CELL_SIZE, sensor_names
@@ -57,7 +59,7 @@ def run(args: argparse.Namespace) -> dict:
     viewer = HumanViewer(f"mars_gym: {world.name} / {args.agent}") if args.show else None
     options = dict(agent.env_options)
     env = MarsExploreEnv(map=world, preset=name, robot=parse_overrides(args.set), sensor=args.sensor,
-                         pose=args.pose, cell_size=args.cell_size, **options)
+                         pose=args.pose, movers=args.movers, cell_size=args.cell_size, **options)
     recorder = TrajectoryRecorder() if args.log else None
 
     def frame_hook(explorer):
@@ -85,9 +87,10 @@ def run(args: argparse.Namespace) -> dict:
     image = env.unwrapped.save_map(out / f"{world.name}_{args.agent}_seed{args.seed}.png")
     print(f"map {world.name} ({world.width}x{world.height}), preset {name}, agent {args.agent}, seed {args.seed}")
     quality = ex.metrics()
-    print(f"sensor {args.sensor}, pose {args.pose}")
+    print(f"sensor {args.sensor}, pose {args.pose}, movers {args.movers}")
     for key in ("poses", "completeness", "completeness_reachable", "accuracy", "occupied_precision",
-                "occupied_recall", "false_free", "pose_error_rms_px", "collisions", "false_markers", "path_px",
+                "occupied_recall", "false_free", "pose_error_rms_px", "collisions", "false_markers", "ghost_cells",
+                "ghost_share", "mover_collisions", "abandoned_by_movers", "path_px",
                 "markers_created", "markers_abandoned", "decisions", "pt_s", "nt_s", "terminated", "truncated"):
         value = metrics[key] if key in metrics else quality[key]
         text = f"{value:.2f}" if isinstance(value, float) else str(value)
@@ -124,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="the LiDAR: a hardware preset (docs/realism.md); ideal is the paper's")
     p.add_argument("--pose", choices=pose_names(), default="exact",
                    help="how the robot knows its pose: exact (the paper's), odometry or matched")
+    p.add_argument("--movers", choices=mover_names(), default="static",
+                   help="people walking through the map: static (the paper's frozen world), office, crowd")
     p.add_argument("--cell-size", type=float, default=None, metavar="M",
                    help=f"metres per pixel for the sensor's figures (default: the map's, else {DEFAULT_CELL_SIZE})")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides, e.g. max_range=70")

@@ -1,7 +1,8 @@
 """Speed of the simulator: ``python -m mars_gym.simulator_speed [--json]``; with ``--decisions``, the cost
 per decision of each feature of the observation (v2) instead; with ``--robots ideal lds01
-lds01+matched ...`` (a sensor preset, and a pose mode after ``+``), the whole loop's speed of each
-robot beside the ideal one's, in the same process (docs/realism.md).
+lds01+matched ideal@office ...`` (a sensor preset, a pose mode after ``+``, a movers preset after
+``@``), the whole loop's speed of each robot beside the ideal one's in the static world, in the
+same process (docs/realism.md, docs/movers.md).
 
 Per preset, on the built-in 900 x 1600 map of the same name, one process measures:
 - ``poses_per_s``: the whole pose loop (controller, move, scan, G, A4, A2, free access, planning)
@@ -30,6 +31,7 @@ from .config import preset, preset_names
 from .explorer import Explorer
 from .knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge, unknown_block_counts
 from .lidar import scan
+from .movers import mover_names
 from .odometry import POSE_MODES
 from .selection import select
 from .sensor import sensor_names
@@ -162,21 +164,29 @@ def measure(preset_name: str, max_poses: int = 20000, reference_seconds: float =
     }
 
 
-def parse_robot(text: str) -> tuple[str, str]:
-    """``SENSOR[+POSE]`` (``lds01+matched``) as (sensor, pose), or a ValueError that names it."""
-    sensor, _, pose = text.partition("+")
+def parse_robot(text: str) -> tuple[str, str, str]:
+    """``SENSOR[+POSE][@MOVERS]`` (``lds01+matched``, ``ideal@office``) as (sensor, pose, movers),
+    or a ValueError that names it."""
+    robot, _, movers = text.partition("@")
+    sensor, _, pose = robot.partition("+")
     pose = pose or "exact"
-    if sensor not in sensor_names() or pose not in POSE_MODES:
-        raise ValueError(f"robot {text!r}: give SENSOR[+POSE], a sensor of {sensor_names()} and a pose of "
-                         f"{list(POSE_MODES)}")
-    return sensor, pose
+    movers = movers or "static"
+    if sensor not in sensor_names() or pose not in POSE_MODES or movers not in mover_names():
+        raise ValueError(f"robot {text!r}: give SENSOR[+POSE][@MOVERS], a sensor of {sensor_names()}, a pose of "
+                         f"{list(POSE_MODES)} and movers of {mover_names()}")
+    return sensor, pose, movers
+
+
+def robot_name(sensor: str, pose: str, movers: str = "static") -> str:
+    """The label ``parse_robot`` reads: ``ideal+exact``, ``ideal+exact@office``."""
+    return f"{sensor}+{pose}" + ("" if movers == "static" else f"@{movers}")
 
 
 def measure_robot(preset_name: str, sensor: str, pose: str, max_poses: int = 20000, seed: int = 0,
-                  repeats: int = 3) -> dict:
-    """Poses per second of the whole loop of an MSP run with this sensor and pose, on the
+                  repeats: int = 3, movers: str = "static") -> dict:
+    """Poses per second of the whole loop of an MSP run with this sensor, pose and movers, on the
     built-in map ``preset_name``; best of ``repeats``."""
-    ex = Explorer(preset_name, preset_name, sensor=sensor, pose=pose)
+    ex = Explorer(preset_name, preset_name, sensor=sensor, pose=pose, movers=movers)
     ex.reset(np.random.default_rng(seed))
     ex.run(_msp(seed), max_poses=ex.poses + 200)  # compile
     loop_s = math.inf
@@ -218,9 +228,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--reference-seconds", type=float, default=3.0)
     parser.add_argument("--decisions", type=int, nargs="?", const=300, default=None, metavar="N",
                         help="instead: the cost per decision of each observation feature (v2), over N decisions")
-    parser.add_argument("--robots", nargs="+", default=None, metavar="SENSOR[+POSE]",
+    parser.add_argument("--robots", nargs="+", default=None, metavar="SENSOR[+POSE][@MOVERS]",
                         help="instead: the whole loop's poses/s of each robot (a sensor preset of "
-                             f"{sensor_names()}, a pose of {list(POSE_MODES)}), ideal measured beside them")
+                             f"{sensor_names()}, a pose of {list(POSE_MODES)}, movers of {mover_names()}), "
+                             "the ideal robot in the static world measured beside them")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     try:
@@ -236,12 +247,14 @@ def main(argv: list[str] | None = None) -> None:
     if robots is not None:
         for name in args.presets:
             rows = {}
-            for sensor, pose in [("ideal", "exact")] + [r for r in robots if r != ("ideal", "exact")]:
-                r = measure_robot(name, sensor, pose, args.poses)
+            ideal = ("ideal", "exact", "static")
+            for sensor, pose, movers in [ideal] + [r for r in robots if r != ideal]:
+                r = measure_robot(name, sensor, pose, args.poses, movers=movers)
                 r["of_ideal"] = r["poses_per_s"] / rows["ideal+exact"]["poses_per_s"] if rows else 1.0
-                rows[f"{sensor}+{pose}"] = r
+                label = robot_name(sensor, pose, movers)
+                rows[label] = r
                 if not args.json:
-                    print(f"{name} {sensor}+{pose}: {r['poses_per_s']:,.0f} poses/s ({r['of_ideal']:.2f}x ideal), "
+                    print(f"{name} {label}: {r['poses_per_s']:,.0f} poses/s ({r['of_ideal']:.2f}x ideal), "
                           f"pose error {r['pose_error_rms_px']:.2f} px RMS over {r['poses']} poses", flush=True)
             results[name] = rows
         if args.json:

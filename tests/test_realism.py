@@ -378,6 +378,7 @@ def test_summary_keeps_an_imperfect_robots_runs_apart_with_their_accuracy():
     def row(seed, sensor, pose, poses, precision):
         r = dict.fromkeys(COLUMNS, "0")
         r.update(map="map1", map_digest="abc", map_set="maps", agent="msp", seed=str(seed), sensor=sensor, pose=pose,
+                 movers="static",
                  poses=str(poses), completeness="99.5", occupied_precision=str(precision), occupied_recall="0.99",
                  false_free="0.0005", pose_error_rms_px="0.7", collisions="1", false_markers="3", error="")
         return r

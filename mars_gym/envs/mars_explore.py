@@ -14,6 +14,7 @@ import numpy as np
 from ..config import RobotConfig, default_preset_name, preset
 from ..explorer import BLOCK_RULES, PRUNE_DEFAULT, Explorer, MarkerView, check_planning
 from ..markers import cluster_labels
+from ..movers import MoverConfig, mover_preset
 from ..observation import CLUSTER_LINK_GAMMAS, Slots, make_observation
 from ..odometry import PoseConfig, pose_preset
 from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
@@ -156,6 +157,11 @@ class MarsExploreEnv(gym.Env):
       ``"matched"`` (``odometry.POSE_PRESETS``), or a ``PoseConfig``; ``pose_settings`` changes
       its fields. With either not ideal, G is fused from noisy scans at the believed pose, the
       robot acts on its belief and moves by the truth (docs/realism.md).
+    - ``movers``: people walking through the map, a preset of ``movers.MOVER_PRESETS``
+      (``"static"``, the default and the paper's frozen world; ``"office"``, a few people;
+      ``"crowd"``, tens) or a ``MoverConfig``; ``movers_settings`` changes its fields
+      (``{"count": 8}``). The LiDAR sees them, the fused map clears their ghosts, and they block
+      the robot (docs/movers.md).
     - ``cell_size``: metres per pixel for the sensor's and the odometry's figures; default the
       map's own (a ROS YAML's ``resolution``), else 0.05 m.
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (a pygame window, drawn after
@@ -172,7 +178,8 @@ class MarsExploreEnv(gym.Env):
     ``targets`` (targets the step set: 1, more with ``decision="region"``), the map's and the
     pose's quality (``occupied_precision``, ``occupied_recall``, ``false_free``,
     ``pose_error_rms_px``, ``collisions``, ``false_markers``, and ``lost``: the belief left the map,
-    which ends the episode),
+    which ends the episode), what the movers did (``ghost_cells``, ``mover_collisions``,
+    ``abandoned_by_movers``),
     and ``target_end``, how the step's (last) target ended: ``state.END_REACHED`` 1,
     ``END_REMOVED`` 2 (A4 removed it), ``END_ABANDONED`` 3 (replans, paths or the pose cap ran out;
     its spot is blocked), ``END_PRUNED`` 4 (the pruning rule dropped it), 0 when the step had no
@@ -221,6 +228,8 @@ class MarsExploreEnv(gym.Env):
         sensor_settings: dict | None = None,
         pose: str | PoseConfig = "exact",
         pose_settings: dict | None = None,
+        movers: str | MoverConfig = "static",
+        movers_settings: dict | None = None,
         cell_size: float | None = None,
         action_type: str = "slot",
         decision: str = "target",
@@ -268,11 +277,13 @@ class MarsExploreEnv(gym.Env):
         self.max_markers = max_markers
         self.reward_scale = float(reward_scale)
         self.coverage_penalty = bool(coverage_penalty)
-        for name, value in (("sensor_settings", sensor_settings), ("pose_settings", pose_settings)):
+        for name, value in (("sensor_settings", sensor_settings), ("pose_settings", pose_settings),
+                            ("movers_settings", movers_settings)):
             if value is not None and not isinstance(value, dict):
                 raise ValueError(f"{name} must be a dict of settings (e.g. {{'dropout': 0.05}}), got {value!r}")
         self.sensor = sensor_preset(sensor, **(sensor_settings or {}))
         self.pose = pose_preset(pose, **(pose_settings or {}))
+        self.movers = mover_preset(movers, **(movers_settings or {}))
         self.cell_size = None if cell_size is None else check_cell_size(cell_size)
         self._worlds = self._load_maps(map)
         if preset is None:
@@ -339,7 +350,8 @@ class MarsExploreEnv(gym.Env):
                                 completion_check=self.completion_check, plan_on=self.plan_on,
                                 end_on_empty=self.end_on_empty, target_pose_cap=self.target_pose_cap_arg,
                                 prune_unreachable=self.prune_unreachable, blocks=self.blocks,
-                                retrace=self.retrace, sensor=self.sensor, pose=self.pose, cell_size=self.cell_size)
+                                retrace=self.retrace, sensor=self.sensor, pose=self.pose, cell_size=self.cell_size,
+                                movers=self.movers)
             if index >= 0:
                 self._explorers[index] = explorer
         explorer.pose_hook = options.get("pose_hook")
@@ -473,6 +485,10 @@ class MarsExploreEnv(gym.Env):
             "collisions": m["collisions"],
             "false_markers": m["false_markers"],
             "lost": m["lost"],
+            # what the movers did (docs/movers.md); 0 in the static world
+            "ghost_cells": m["ghost_cells"],
+            "mover_collisions": m["mover_collisions"],
+            "abandoned_by_movers": m["abandoned_by_movers"],
         }
 
     def action_masks(self) -> np.ndarray:

@@ -34,6 +34,7 @@ from mars_gym.config import preset as make_preset
 from mars_gym.envs.mars_explore import DECISIONS
 from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
 from mars_gym.files import check_writable, write_atomic
+from mars_gym.movers import mover_names
 from mars_gym.odometry import pose_names
 from mars_gym.sensor import sensor_names
 from mars_gym.world import MapError, World
@@ -58,13 +59,15 @@ def expected_poses(world: World, cfg) -> float:
 
 
 def settings_key(preset: str, overrides: dict, prune: bool, decision: str = "target", sensor: str = "ideal",
-                 pose: str = "exact") -> str:
+                 pose: str = "exact", movers: str = "static") -> str:
     settings = {"preset": preset, "set": overrides, "prune": prune}
     if decision != "target":  # keys of runs made before the setting existed stay valid
         settings["decision"] = decision
     if sensor != "ideal" or pose != "exact":  # likewise
         settings["sensor"] = sensor
         settings["pose"] = pose
+    if movers != "static":  # likewise
+        settings["movers"] = movers
     text = json.dumps(settings, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
@@ -98,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the LiDAR of every run: a hardware preset (docs/realism.md); ideal is the paper's")
     parser.add_argument("--pose", choices=pose_names(), default="exact",
                         help="how every run's robot knows its pose: exact (the paper's), odometry, matched")
+    parser.add_argument("--movers", choices=mover_names(), default="static",
+                        help="people walking through every run's map: static (the paper's frozen world), "
+                             "office (a few), crowd (tens); docs/movers.md")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                         help="workers of the pool / local Ray; 0: every run in this process, one after another "
                              "(for a debugger)")
@@ -139,7 +145,7 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
         cfg = make_preset(name, **overrides)  # bad keys or values fail here
         Explorer(entry.world, cfg).start_candidates()  # a map no robot fits fails here, naming both
         robots.append((name, expected_poses(entry.world, cfg),
-                       settings_key(name, overrides, prune, args.decision, args.sensor, args.pose)))
+                       settings_key(name, overrides, prune, args.decision, args.sensor, args.pose, args.movers)))
     specs = [parse_agent(text) for text in (args.agents or agents.names())]
     if any(s.name == "ppo" for s in specs):
         from agents.ppo import DEFAULT_MODEL
@@ -176,7 +182,8 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
                                          path=entry.source, preset=name, agent=label, agent_name=spec.name,
                                          params=spec.params, agent_params=spec.params_json,
                                          env={**env, "prune_unreachable": prune}, seed=seed, settings=key,
-                                         overrides=overrides, cost=cost, sensor=args.sensor, pose=args.pose))
+                                         overrides=overrides, cost=cost, sensor=args.sensor, pose=args.pose,
+                                         movers=args.movers))
     labels = list(dict.fromkeys(labels))
     if args.reference != DEFAULT_REFERENCE and args.reference not in labels:
         raise ValueError(f"--reference {args.reference!r}: not an agent of this sweep ({labels})")

@@ -15,13 +15,16 @@ from mars_gym.files import write_atomic
 from .stats import paired_poses, ratio_summary
 
 COLUMNS = ["map", "map_digest", "map_set", "preset", "agent", "agent_params", "seed", "settings", "sensor", "pose",
-           "planner", "prune", "poses", "completeness", "completeness_reachable", "accuracy", "occupied_precision",
-           "occupied_recall", "false_free", "pose_error_rms_px", "pose_error_max_px", "collisions", "false_markers",
-           "lost", "path_px", "markers_created", "markers_abandoned", "targets_capped", "markers_pruned",
-           "poses_abandoned", "poses_pruned", "decisions", "pt_s", "nt_s", "tt_s", "terminated", "truncated", "error"]
+           "movers", "planner", "prune", "poses", "completeness", "completeness_reachable", "accuracy",
+           "occupied_precision", "occupied_recall", "false_free", "pose_error_rms_px", "pose_error_max_px",
+           "collisions", "false_markers", "lost", "ghost_cells", "ghost_share", "ghost_cells_peak",
+           "mover_collisions", "abandoned_by_movers", "movers_retried", "path_px", "markers_created",
+           "markers_abandoned", "targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned", "decisions",
+           "pt_s", "nt_s", "tt_s", "terminated", "truncated", "error"]
 #: the map's and the pose's quality against the truth (docs/realism.md), from ``Explorer.metrics``
 QUALITY_COLUMNS = ("occupied_precision", "occupied_recall", "false_free", "pose_error_rms_px", "pose_error_max_px",
-                   "collisions", "false_markers", "lost")
+                   "collisions", "false_markers", "lost", "ghost_cells", "ghost_share", "ghost_cells_peak",
+                   "mover_collisions", "abandoned_by_movers", "movers_retried")
 
 # design §11: the paper's figures (10 runs each), NP mean and std, and MC where below 100 %.
 PAPER_NP = {
@@ -84,12 +87,43 @@ def display_rows(rows: list[dict]) -> list[dict]:
 
 
 def robot_label(row: dict) -> str:
-    """The agent's name, with the sensor and pose where they are not the paper's (``msp@lds01+matched``):
-    the tables keep an imperfect robot's runs apart, and pair them with the ideal robot's."""
+    """The agent's name, with the sensor and pose where they are not the paper's and the movers
+    where the world is not static (``msp@lds01+matched``, ``msp@office``): the tables keep such
+    runs apart, and pair them with the paper's robot's."""
     sensor, pose = row.get("sensor") or "ideal", row.get("pose") or "exact"
-    if sensor == "ideal" and pose == "exact":
-        return row["agent"]
-    return f"{row['agent']}@{sensor}+{pose}"
+    movers = row.get("movers") or "static"
+    parts = [] if sensor == "ideal" and pose == "exact" else [f"{sensor}+{pose}"]
+    if movers != "static":
+        parts.append(movers)
+    return f"{row['agent']}@{'+'.join(parts)}" if parts else row["agent"]
+
+
+def movers_markdown(rows: list[dict], maps: list[str], agents_order: list[str]) -> list[str]:
+    """The movers' table (docs/movers.md), where a run had movers: ghost cells at the end (and as
+    a share of the free space) and at their peak, collisions with movers, targets abandoned by
+    movers and retried, means over the runs."""
+    moving = [r for r in rows if (r.get("movers") or "static") != "static"]
+    if not moving:
+        return []
+    groups = _groups(moving)
+    lines = ["## Movers: what people walking through the map left behind", "",
+             "Ghost cells: cells G calls occupied that are free in the static truth, at the end (and as % of the",
+             "free space the robot starts in) and at their peak; collisions with movers; targets abandoned with a",
+             "mover's ghost near their spot, and markers the retry rule gave back. Means over the runs.", "",
+             "| map | agent | runs | ghost cells | ghost % | ghost peak | mover collisions | abandoned by movers "
+             "| retried |", "|---|---|---|---|---|---|---|---|---|"]
+    for m in maps:
+        for a in agents_order:
+            g = groups.get((m, a))
+            if not g:
+                continue
+
+            def mean(key, g=g):
+                return float(np.mean([float(r[key]) for r in g if r.get(key) not in (None, "")] or [math.nan]))
+            lines.append(f"| {m} | {a} | {len(g)} | {mean('ghost_cells'):.0f} | {100 * mean('ghost_share'):.3f} | "
+                         f"{mean('ghost_cells_peak'):.0f} | {mean('mover_collisions'):.1f} | "
+                         f"{mean('abandoned_by_movers'):.1f} | {mean('movers_retried'):.1f} |")
+    return lines + [""]
 
 
 def _quality_cells(g: list[dict]) -> str:
@@ -166,7 +200,8 @@ def summary_markdown(rows: list[dict], agents_order: list[str], reference: str =
             lines.append(f"| {m} | {a} | {len(g)} | {_fmt(*np_)} | {_fmt(*mc, 2)} | {_quality_cells(g)} | "
                          f"{ab} ({capped}) | {pruned} | "
                          f"{_fmt(*p_np) if p_np else '-'} | {_fmt(*p_mc, 1) if p_mc else '-'} |")
-    lines += ["", "## Table 5: preprocessing (PT), navigation (NT) and total (TT) time, seconds", "",
+    lines += [""] + movers_markdown(rows, maps, agents_present)
+    lines += ["## Table 5: preprocessing (PT), navigation (NT) and total (TT) time, seconds", "",
               "| map | agent | PT | NT | TT | paper PT |", "|---|---|---|---|---|---|"]
     for m in maps:
         for a in agents_present:

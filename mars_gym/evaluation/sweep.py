@@ -165,11 +165,12 @@ class RunTask:
     image: bool = False  # also render the final map
     sensor: str = "ideal"  # the LiDAR's preset (part of the settings key when not ideal)
     pose: str = "exact"  # how the robot knows its pose (likewise)
+    movers: str = "static"  # people walking through the map (likewise)
 
     def row(self) -> dict:
         """The fields a runs.csv row keeps of its task."""
         return {k: getattr(self, k) for k in ("map", "map_digest", "map_set", "preset", "agent", "agent_params",
-                                              "seed", "settings", "sensor", "pose")}
+                                              "seed", "settings", "sensor", "pose", "movers")}
 
     def slot(self) -> tuple:
         return run_slot(self.row())
@@ -215,7 +216,7 @@ def _run(task: RunTask, world: World | None) -> dict:
     if world.digest() != task.map_digest:
         raise MapError(f"map {task.path!r} changed on disk since the sweep started")
     env = MarsExploreEnv(map=world, preset=task.preset, robot=task.overrides, sensor=task.sensor, pose=task.pose,
-                         **options)
+                         movers=task.movers, **options)
     result = agents.run_episode(agent, env, seed=task.seed)
     out = {"planner": env.planner, "prune": int(env.prune_unreachable)}
     if task.image:

@@ -23,7 +23,7 @@ DEFAULT_CONFIG = Path(str(importlib.resources.files("mars_gym.training") / "ppo.
 OPEN_TABLES = ("ppo", "policy", "env.robot")
 
 #: keys a curriculum entry may change
-STAGE_ENV_KEYS = ("families", "size", "style", "preset", "robot", "sensor", "pose")
+STAGE_ENV_KEYS = ("families", "size", "style", "preset", "robot", "sensor", "pose", "movers")
 
 
 def merge_config(base: dict, override: dict, where: str = "") -> dict:
@@ -72,6 +72,7 @@ def env_kwargs(cfg: dict, env: dict | None = None, maps=None) -> dict:
         "shaping_gamma": float(cfg["ppo"]["gamma"]) if e.get("shaping", False) else None,
         "sensor": str(e.get("sensor", "ideal")),
         "pose": str(e.get("pose", "exact")),
+        "movers": str(e.get("movers", "static")),
     }
 
 
@@ -91,7 +92,7 @@ def total_timesteps(cfg: dict) -> int:
 
 def load_config(path: Path, env_overrides: dict | None = None) -> dict:
     """A training config: the keys it gives over the defaults of ppo.yaml (``DEFAULT_CONFIG``), then
-    ``env_overrides`` over its ``env`` table (train.py's --sensor and --pose), checked before
+    ``env_overrides`` over its ``env`` table (train.py's --sensor, --pose and --movers), checked before
     anything is made, so that a partial config runs and a bad one fails naming file and key."""
     if not path.is_file():
         raise ValueError(f"no config file {path}")
@@ -223,8 +224,9 @@ def check_config(cfg: dict) -> None:
 def resume_problem(saved: dict, cfg: dict) -> str | None:
     """Why a run made with ``saved`` cannot go on under ``cfg`` (None when it can): everything
     must be the same, except that ``cfg`` may append stages to the curriculum (a longer run). A run
-    made before the sensor and pose settings existed ran the ideal robot."""
-    saved, cfg = ({**c, "env": {"sensor": "ideal", "pose": "exact", **(c.get("env") or {})}} for c in (saved, cfg))
+    made before the sensor, pose and movers settings existed ran the ideal robot in a static world."""
+    saved, cfg = ({**c, "env": {"sensor": "ideal", "pose": "exact", "movers": "static", **(c.get("env") or {})}}
+                  for c in (saved, cfg))
     for key in sorted(set(saved) | set(cfg)):
         if key != "curriculum" and saved.get(key) != cfg.get(key):
             return f"the run was made with another {key!r}"

@@ -15,6 +15,7 @@ env:                        # the base of every worker's env; a curriculum entry
   shaping: true             # potential-based shaping on the unknown observable space, gamma = ppo.gamma
   sensor: ideal             # the LiDAR (mars_gym.sensor presets; docs/realism.md); train.py --sensor
   pose: exact               # exact | odometry | matched (mars_gym.odometry); train.py --pose
+  movers: static            # static | office | crowd (mars_gym.movers; docs/movers.md); train.py --movers
 # Stages in order, each with its env steps and one env per worker (the same number in every
 # stage: the rollout buffer is n_steps x workers); an entry gives the env keys it changes.
 curriculum:

@@ -67,7 +67,8 @@ def export(run: Path, cfg: dict, target: Path) -> None:
     e = cfg["env"]
     kwargs = env_kwargs(cfg, maps=())  # the settings the model reads; no maps drawn
     robots = sorted({json.dumps({"preset": env["preset"], "robot": env.get("robot") or {},
-                                 "sensor": env.get("sensor", "ideal"), "pose": env.get("pose", "exact")},
+                                 "sensor": env.get("sensor", "ideal"), "pose": env.get("pose", "exact"),
+                                 "movers": env.get("movers", "static")},
                                 sort_keys=True)
                      for _, _, envs in stages(cfg) for env in envs})
     rows = read_validation(run)
@@ -82,7 +83,7 @@ def export(run: Path, cfg: dict, target: Path) -> None:
                            else total_timesteps(cfg)},
             "validation": {"map_seeds": cfg["validation"]["map_seeds"], "size": e["size"], "style": e["style"],
                            "preset": kwargs["preset"], "robot": kwargs["robot"], "sensor": kwargs["sensor"],
-                           "pose": kwargs["pose"],
+                           "pose": kwargs["pose"], "movers": kwargs["movers"],
                            "ratio_to_rule": float(best[-1]["ratio"]) if best else None},
             "source": source.name}
     meta["trained_on"]["sizes"] = [list(s) for s in meta["trained_on"]["sizes"]]

@@ -2,6 +2,7 @@
 
     python train/train.py [--config CONFIG.yaml] [--run runs/ppo] [--resume]
                           [--export agents/models/ppo_selector.zip] [--sensor lds01] [--pose matched]
+                          [--movers office]
     mars-gym-train ...    (the same, installed as a console script)
 
 On generated maps only:
@@ -38,6 +39,7 @@ import yaml
 
 from mars_gym import __version__
 from mars_gym.files import check_writable, write_atomic
+from mars_gym.movers import mover_names
 from mars_gym.odometry import POSE_MODES
 from mars_gym.sensor import sensor_names
 
@@ -64,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the LiDAR of every worker (sets env.sensor; docs/realism.md)")
     parser.add_argument("--pose", default=None, choices=list(POSE_MODES),
                         help="how every worker knows its pose (sets env.pose)")
+    parser.add_argument("--movers", default=None, choices=mover_names(),
+                        help="people walking through every worker's maps (sets env.movers; docs/movers.md)")
     args = parser.parse_args(argv)
 
     run = Path(args.run)
@@ -86,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         config = run / "config.yaml" if args.resume and (run / "config.yaml").is_file() else DEFAULT_CONFIG
     try:
         cfg = load_config(Path(config), env_overrides={k: v for k, v in (("sensor", args.sensor),
-                                                                         ("pose", args.pose)) if v is not None})
+                                                                         ("pose", args.pose),
+                                                                         ("movers", args.movers)) if v is not None})
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
