@@ -8,8 +8,9 @@ and pauses at each, as the pedsim and arena-rosnav scenarios' pedestrians do. Th
 ``MoverConfig.waypoints`` cells drawn from the free space the robot starts in, with room for the
 disc; each mover walks a route of them drawn ahead from the episode's ``np_random``. A mover keeps
 clear of the robot: it waits where its next step would bring it within ``YIELD_MARGIN`` of the
-robot's disc, and takes its next waypoint after ``GIVE_WAY_POSES`` poses of waiting. Movers pass
-through one another (no social forces).
+robot's reach (its disc and one pose's drive), steps aside where the robot comes nearer, and takes
+its next waypoint after ``GIVE_WAY_POSES`` poses of waiting. Movers pass through one another (no
+social forces).
 
 Sizes and speeds are given relative to the robot's (``radius`` in robot radii, speeds in shares of
 its top speed), not in metres: the built-in maps carry their own scale (``RobotConfig.m2p``) and the
@@ -244,18 +245,23 @@ def touches_crowd(crowd_x, crowd_y, crowd_radius, x, y, radius):
 
 @njit
 def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_x, waypoint_y, next_hop, robot_x,
-               robot_y, robot_radius):
+               robot_y, robot_reach):
     """One pose of every mover: a paused one waits; a walking one steps ``speed`` px along the
     shortest path to its waypoint (``next_hop``), pausing on arrival; one whose step would come
-    within ``YIELD_MARGIN`` of the robot's disc waits, and gives way after ``GIVE_WAY_POSES``."""
+    within ``YIELD_MARGIN`` of the robot's reach (its radius and one pose's drive: the robot moves
+    after the movers) waits, and takes its next waypoint after ``GIVE_WAY_POSES``; one the robot
+    came nearer than that, walking or paused, steps aside (``_step_aside``)."""
     h = next_hop.shape[1]
     w = next_hop.shape[2]
-    keep = robot_radius + radius + YIELD_MARGIN
+    keep = robot_reach + radius + YIELD_MARGIN
     for i in range(x.shape[0]):
+        j = route[i, leg[i]]
+        if (x[i] - robot_x) ** 2 + (y[i] - robot_y) ** 2 < keep * keep:  # the robot came near: make room
+            _step_aside(x, y, i, speed[i], next_hop[j], waypoint_x[j], waypoint_y[j], robot_x, robot_y, keep)
+            continue
         if pause[i] > 0:
             pause[i] -= 1
             continue
-        j = route[i, leg[i]]
         gx = waypoint_x[j] + 0.5
         gy = waypoint_y[j] + 0.5
         left = speed[i]
@@ -266,13 +272,19 @@ def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_
             cx = int(math.floor(nx))
             cy = int(math.floor(ny))
             hop = next_hop[j, cy, cx] if 0 <= cx < w and 0 <= cy < h else -1
-            if hop >= 0:
+            at_goal = cx == waypoint_x[j] and cy == waypoint_y[j]
+            if hop < 0 and not at_goal:
+                # a diagonal step grazed a cell with less room than the disc: back to the path
+                hop = _back_to_path(next_hop[j], cx, cy, waypoint_x[j], waypoint_y[j])
+                if hop < 0:
+                    break
+            if at_goal:  # in the waypoint's cell: straight for its centre
+                tx = gx
+                ty = gy
+            else:
                 hx, hy, _ = neighbour(cx, cy, hop, w, h)
                 tx = hx + 0.5
                 ty = hy + 0.5
-            else:  # in the waypoint's cell (or off every path): straight for its centre
-                tx = gx
-                ty = gy
             dx = tx - nx
             dy = ty - ny
             d = math.hypot(dx, dy)
@@ -280,7 +292,7 @@ def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_
                 nx = tx
                 ny = ty
                 left -= d
-                if hop < 0:
+                if at_goal:
                     arrived = True
                     break
                 if left <= 1e-9:
@@ -303,6 +315,44 @@ def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_
         if arrived:
             pause[i] = pauses[i, leg[i]]
             leg[i] = (leg[i] + 1) % route.shape[1]
+
+
+@njit
+def _back_to_path(hops, cx, cy, wx, wy):
+    """The 8-neighbour of cell (cx, cy) that lies on a path to the waypoint (wx, wy), or -1."""
+    h, w = hops.shape
+    for nb in range(8):
+        nx, ny, inside = neighbour(cx, cy, nb, w, h)
+        if inside and (hops[ny, nx] >= 0 or (nx == wx and ny == wy)):
+            return nb
+    return -1
+
+
+#: the directions a mover tries to step aside in, from straight away from the robot (rad)
+_ASIDE = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2, -math.pi / 2)
+
+
+@njit
+def _step_aside(x, y, i, speed, hops, wx, wy, robot_x, robot_y, keep):
+    """Mover ``i`` stands nearer the robot than ``keep``: it steps away from the robot by its
+    speed, straight away or up to 90 deg to either side, the first way its disc fits (a cell with
+    a path to its waypoint, ``hops``); cornered, it stays."""
+    dx = x[i] - robot_x
+    dy = y[i] - robot_y
+    d = math.hypot(dx, dy)
+    if d >= keep or d == 0.0:
+        return
+    h, w = hops.shape
+    away = math.atan2(dy, dx)
+    for turn in _ASIDE:
+        nx = x[i] + math.cos(away + turn) * speed
+        ny = y[i] + math.sin(away + turn) * speed
+        cx = int(math.floor(nx))
+        cy = int(math.floor(ny))
+        if 0 <= cx < w and 0 <= cy < h and (hops[cy, cx] >= 0 or (cx == wx and cy == wy)):
+            x[i] = nx
+            y[i] = ny
+            return
 
 
 @njit
