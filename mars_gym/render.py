@@ -1,5 +1,6 @@
 """Frames and final-map images: G in the paper's colours (unknown grey, free white, occupied
-black), markers red, the driven path, the planned path, the robot and its target (Fig. 6)."""
+black), markers red, the driven path, the planned path, the robot and its target (Fig. 6); in a
+world with movers, the movers and the ghosts they left in G (docs/movers.md)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,9 @@ TARGET = (255, 0, 255)
 FALSE_FREE = (255, 140, 0)
 MISSED = (0, 200, 200)
 TRUE_PATH = (120, 200, 60)
+#: a world with movers: the people, and the cells of G they left occupied (free in the static truth)
+MOVER = (255, 190, 0)
+GHOST = (190, 60, 220)
 
 
 def render_frame(explorer, scale: float = 1.0, path: bool = True) -> np.ndarray:
@@ -33,6 +37,13 @@ def render_frame(explorer, scale: float = 1.0, path: bool = True) -> np.ndarray:
         size = (max(1, round(grid.shape[1] * scale)), max(1, round(grid.shape[0] * scale)))
         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_NEAREST)
     thick = max(1, round(scale * max(1.0, min(grid.shape) / 400)))
+    moving = not explorer.movers_config.static
+    if moving:
+        ghosts = explorer.ghosts()
+        if scale != 1.0:  # a ghost is a cell or two: any of it in a pixel shows
+            ghosts = cv2.resize(ghosts.astype(np.float32), (rgb.shape[1], rgb.shape[0]),
+                                interpolation=cv2.INTER_AREA) > 0
+        rgb[ghosts] = GHOST
     if path and explorer.poses > 0:
         traj = explorer.trajectory[:, :2] * scale
         pts = np.round(traj).astype(np.int32).reshape(-1, 1, 2)
@@ -50,6 +61,10 @@ def render_frame(explorer, scale: float = 1.0, path: bool = True) -> np.ndarray:
     target = explorer.target_xy
     if target is not None:
         cv2.circle(rgb, (round(target[0] * scale), round(target[1] * scale)), 2 * mr + 1, TARGET, thick)
+    if moving:
+        r = max(1, round(explorer.crowd.radius * scale))
+        for mx, my in explorer.mover_positions:
+            cv2.circle(rgb, (round(mx * scale), round(my * scale)), r, MOVER, -1)
     x, y, theta = explorer.pose
     radius = max(2, round(explorer.config.radius * scale))
     centre = (round(x * scale), round(y * scale))

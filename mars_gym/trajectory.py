@@ -3,7 +3,8 @@
 Columns: pose, time_s, x, y, theta (the pose the robot believes, px and rad), true_x, true_y,
 true_theta (where it is: the same under the exact pose, docs/realism.md), target (marker id; -1
 none, -2 a point goal), markers_alive, coverage (% of the observable free space known free),
-beam_000 .. beam_N (LiDAR readings, px).
+beam_000 .. beam_N (LiDAR readings, px), and in a world with movers mover_00_x, mover_00_y ...
+(where each mover stands, px; docs/movers.md).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ class TrajectoryRecorder:
     def __init__(self):
         self.rows: list[tuple] = []
         self.readings: list[np.ndarray] = []
+        self.movers: list[np.ndarray] = []
         self.dt = None
 
     def __call__(self, explorer) -> None:
@@ -37,6 +39,8 @@ class TrajectoryRecorder:
         self.rows.append((explorer.poses, explorer.poses * self.dt, x, y, theta, true_x, true_y, true_theta,
                           explorer.target_id, explorer.n_markers, coverage))
         self.readings.append(explorer.readings.astype(np.float32))
+        if explorer.crowd.x.size:
+            self.movers.append(explorer.mover_positions.ravel().astype(np.float32))
 
     def frame(self):
         import pandas as pd
@@ -48,6 +52,10 @@ class TrajectoryRecorder:
             beams = np.stack(self.readings)
             beam_df = pd.DataFrame(beams, columns=[f"beam_{i:03d}" for i in range(beams.shape[1])])
             df = pd.concat([df, beam_df], axis=1)
+        if self.movers:
+            at = np.stack(self.movers)
+            names = [f"mover_{i // 2:02d}_{'xy'[i % 2]}" for i in range(at.shape[1])]
+            df = pd.concat([df, pd.DataFrame(at, columns=names)], axis=1)
         return df
 
     def write(self, path: str | os.PathLike) -> Path:

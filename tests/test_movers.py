@@ -169,3 +169,30 @@ def test_more_movers_than_the_free_space_holds_and_an_unknown_preset_are_named()
     ex = Explorer("map3", "map3", movers=mover_preset("crowd", count=100_000))
     with pytest.raises(ValueError, match="do not fit map"):
         ex.reset(np.random.default_rng(0))
+
+
+def test_a_target_abandoned_beside_a_ghost_counts_and_the_retry_rule_gives_its_marker_back():
+    from mars_gym import state
+
+    # a pose cap of 5 abandons the first target at once, by the loop's own rule
+    ex = Explorer("map2", "map2", movers=mover_preset("office", retry_blocked=True), target_pose_cap=5)
+    ex.reset(np.random.default_rng(0))
+    ex.set_target(_msp(ex))
+    sx, sy = (int(v) for v in ex.target_xy)
+    ys, xs = np.nonzero(ex.world.free[sy - 3:sy + 4, sx - 3:sx + 4])
+    gy, gx = sy - 3 + ys[0], sx - 3 + xs[0]  # a mover's ghost beside the spot, seen often (saturated)
+    ex.grid[gy, gx], ex.log_odds[gy, gx] = OCCUPIED, 112
+    ex.advance(100)
+    assert ex.target_end == state.END_ABANDONED and ex.abandoned_by_movers == 1
+    assert ex.movers_retried == 0
+    # the robot sees through where the mover stood: the spot is unblocked and its marker comes back
+    ex.grid[gy, gx], ex.log_odds[gy, gx] = FREE, -64
+    n = ex.n_markers
+    assert ex._after_movers(state.EV_DONE, -1) == state.EV_DECISION  # a retry is something left to do
+    assert ex.movers_retried == 1 and ex.n_markers == n + 1
+    m = ex.marker_list
+    assert (m.x[n], m.y[n]) == (sx, sy) and ex.blocked[sy, sx] == 0
+    # a target abandoned with no ghost near is the paper's case, not the movers'
+    ex.set_target(int(m.id[0]))
+    ex.advance(100)
+    assert ex.target_end == state.END_ABANDONED and ex.abandoned_by_movers == 1
