@@ -1,6 +1,7 @@
 """Watch and record one run.
 
     python -m mars_gym run --map NAME|PATH [--preset P] [--agent NAME] [--seed S] [--out DIR]
+                           [--carmen FILE.log]
                            [--sensor PRESET] [--pose exact|odometry|matched] [--cell-size M]
                            [--movers static|office|crowd]
                            [--show] [--video FILE] [--every N] [--log FILE] [--ros-map PREFIX]
@@ -8,7 +9,14 @@
 Runs one episode, prints its metrics as a short table and writes the final map as PNG. ``--show``
 opens a live window (pygame); ``--video`` records an MP4 or GIF from frames taken every n-th pose;
 ``--log`` writes the paper's trajectory record (one row per pose, Parquet or CSV); ``--ros-map``
-writes the built map G as a ROS map_server pair (PGM + YAML).
+writes the built map G as a ROS map_server pair (PGM + YAML); ``--carmen`` writes the run as a CARMEN
+log (every scan with the odometry the robot integrated and the true pose, in metres).
+
+    python -m mars_gym slam replay LOG --resolution 0.05 --out DIR [--matcher matched|none]
+                                   [--sensor PRESET] [--max-range M]
+
+Replays a CARMEN log (FLASER, ROBOTLASER1) through the simulator's fusion and scan matcher and
+writes DIR/poses.csv and DIR/map.pgm + map.yaml (docs/replay.md).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from .config import default_preset_name, parse_overrides
 from .files import check_writable
 from .movers import mover_names
 from .odometry import pose_names
+from .replay import MATCHERS
 from .ros import DEFAULT_RESOLUTION
 from .sensor import DEFAULT_CELL_SIZE, sensor_names
 from .trajectory import LOG_SUFFIXES
@@ -33,6 +42,7 @@ def run(args: argparse.Namespace) -> dict:
 
     from .envs.mars_explore import MarsExploreEnv
     from .evaluation.sweep import parse_agent
+    from .recording import CarmenRecorder, write_carmen
     from .render import HumanViewer, VideoRecorder, render_frame
     from .ros import write_ros_map
     from .trajectory import TrajectoryRecorder
@@ -51,6 +61,11 @@ def run(args: argparse.Namespace) -> dict:
             check_writable(value, option)
     if args.ros_map:
         check_writable(Path(args.ros_map).with_suffix(".yaml"), "--ros-map")
+    if args.carmen:
+        check_writable(args.carmen, "--carmen")
+        if args.pose == "matched":
+            raise ValueError("--carmen writes the odometry the robot integrated; under --pose matched only the "
+                             "matched pose is kept: record with --pose odometry or exact")
     world = load_map(args.map)
     name = args.preset or default_preset_name(world.builtin_name)
     spec = parse_agent(args.agent, option="--agent", seed_option="--seed")
@@ -61,6 +76,7 @@ def run(args: argparse.Namespace) -> dict:
     env = MarsExploreEnv(map=world, preset=name, robot=parse_overrides(args.set), sensor=args.sensor,
                          pose=args.pose, movers=args.movers, cell_size=args.cell_size, **options)
     recorder = TrajectoryRecorder() if args.log else None
+    carmen = CarmenRecorder() if args.carmen else None
 
     def frame_hook(explorer):
         if explorer.poses % args.every == 0:
@@ -71,12 +87,14 @@ def run(args: argparse.Namespace) -> dict:
                 viewer.show(frame)
 
     def every_pose(explorer):
-        recorder(explorer)
+        for record in (recorder, carmen):
+            if record is not None:
+                record(explorer)
         if video or viewer:
             frame_hook(explorer)
 
     hook = None
-    if recorder is not None:
+    if recorder is not None or carmen is not None:
         hook = (1, every_pose)
     elif video or viewer:
         hook = (args.every, frame_hook)
@@ -103,6 +121,8 @@ def run(args: argparse.Namespace) -> dict:
         viewer.close()
     if recorder is not None:
         print(f"trajectory log: {recorder.write(args.log)} ({len(recorder.rows)} poses)")
+    if carmen is not None:
+        print(f"CARMEN log: {write_carmen(carmen.recording(), args.carmen)} ({len(carmen.times)} scans)")
     if args.ros_map:
         # the input map's origin and resolution carry over, so that G lies where the input did
         pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or DEFAULT_RESOLUTION,
@@ -110,6 +130,20 @@ def run(args: argparse.Namespace) -> dict:
         print(f"ROS map: {pgm} + {yml}")
     env.close()
     return metrics
+
+
+def slam_replay(args: argparse.Namespace) -> None:
+    """``slam replay``: read, replay, write, and say what it did."""
+    from .recording import read_carmen
+    from .replay import replay
+
+    check_writable(args.out, "--out", folder=True)
+    recording = read_carmen(args.log, max_range=args.max_range)
+    result = replay(recording, resolution=args.resolution, matcher=args.matcher, sensor=args.sensor, progress=True)
+    csv, pgm, yml = result.write(args.out, recording.times)
+    print(f"{recording.source}: {result.scans} scans of {recording.angles.shape[0]} beams, "
+          f"{result.distance:.1f} m driven, replayed in {result.seconds:.2f} s ({args.matcher})")
+    print(f"poses: {csv}\nmap: {pgm} + {yml}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -139,10 +173,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--log", default=None, metavar="FILE", help="trajectory record, .parquet or .csv")
     p.add_argument("--ros-map", default=None, metavar="PREFIX",
                    help=f"write G as PREFIX.pgm + PREFIX.yaml (a PNG map's cell: {DEFAULT_RESOLUTION} m)")
+    p.add_argument("--carmen", default=None, metavar="FILE",
+                   help="write the run as a CARMEN log (ROBOTLASER1 and TRUEPOS lines, metres)")
+    p.set_defaults(handler=run)
+    slam = sub.add_parser("slam", help="mapping from recordings").add_subparsers(dest="slam_command", required=True)
+    r = slam.add_parser("replay", help="replay a CARMEN log through the fusion and the scan matcher",
+                        description="Replay a CARMEN log (FLASER, ROBOTLASER1) through the simulator's fusion and "
+                                    "scan matcher; write DIR/poses.csv and DIR/map.pgm + map.yaml.")
+    r.add_argument("log", help="a CARMEN log")
+    r.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION, help="metres per cell of the map")
+    r.add_argument("--out", required=True, help="folder for poses.csv and map.pgm + map.yaml")
+    r.add_argument("--matcher", choices=MATCHERS, default="matched",
+                   help="matched: scan matching (the simulator's); none: dead reckoning")
+    r.add_argument("--sensor", choices=sensor_names(), default="ideal",
+                   help="the range noise the fusion allows for (a sensor preset; docs/realism.md)")
+    r.add_argument("--max-range", type=float, default=None, metavar="M",
+                   help="readings at or beyond this are no-returns (default: the log's)")
+    r.set_defaults(handler=slam_replay)
     args = parser.parse_args(argv)
     try:
-        run(args)
-    except (MapError, ValueError, RuntimeError) as exc:
+        args.handler(args)
+    except (MapError, ValueError, RuntimeError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0

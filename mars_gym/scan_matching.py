@@ -49,6 +49,8 @@ _ROBUST = 4.0
 #: one Gauss-Newton step moves the pose at most this far
 _MAX_STEP_PX = 0.5
 _MAX_STEP_RAD = math.radians(0.5)
+#: the lattice's tie-break: a candidate's cost grows by this per squared step from the prediction
+_TIE = 1e-6
 
 
 @njit(inline="always")
@@ -269,6 +271,8 @@ def match_scan(grid, x, y, theta, rel_angles, readings, returned, weights, inlie
                     cth = theta + it * step_rad
                     cost = scan_cost(grid, cxx, cyy, cth, rel_angles, readings, inlier, weights, x, y, theta, prior,
                                      cap)
+                    # a tie (a scan that cannot tell the candidates apart) goes to the one nearest the prediction
+                    cost += _TIE * (ix * ix + iy * iy + it * it)
                     if cost < best:
                         best = cost
                         bx = cxx

@@ -1,0 +1,162 @@
+"""A recording replayed through the simulator's own mapping: ``python -m mars_gym slam replay LOG``.
+
+Each scan of a ``recording.Recording`` moves the belief by the odometry's increment since the last
+scan, is matched to the map fused so far (``scan_matching.match_scan``, with the odometry's
+covariance propagated as in the pose loop; ``matcher="none"``: dead reckoning), and is fused into
+the log-odds belief at the belief (``fusion.fuse``): the same kernels and settings as the
+simulator's ``pose="matched"`` robot. The map's cells are ``resolution`` metres; the canvas spans
+the odometry's path and the maximum range around it. docs/replay.md.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .files import write_atomic
+from .fusion import fuse, new_log_odds
+from .knowledge import new_knowledge, unknown_block_counts
+from .odometry import PoseConfig, pose_preset, propagate_covariance
+from .raster import disk_offsets
+from .recording import Recording
+from .ros import write_ros_map
+from .scan_matching import match_scan
+from .sensor import SensorConfig, sensor_preset
+
+__all__ = ["replay", "ReplayResult", "MATCHERS", "MAX_CANVAS_CELLS"]
+
+MATCHERS = ("matched", "none")
+#: a canvas larger than this many cells is refused (a log in the wrong unit, or a wild odometry)
+MAX_CANVAS_CELLS = 100_000_000
+
+
+@dataclass
+class ReplayResult:
+    """The replayed poses (metres and radians in the log's frame, one row per scan), the fused
+    map (G's values, row 0 at the top), where its lower-left corner lies and its cell size, and
+    how long the replay took."""
+
+    poses: np.ndarray
+    grid: np.ndarray
+    origin: tuple[float, float]
+    resolution: float
+    seconds: float
+    scans: int
+    distance: float
+
+    def write(self, out: str | os.PathLike, times: np.ndarray) -> tuple[Path, Path, Path]:
+        """``out/poses.csv`` (t, x, y, theta), ``out/map.pgm`` and ``out/map.yaml`` (map_server)."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        rows = ["t,x,y,theta"] + [f"{t:.6f},{x:.6f},{y:.6f},{th:.9f}" for t, (x, y, th) in zip(times, self.poses)]
+        csv = write_atomic(out / "poses.csv", ("\n".join(rows) + "\n").encode())
+        pgm, yml = write_ros_map(self.grid, out / "map", resolution=self.resolution,
+                                 origin=(self.origin[0], self.origin[1], 0.0))
+        return csv, pgm, yml
+
+
+def _check_resolution(resolution) -> float:
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, float)) or not (
+            math.isfinite(resolution) and resolution > 0):
+        raise ValueError(f"resolution must be a number of metres per cell > 0, got {resolution!r}")
+    return float(resolution)
+
+
+def replay(recording: Recording, resolution: float = 0.05, matcher: str = "matched",
+           sensor: str | SensorConfig = "ideal", pose: str | PoseConfig = "matched",
+           progress: bool = False) -> ReplayResult:
+    """Replay ``recording`` (see the module's docstring). ``sensor`` gives the range noise the
+    fusion allows for (a preset of ``sensor.SENSOR_PRESETS``); ``pose`` the odometry's noise
+    model and the matcher's settings (``odometry.PoseConfig``)."""
+    res = _check_resolution(resolution)
+    if matcher not in MATCHERS:
+        raise ValueError(f"matcher must be one of {list(MATCHERS)}, got {matcher!r}")
+    sensor = sensor_preset(sensor) if isinstance(sensor, str) else sensor
+    pose = pose_preset(pose) if isinstance(pose, str) else pose
+    rec = recording
+    t0 = time.perf_counter()
+    odo = rec.odometry
+    margin = rec.max_range + 2 * res
+    # the canvas's corners on multiples of the cell size: a log in a map's frame keeps its cells
+    x_min = math.floor((odo[:, 0].min() - margin) / res) * res
+    y_min = math.floor((odo[:, 1].min() - margin) / res) * res
+    x_max = math.ceil((odo[:, 0].max() + margin) / res) * res
+    y_max = math.ceil((odo[:, 1].max() + margin) / res) * res
+    w = int(math.ceil((x_max - x_min) / res)) + 1
+    h = int(math.ceil((y_max - y_min) / res)) + 1
+    if w * h > MAX_CANVAS_CELLS:
+        raise ValueError(f"{rec.source}: a map of {w} x {h} cells at {res} m would be needed (the odometry spans "
+                         f"{x_max - x_min:.0f} x {y_max - y_min:.0f} m with the {rec.max_range:g} m range around "
+                         f"it); give a coarser --resolution or --max-range")
+
+    def to_cells(x, y, th):  # the log's frame (y up) to the map's (row 0 at the top)
+        return (x - x_min) / res, (y_max - y) / res, -th
+
+    grid, d2 = new_knowledge((h, w))
+    log_odds = new_log_odds((h, w))
+    ox, oy, od2 = disk_offsets(3.0)
+    order = np.argsort(od2, kind="stable")
+    offsets = (ox[order], oy[order], od2[order])
+    tally = np.zeros((h, w), dtype=np.uint8)
+    counts = np.zeros(3, dtype=np.int64)
+    block = 64
+    blocks = unknown_block_counts((h, w), block)
+    rel = -rec.angles  # y down: angles turn round
+    k = rel.shape[0]
+    end_x, end_y = np.zeros(k, np.int64), np.zeros(k, np.int64)
+    beam_free = np.zeros(k, dtype=np.bool_)
+    weights, inlier = np.zeros(k), np.zeros(k, dtype=np.bool_)
+    cov = np.zeros((3, 3))
+    max_px = rec.max_range / res
+    range_sd, share = sensor.range_sd / res, sensor.range_share
+    turn_px = pose.turn_per_metre * res
+    fwd_turn = pose.forward_per_turn / res
+    wrap = bool(abs(abs(rec.angles[-1] - rec.angles[0]) + abs(rec.angles[1] - rec.angles[0]) - 2 * math.pi) < 1e-6)
+    window_rad, step_rad = math.radians(pose.window_deg), math.radians(pose.step_deg)
+    prior_rad = math.radians(pose.prior_deg)
+    out = np.zeros((rec.ranges.shape[0], 3))
+    x, y, th = to_cells(*odo[0])
+    n = rec.ranges.shape[0]
+    steps = range(n)
+    if progress and n >= 1000:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc="replay", unit="scan")
+    for i in steps:
+        ranges = rec.ranges[i] / res
+        returned = np.isfinite(ranges)
+        readings = np.where(returned, ranges, max_px)
+        if i > 0:
+            # the odometry's increment since the last scan, in the robot's frame, applied to the belief
+            px, py, pth = to_cells(*odo[i - 1])
+            qx, qy, qth = to_cells(*odo[i])
+            dx, dy = qx - px, qy - py
+            trans = math.hypot(dx, dy)
+            rot1 = math.atan2(dy, dx) - pth if trans > 1e-9 else 0.0
+            rot2 = math.atan2(math.sin(qth - pth - rot1), math.cos(qth - pth - rot1))
+            rot1 = math.atan2(math.sin(rot1), math.cos(rot1))
+            if matcher == "matched":
+                propagate_covariance(cov, th, 0.0, rot1, pose.turn_per_turn, turn_px, pose.forward_per_metre,
+                                     fwd_turn, pose.sideways_per_metre)
+                propagate_covariance(cov, th + rot1, trans, rot2, pose.turn_per_turn, turn_px,
+                                     pose.forward_per_metre, fwd_turn, pose.sideways_per_metre)
+            x += trans * math.cos(th + rot1)
+            y += trans * math.sin(th + rot1)
+            th = math.atan2(math.sin(th + rot1 + rot2), math.cos(th + rot1 + rot2))
+            if matcher == "matched" and i % pose.match_every == 0:
+                x, y, th, _ = match_scan(grid, x, y, th, rel, readings, returned, weights, inlier, cov, pose.window_px,
+                                         window_rad, pose.step_px, step_rad, 3, pose.match_sigma_px, range_sd, share,
+                                         pose.prior_px, prior_rad)
+        if not (0.0 <= x < w and 0.0 <= y < h):
+            raise ValueError(f"{rec.source}: scan {i}: the belief left the map's canvas (the matcher lost the pose)")
+        fuse(grid, log_odds, d2, x, y, th, rel, readings, returned, max_px, sensor.guard_no_returns,
+             sensor.dropout > 0.0, wrap, range_sd, share, math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)), end_x, end_y,
+             beam_free, *offsets, tally, counts, blocks, block)
+        out[i] = (x_min + x * res, y_max - y * res, -th)
+    return ReplayResult(out, grid, (float(x_min), float(y_max - h * res)), res, time.perf_counter() - t0, n,
+                        rec.distance)

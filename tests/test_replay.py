@@ -1,0 +1,109 @@
+"""Recordings in and out (docs/replay.md): CARMEN logs read and written, and replayed through the
+simulator's fusion and scan matcher."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from mars_gym.__main__ import main
+from mars_gym.explorer import Explorer
+from mars_gym.knowledge import OCCUPIED
+from mars_gym.recording import CarmenRecorder, read_carmen, write_carmen
+from mars_gym.replay import replay
+
+_FLASER = ("FLASER 4 1.0 2.0 85.0 3.5 0.1 0.2 0.3 1.0 2.0 0.5 1000.25 host 1000.26\n"
+           "FLASER 4 1.1 2.1 3.1 4.1 0.2 0.2 0.3 1.5 2.0 0.6 1000.50 host 1000.51\n")
+
+
+def test_flaser_lines_give_scans_angles_odometry_and_no_returns(tmp_path):
+    log = tmp_path / "a.log"
+    log.write_text("PARAM robot_front_laser_max 80.0 host 0\nODOM 1 2 3 0 0 0 1000.0 host 1000.0\n" + _FLASER)
+    rec = read_carmen(log)
+    assert rec.ranges.shape == (2, 4) and rec.max_range == 80.0
+    assert math.isinf(rec.ranges[0, 2]) and rec.ranges[0, 3] == 3.5  # 85 m is beyond the range: no return
+    np.testing.assert_allclose(rec.angles, -math.pi / 2 + math.pi / 4 * np.arange(4))
+    np.testing.assert_allclose(rec.odometry, [[1.0, 2.0, 0.5], [1.5, 2.0, 0.6]])  # the odom_* fields
+    np.testing.assert_allclose(rec.times, [1000.25, 1000.50])
+    assert rec.truth is None and rec.distance == pytest.approx(0.5)
+    assert read_carmen(log, max_range=3.0).ranges[0, 3] == math.inf
+
+
+def test_robotlaser1_lines_give_their_own_angles_and_range(tmp_path):
+    ranges = " ".join(["2.0"] * 5)
+    line = (f"ROBOTLASER1 0 -0.5 1.0 0.25 10.0 0.01 0 5 {ranges} 0 0.1 0.2 0.3 1.0 2.0 0.3 0 0 0 0 0 "
+            "42.0 host 42.0\n")
+    log = tmp_path / "b.log"
+    log.write_text(line + line.replace("42.0", "43.0") + "TRUEPOS 1.1 2.1 0.31 1.0 2.0 0.3 43.0 host 43.0\n")
+    rec = read_carmen(log)
+    np.testing.assert_allclose(rec.angles, [-0.5, -0.25, 0.0, 0.25, 0.5])
+    assert rec.max_range == 10.0 and rec.ranges.shape == (2, 5)
+    np.testing.assert_allclose(rec.odometry[1], [1.0, 2.0, 0.3])
+    assert rec.truth is None  # the first scan has no TRUEPOS: the truth is not known throughout
+
+
+@pytest.mark.parametrize("text, message", [
+    ("PARAM a 1 host 0\n", "no scan in it"),
+    ("FLASER 4 1.0 2.0 3.0\n", r"b\.log:1: cannot read this FLASER line"),
+    (_FLASER + "FLASER 3 1 2 x 0 0 0 0 0 0 1.0 host 1.0\n", r"b\.log:3: cannot read this FLASER line"),
+    (_FLASER + "FLASER 5 1 2 3 4 5 0 0 0 0 0 0 1.0 host 1.0\n", "differ in their beams"),
+])
+def test_a_bad_log_is_named_with_its_line(tmp_path, text, message):
+    log = tmp_path / "b.log"
+    log.write_text(text)
+    with pytest.raises(ValueError, match=message):
+        read_carmen(log)
+
+
+def _simulated(tmp_path, poses, pose="exact", sensor="ideal"):
+    ex = Explorer("map1", "map1", sensor=sensor, pose=pose)
+    recorder = CarmenRecorder()
+    ex.pose_hook = (1, recorder)
+    ex.reset(np.random.default_rng(0))
+    ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=poses)
+    path = write_carmen(recorder.recording(), tmp_path / "run.log")
+    return ex, recorder.recording(), read_carmen(path)
+
+
+def test_a_simulated_run_written_and_replayed_gives_its_poses_back(tmp_path):
+    ex, recorded, rec = _simulated(tmp_path, 1500)
+    assert rec.ranges.shape == recorded.ranges.shape == (ex.poses, 181)
+    np.testing.assert_allclose(rec.ranges, recorded.ranges, atol=2e-6)
+    np.testing.assert_allclose(rec.truth, rec.odometry)  # the exact pose: the odometry is the truth
+    result = replay(rec, resolution=ex.cell_size, matcher="none")
+    np.testing.assert_allclose(result.poses, rec.truth, atol=1e-5)  # dead reckoning on exact odometry
+    # the map it fused: obstacles where the simulated robot's G has them, within a cell
+    h = ex.world.shape[0]
+    ys, xs = np.nonzero(result.grid == OCCUPIED)
+    wx = result.origin[0] / ex.cell_size + xs  # the replay's cells in the simulator's
+    wy = h - (result.origin[1] / ex.cell_size + result.grid.shape[0] - ys)
+    sim = np.argwhere(ex.grid == OCCUPIED)
+    assert len(xs) > 100
+    near = [np.min(np.hypot(sim[:, 1] - x, sim[:, 0] - y)) <= 1.5 for x, y in zip(wx[::25], wy[::25])]
+    assert np.mean(near) > 0.95
+    matched = replay(rec, resolution=ex.cell_size, matcher="matched")
+    error_px = np.hypot(*(matched.poses[:, :2] - rec.truth[:, :2]).T) / ex.cell_size
+    assert np.sqrt(np.mean(error_px ** 2)) < 0.5
+
+
+def test_a_matched_run_is_refused_and_the_replay_command_writes_its_files(tmp_path, capsys):
+    ex = Explorer("map1", "map1", sensor="lds01", pose="matched")
+    recorder = CarmenRecorder()
+    ex.pose_hook = (1, recorder)
+    with pytest.raises(ValueError, match="pose 'matched'"):
+        ex.reset(np.random.default_rng(0))
+    _, _, rec = _simulated(tmp_path, 400, pose="odometry", sensor="lds01")
+    assert not np.allclose(rec.truth, rec.odometry)  # the odometry the robot integrated drifts
+    out = tmp_path / "replayed"
+    assert main(["slam", "replay", str(tmp_path / "run.log"), "--resolution", "0.05", "--out", str(out),
+                 "--matcher", "none"]) == 0
+    said = capsys.readouterr().out
+    assert f"{rec.ranges.shape[0]} scans of 181 beams" in said
+    poses = np.loadtxt(out / "poses.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(poses[:, 1:], rec.odometry, atol=1e-5)
+    meta = yaml.safe_load((out / "map.yaml").read_text())
+    assert meta["image"] == "map.pgm" and meta["resolution"] == 0.05 and (out / "map.pgm").is_file()
+    assert main(["slam", "replay", str(tmp_path / "none.log"), "--out", str(out)]) == 2  # named, not raised
