@@ -1,7 +1,7 @@
 """Watch and record one run.
 
     python -m mars_gym run --map NAME|PATH [--preset P] [--agent NAME] [--seed S] [--out DIR]
-                           [--carmen FILE.log]
+                           [--carmen FILE.log] [--bag FOLDER]
                            [--sensor PRESET] [--pose exact|odometry|matched] [--cell-size M]
                            [--movers static|office|crowd]
                            [--show] [--video FILE] [--every N] [--log FILE] [--ros-map PREFIX]
@@ -10,12 +10,14 @@ Runs one episode, prints its metrics as a short table and writes the final map a
 opens a live window (pygame); ``--video`` records an MP4 or GIF from frames taken every n-th pose;
 ``--log`` writes the paper's trajectory record (one row per pose, Parquet or CSV); ``--ros-map``
 writes the built map G as a ROS map_server pair (PGM + YAML); ``--carmen`` writes the run as a CARMEN
-log (every scan with the odometry the robot integrated and the true pose, in metres).
+log (every scan with the odometry the robot integrated and the true pose, in metres), ``--bag`` as
+a rosbag2 folder (the same, and the final map).
 
     python -m mars_gym slam replay LOG --resolution 0.05 --out DIR [--matcher matched|none]
                                    [--sensor PRESET] [--max-range M]
 
-Replays a CARMEN log (FLASER, ROBOTLASER1) through the simulator's fusion and scan matcher and
+Replays a CARMEN log (FLASER, ROBOTLASER1), a ROS 1 bag or a rosbag2 folder (``--scan-topic``,
+``--odom-topic``) through the simulator's fusion and scan matcher and
 writes DIR/poses.csv and DIR/map.pgm + map.yaml (docs/replay.md).
 """
 
@@ -42,7 +44,7 @@ def run(args: argparse.Namespace) -> dict:
 
     from .envs.mars_explore import MarsExploreEnv
     from .evaluation.sweep import parse_agent
-    from .recording import CarmenRecorder, write_carmen
+    from .recording import RunRecorder, write_carmen
     from .render import HumanViewer, VideoRecorder, render_frame
     from .ros import write_ros_map
     from .trajectory import TrajectoryRecorder
@@ -61,11 +63,18 @@ def run(args: argparse.Namespace) -> dict:
             check_writable(value, option)
     if args.ros_map:
         check_writable(Path(args.ros_map).with_suffix(".yaml"), "--ros-map")
-    if args.carmen:
-        check_writable(args.carmen, "--carmen")
-        if args.pose == "matched":
-            raise ValueError("--carmen writes the odometry the robot integrated; under --pose matched only the "
-                             "matched pose is kept: record with --pose odometry or exact")
+    for option, value in (("--carmen", args.carmen), ("--bag", args.bag)):
+        if value:
+            check_writable(value, option)
+            if args.pose == "matched":
+                raise ValueError(f"{option} writes the odometry the robot integrated; under --pose matched only the "
+                                 "matched pose is kept: record with --pose odometry or exact")
+    if args.bag:
+        from .bags import _typestore
+
+        _typestore()  # rosbags is there, before the run
+        if Path(args.bag).exists():
+            raise ValueError(f"--bag {args.bag!r} exists: a bag is written to a new folder")
     world = load_map(args.map)
     name = args.preset or default_preset_name(world.builtin_name)
     spec = parse_agent(args.agent, option="--agent", seed_option="--seed")
@@ -76,7 +85,7 @@ def run(args: argparse.Namespace) -> dict:
     env = MarsExploreEnv(map=world, preset=name, robot=parse_overrides(args.set), sensor=args.sensor,
                          pose=args.pose, movers=args.movers, cell_size=args.cell_size, **options)
     recorder = TrajectoryRecorder() if args.log else None
-    carmen = CarmenRecorder() if args.carmen else None
+    carmen = RunRecorder() if args.carmen or args.bag else None
 
     def frame_hook(explorer):
         if explorer.poses % args.every == 0:
@@ -121,8 +130,14 @@ def run(args: argparse.Namespace) -> dict:
         viewer.close()
     if recorder is not None:
         print(f"trajectory log: {recorder.write(args.log)} ({len(recorder.rows)} poses)")
-    if carmen is not None:
+    if args.carmen:
         print(f"CARMEN log: {write_carmen(carmen.recording(), args.carmen)} ({len(carmen.times)} scans)")
+    if args.bag:
+        from .bags import write_bag
+
+        # the recording's frame has y up from the map's bottom edge: G's lower-left corner is (0, 0)
+        bag = write_bag(carmen.recording(), args.bag, grid=ex.grid, resolution=ex.cell_size)
+        print(f"ROS bag (rosbag2): {bag} ({len(carmen.times)} scans; /scan /odom /tf /ground_truth /map)")
     if args.ros_map:
         # the input map's origin and resolution carry over, so that G lies where the input did
         pgm, yml = write_ros_map(ex.grid, args.ros_map, resolution=world.resolution or DEFAULT_RESOLUTION,
@@ -134,11 +149,15 @@ def run(args: argparse.Namespace) -> dict:
 
 def slam_replay(args: argparse.Namespace) -> None:
     """``slam replay``: read, replay, write, and say what it did."""
+    from .bags import is_bag, read_bag
     from .recording import read_carmen
     from .replay import replay
 
     check_writable(args.out, "--out", folder=True)
-    recording = read_carmen(args.log, max_range=args.max_range)
+    if is_bag(args.log):
+        recording = read_bag(args.log, args.scan_topic, args.odom_topic, max_range=args.max_range)
+    else:
+        recording = read_carmen(args.log, max_range=args.max_range)
     result = replay(recording, resolution=args.resolution, matcher=args.matcher, sensor=args.sensor, progress=True)
     csv, pgm, yml = result.write(args.out, recording.times)
     print(f"{recording.source}: {result.scans} scans of {recording.angles.shape[0]} beams, "
@@ -175,12 +194,16 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"write G as PREFIX.pgm + PREFIX.yaml (a PNG map's cell: {DEFAULT_RESOLUTION} m)")
     p.add_argument("--carmen", default=None, metavar="FILE",
                    help="write the run as a CARMEN log (ROBOTLASER1 and TRUEPOS lines, metres)")
+    p.add_argument("--bag", default=None, metavar="FOLDER",
+                   help="write the run as a rosbag2 folder (/scan /odom /tf /ground_truth /map; needs rosbags)")
     p.set_defaults(handler=run)
     slam = sub.add_parser("slam", help="mapping from recordings").add_subparsers(dest="slam_command", required=True)
     r = slam.add_parser("replay", help="replay a CARMEN log through the fusion and the scan matcher",
                         description="Replay a CARMEN log (FLASER, ROBOTLASER1) through the simulator's fusion and "
                                     "scan matcher; write DIR/poses.csv and DIR/map.pgm + map.yaml.")
-    r.add_argument("log", help="a CARMEN log")
+    r.add_argument("log", help="a CARMEN log, a ROS 1 bag (.bag) or a rosbag2 folder")
+    r.add_argument("--scan-topic", default="/scan", help="a bag's sensor_msgs/LaserScan topic")
+    r.add_argument("--odom-topic", default="/odom", help="a bag's nav_msgs/Odometry topic")
     r.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION, help="metres per cell of the map")
     r.add_argument("--out", required=True, help="folder for poses.csv and map.pgm + map.yaml")
     r.add_argument("--matcher", choices=MATCHERS, default="matched",

@@ -31,7 +31,7 @@ import numpy as np
 
 from .files import write_atomic
 
-__all__ = ["Recording", "read_carmen", "write_carmen", "CarmenRecorder", "FLASER_MAX_RANGE"]
+__all__ = ["Recording", "read_carmen", "write_carmen", "RunRecorder", "FLASER_MAX_RANGE"]
 
 #: FLASER's maximum range where the log has no PARAM for it: a SICK LMS's 80 m (its no-return
 #: readings are logged as 81.9 m)
@@ -166,8 +166,9 @@ def write_carmen(recording: Recording, path: str | os.PathLike, host: str = "mar
     return write_atomic(path, ("\n".join(lines) + "\n").encode())
 
 
-class CarmenRecorder:
-    """A pose hook that records a simulated run as a ``Recording`` (``recording()``), in metres
+class RunRecorder:
+    """A pose hook that records a simulated run as a ``Recording`` (``recording()``, which
+    ``write_carmen`` and ``bags.write_bag`` write), in metres
     through the map's cell size, in a frame with y up (the map's row 0 is its top): per pose the
     scan the robot took, the pose its odometry gave and the true one. Under ``pose="matched"`` the
     robot keeps no odometry of its own apart from the matched pose, so that mode is refused."""
@@ -179,7 +180,7 @@ class CarmenRecorder:
     def __call__(self, explorer) -> None:
         if self._explorer is None:
             if explorer.pose_config.mode == "matched":
-                raise ValueError("a CARMEN log of a run holds the odometry the robot integrated; under pose "
+                raise ValueError("a recording of a run holds the odometry the robot integrated; under pose "
                                  "'matched' only the matched pose is kept: record with pose 'odometry' or 'exact'")
             self._explorer = explorer
         cell = explorer.cell_size

@@ -24,4 +24,4 @@ if ! "$PY" -c "import torch" 2>/dev/null; then
       || "$PY" -m pip install -q torch
   fi
 fi
-"$PY" -m pip install -q -e ".[rl,plot,viz,log,test]"
+"$PY" -m pip install -q -e ".[rl,plot,viz,log,ros,test]"

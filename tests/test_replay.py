@@ -12,7 +12,7 @@ import yaml
 from mars_gym.__main__ import main
 from mars_gym.explorer import Explorer
 from mars_gym.knowledge import OCCUPIED
-from mars_gym.recording import CarmenRecorder, read_carmen, write_carmen
+from mars_gym.recording import RunRecorder, read_carmen, write_carmen
 from mars_gym.replay import replay
 
 _FLASER = ("FLASER 4 1.0 2.0 85.0 3.5 0.1 0.2 0.3 1.0 2.0 0.5 1000.25 host 1000.26\n"
@@ -60,7 +60,7 @@ def test_a_bad_log_is_named_with_its_line(tmp_path, text, message):
 
 def _simulated(tmp_path, poses, pose="exact", sensor="ideal"):
     ex = Explorer("map1", "map1", sensor=sensor, pose=pose)
-    recorder = CarmenRecorder()
+    recorder = RunRecorder()
     ex.pose_hook = (1, recorder)
     ex.reset(np.random.default_rng(0))
     ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=poses)
@@ -91,7 +91,7 @@ def test_a_simulated_run_written_and_replayed_gives_its_poses_back(tmp_path):
 
 def test_a_matched_run_is_refused_and_the_replay_command_writes_its_files(tmp_path, capsys):
     ex = Explorer("map1", "map1", sensor="lds01", pose="matched")
-    recorder = CarmenRecorder()
+    recorder = RunRecorder()
     ex.pose_hook = (1, recorder)
     with pytest.raises(ValueError, match="pose 'matched'"):
         ex.reset(np.random.default_rng(0))
@@ -107,3 +107,58 @@ def test_a_matched_run_is_refused_and_the_replay_command_writes_its_files(tmp_pa
     meta = yaml.safe_load((out / "map.yaml").read_text())
     assert meta["image"] == "map.pgm" and meta["resolution"] == 0.05 and (out / "map.pgm").is_file()
     assert main(["slam", "replay", str(tmp_path / "none.log"), "--out", str(out)]) == 2  # named, not raised
+
+
+def test_a_run_written_as_a_rosbag2_reads_back_with_rosbags(tmp_path):
+    pytest.importorskip("rosbags")
+    from rosbags.highlevel import AnyReader
+
+    from mars_gym.bags import read_bag, write_bag
+
+    ex, rec, _ = _simulated(tmp_path, 600, pose="odometry", sensor="lds01")
+    bag = write_bag(rec, tmp_path / "run_bag", grid=ex.grid, resolution=ex.cell_size)
+    back = read_bag(bag, truth_topic="/ground_truth")
+    assert back.ranges.shape == rec.ranges.shape
+    np.testing.assert_array_equal(np.isfinite(back.ranges), np.isfinite(rec.ranges))  # no-returns stay so
+    finite = np.isfinite(rec.ranges)
+    np.testing.assert_allclose(back.ranges[finite], rec.ranges[finite], rtol=1e-6)  # float32 in LaserScan
+    np.testing.assert_allclose(back.odometry, rec.odometry, atol=1e-9)
+    np.testing.assert_allclose(back.truth, rec.truth, atol=1e-9)
+    np.testing.assert_allclose(back.angles, rec.angles, atol=1e-6)
+    with AnyReader([bag]) as reader:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        assert topics["/tf"] == "tf2_msgs/msg/TFMessage" and topics["/map"] == "nav_msgs/msg/OccupancyGrid"
+        (conn, _, raw), = reader.messages(connections=[c for c in reader.connections if c.topic == "/map"])
+        grid = reader.deserialize(raw, conn.msgtype)
+    ros = np.asarray(grid.data).reshape(grid.info.height, grid.info.width)[::-1]  # ROS's row 0 is the bottom
+    np.testing.assert_array_equal(ros == 100, ex.grid == OCCUPIED)
+    assert grid.info.resolution == pytest.approx(ex.cell_size)
+    result = replay(back, resolution=ex.cell_size, matcher="none")
+    np.testing.assert_allclose(result.poses, rec.odometry, atol=1e-6)
+    with pytest.raises(ValueError, match="no topic '/laser'"):
+        read_bag(bag, scan_topic="/laser")
+
+
+def test_every_episode_of_the_env_is_written_as_a_bag(tmp_path):
+    pytest.importorskip("rosbags")
+    import gymnasium as gym
+
+    from mars_gym.bags import read_bag
+    from mars_gym.envs import RecordEpisodeBags
+
+    env = RecordEpisodeBags(gym.make("MarsExplore-v0", map="map3", preset="map3", max_episode_poses=3000),
+                            tmp_path / "bags")
+    seen = []
+    for seed in (0, 1):
+        env.reset(seed=seed, options={"pose_hook": (100, lambda e: seen.append(e.poses))})
+        done = False
+        while not done:
+            mask = env.unwrapped.action_masks()
+            _, _, terminated, truncated, _ = env.step(int(np.flatnonzero(mask)[0]))
+            done = terminated or truncated
+    env.close()
+    assert [p.name for p in env.written] == ["episode_000000", "episode_000001"]
+    first = read_bag(env.written[0], truth_topic="/ground_truth")
+    assert first.ranges.shape[0] >= 3000 and first.ranges.shape[1] == 181
+    np.testing.assert_allclose(first.truth, first.odometry)  # the exact pose
+    assert seen and all(p % 100 == 0 for p in seen)  # the caller's own hook still ran

@@ -1,3 +1,4 @@
+from .bag_recorder import RecordEpisodeBags
 from .mars_explore import MarsExploreEnv
 
-__all__ = ["MarsExploreEnv"]
+__all__ = ["MarsExploreEnv", "RecordEpisodeBags"]
