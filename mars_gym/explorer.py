@@ -222,7 +222,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         if n_movers > 0:  # the world moves first: the people walk (and keep clear of the robot)
             move_crowd(crowd.x, crowd.y, crowd.radius, crowd.speed, crowd.pause, crowd.waited, crowd.route,
                        crowd.pauses, crowd.leg, crowd.waypoint_x, crowd.waypoint_y, crowd.next_hop, true_x, true_y,
-                       radius + cfg.speed)
+                       radius, cfg.speed)
         nqx, nqy, nqth, blocked_step = step(truth, edt, true_x, true_y, true_theta, v_left, v_right, cfg.wheel_base,
                                             radius)
         by_mover = False

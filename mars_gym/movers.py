@@ -245,19 +245,22 @@ def touches_crowd(crowd_x, crowd_y, crowd_radius, x, y, radius):
 
 @njit
 def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_x, waypoint_y, next_hop, robot_x,
-               robot_y, robot_reach):
+               robot_y, robot_radius, robot_speed):
     """One pose of every mover: a paused one waits; a walking one steps ``speed`` px along the
     shortest path to its waypoint (``next_hop``), pausing on arrival; one whose step would come
     within ``YIELD_MARGIN`` of the robot's reach (its radius and one pose's drive: the robot moves
     after the movers) waits, and takes its next waypoint after ``GIVE_WAY_POSES``; one the robot
-    came nearer than that, walking or paused, steps aside (``_step_aside``)."""
+    came nearer than that, walking or paused, steps aside (``_step_aside``), at the robot's speed
+    where its own is less."""
     h = next_hop.shape[1]
     w = next_hop.shape[2]
-    keep = robot_reach + radius + YIELD_MARGIN
+    keep = robot_radius + robot_speed + radius + YIELD_MARGIN
     for i in range(x.shape[0]):
         j = route[i, leg[i]]
         if (x[i] - robot_x) ** 2 + (y[i] - robot_y) ** 2 < keep * keep:  # the robot came near: make room
-            _step_aside(x, y, i, speed[i], next_hop[j], waypoint_x[j], waypoint_y[j], robot_x, robot_y, keep)
+            # a person the robot comes at hurries aside, as fast as the robot drives if need be
+            _step_aside(x, y, i, max(speed[i], robot_speed), next_hop[j], waypoint_x[j], waypoint_y[j], robot_x,
+                        robot_y, keep)
             continue
         if pause[i] > 0:
             pause[i] -= 1
@@ -334,8 +337,8 @@ _ASIDE = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2, -math.pi / 2)
 
 @njit
 def _step_aside(x, y, i, speed, hops, wx, wy, robot_x, robot_y, keep):
-    """Mover ``i`` stands nearer the robot than ``keep``: it steps away from the robot by its
-    speed, straight away or up to 90 deg to either side, the first way its disc fits (a cell with
+    """Mover ``i`` stands nearer the robot than ``keep``: it steps away from the robot by
+    ``speed``, straight away or up to 90 deg to either side, the first way its disc fits (a cell with
     a path to its waypoint, ``hops``); cornered, it stays."""
     dx = x[i] - robot_x
     dy = y[i] - robot_y
