@@ -65,11 +65,17 @@ def front_blocked(readings, rel_angles, cone, obstacle_dist, radius):
 
 
 @njit
-def _forward_blocked(grid, x, y, theta, v_left, v_right, radius):
-    """Would the translation of these wheel speeds run into a known obstacle?"""
+def _forward_blocked(grid, seen, cfg, x, y, theta, v_left, v_right, radius):
+    """Would the translation of these wheel speeds run into a known obstacle? Known: in the grid
+    the robot plans on, and with ``cfg.forward_on_seen`` (a route planned on the truth among
+    movers) in G, ``seen``, too: a person the LiDAR shows is no wall of the truth."""
     v = 0.5 * (v_left + v_right)
+    nx = x + v * math.cos(theta)
+    ny = y + v * math.sin(theta)
     # G marks obstacles 0 like the ground truth: the robot's own collision test, run on G
-    return obstacle_within(grid, x + v * math.cos(theta), y + v * math.sin(theta), radius)
+    if obstacle_within(grid, nx, ny, radius):
+        return True
+    return cfg.forward_on_seen != 0 and obstacle_within(seen, nx, ny, radius)
 
 
 @njit
@@ -130,7 +136,7 @@ def _check_stall(st, cfg, path):
 
 
 @njit
-def evade(st, cfg, grid, x, y, theta, readings, rel_angles):
+def evade(st, cfg, grid, seen, x, y, theta, readings, rel_angles):
     """Sec. 4.4: run on an evasion in progress. Returns (evading, v_left, v_right); when not
     evading (none in progress, or it just ended) the wheel speeds are unset."""
     speed = cfg.speed
@@ -144,7 +150,7 @@ def evade(st, cfg, grid, x, y, theta, readings, rel_angles):
         st.evade_timer = cfg.evade_poses
     if st.evade_phase == 2:  # driving along the free side for mOd
         if front_blocked(readings, rel_angles, cfg.cone, mod, radius) or _forward_blocked(
-                grid, x, y, theta, speed, speed, radius):
+                grid, seen, cfg, x, y, theta, speed, speed, radius):
             st.evade_phase = 1
             vl, vr = _turn(speed, st.evade_dir)
             return True, vl, vr
@@ -223,14 +229,14 @@ def track_progress(st, cfg, x, y, gx, gy, path):
 
 
 @njit
-def steer(st, cfg, grid, x, y, theta, gx, gy, readings, rel_angles):
+def steer(st, cfg, grid, seen, x, y, theta, gx, gy, readings, rel_angles):
     """Wheel speeds towards (gx, gy): in place while the heading error exceeds the turn-in-place
     angle, else proportional at up to vM; a blocked way ahead starts an evasion instead."""
     speed = cfg.speed
     err = math.atan2(gy - y, gx - x) - theta
     err = math.atan2(math.sin(err), math.cos(err))
     if st.retracing != 0:
-        return _retrace_step(cfg, grid, x, y, theta, gx, gy, err)
+        return _retrace_step(cfg, grid, seen, x, y, theta, gx, gy, err)
     if abs(err) > cfg.turn_in_place:
         return _turn(speed, 1 if err > 0 else -1)
     diff = 0.5 * err * cfg.wheel_base
@@ -242,7 +248,7 @@ def steer(st, cfg, grid, x, y, theta, gx, gy, readings, rel_angles):
     v_left = base - 0.5 * diff
     v_right = base + 0.5 * diff
     if front_blocked(readings, rel_angles, cfg.cone, cfg.obstacle_dist, cfg.radius) or _forward_blocked(
-            grid, x, y, theta, v_left, v_right, cfg.radius):
+            grid, seen, cfg, x, y, theta, v_left, v_right, cfg.radius):
         st.evade_phase = 1
         st.evade_dir = evade_direction(readings, rel_angles)
         st.evades += 1
@@ -255,7 +261,7 @@ RETRACE_TURN = 0.05
 
 
 @njit
-def _retrace_step(cfg, grid, x, y, theta, gx, gy, err):
+def _retrace_step(cfg, grid, seen, x, y, theta, gx, gy, err):
     """A wedged robot's way back along its own poses: face the next one, then step straight at it,
     no farther than it lies. Every waypoint is a pose it stood on, so the cone evasion that
     spins a robot standing closer than mOd to walls never starts; a step onto a known obstacle
@@ -265,15 +271,16 @@ def _retrace_step(cfg, grid, x, y, theta, gx, gy, err):
     if abs(err) > RETRACE_TURN:
         return turn
     v = min(speed, math.hypot(gx - x, gy - y))
-    if _forward_blocked(grid, x, y, theta, v, v, cfg.radius):
+    if _forward_blocked(grid, seen, cfg, x, y, theta, v, v, cfg.radius):
         return turn
     return v, v
 
 
 @njit
-def choose_wheel_speeds(st, cfg, grid, d2, x, y, theta, readings, rel_angles, px, py, path):
+def choose_wheel_speeds(st, cfg, grid, d2, seen, x, y, theta, readings, rel_angles, px, py, path):
     """Wheel speeds for the next pose: returns (v_left, v_right, end, path); ``end`` is
-    ``END_NONE`` while the target lives (then the robot drives), else how it ended."""
+    ``END_NONE`` while the target lives (then the robot drives), else how it ended. ``grid`` and
+    ``d2`` are what it plans on (G, or the truth for routes), ``seen`` is G."""
     if st.rotating != 0:
         return -cfg.speed, cfg.speed, END_NONE, path
     if st.retracing != 0 and st.path_pos >= path.x.shape[0]:
@@ -284,7 +291,7 @@ def choose_wheel_speeds(st, cfg, grid, d2, x, y, theta, readings, rel_angles, px
         path, abandon = _check_stall(st, cfg, path)
         if abandon:
             return 0.0, 0.0, END_ABANDONED, path
-    evading, v_left, v_right = evade(st, cfg, grid, x, y, theta, readings, rel_angles)
+    evading, v_left, v_right = evade(st, cfg, grid, seen, x, y, theta, readings, rel_angles)
     if evading:
         return v_left, v_right, END_NONE, path
     gx, gy, end, path = plan(st, cfg, grid, d2, x, y, px, py, path)
@@ -293,5 +300,5 @@ def choose_wheel_speeds(st, cfg, grid, d2, x, y, theta, readings, rel_angles, px
     path, abandon = track_progress(st, cfg, x, y, gx, gy, path)
     if abandon:
         return 0.0, 0.0, END_ABANDONED, path
-    v_left, v_right = steer(st, cfg, grid, x, y, theta, gx, gy, readings, rel_angles)
+    v_left, v_right = steer(st, cfg, grid, seen, x, y, theta, gx, gy, readings, rel_angles)
     return v_left, v_right, END_NONE, path

@@ -207,7 +207,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
             st.capped += 1
             _drop_target(st, cfg, markers, near_count, blocked, offsets, END_ABANDONED, grid, d2, x, y)
             return EV_DECISION, path
-        v_left, v_right, end, path = choose_wheel_speeds(st, cfg, plan_grid, plan_d2, x, y, theta, readings,
+        v_left, v_right, end, path = choose_wheel_speeds(st, cfg, plan_grid, plan_d2, grid, x, y, theta, readings,
                                                          rel_angles, px, py, path)
         if end == END_REACHED and st.look == 1:
             _start_look(st)  # a view target's plan ended at its pose: look around before it ends
@@ -221,8 +221,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
         true_theta = qth[k]
         if n_movers > 0:  # the world moves first: the people walk (and keep clear of the robot)
             move_crowd(crowd.x, crowd.y, crowd.radius, crowd.speed, crowd.pause, crowd.waited, crowd.route,
-                       crowd.pauses, crowd.leg, crowd.waypoint_x, crowd.waypoint_y, crowd.next_hop, true_x, true_y,
-                       radius, cfg.speed)
+                       crowd.pauses, crowd.leg, crowd.waypoint_x, crowd.waypoint_y, crowd.next_hop, truth, edt, true_x,
+                       true_y, radius, cfg.speed)
         nqx, nqy, nqth, blocked_step = step(truth, edt, true_x, true_y, true_theta, v_left, v_right, cfg.wheel_base,
                                             radius)
         by_mover = False
@@ -560,6 +560,7 @@ class Explorer:
         # a world with movers differs from the paper's anyway, and leaps (``sensor.cast_on_truth``)
         cfg.exact_walk = 1 if sensor.ideal and self.movers_config.static else 0
         cfg.exact_fuse = 1 if not self.noisy and not self.movers_config.static else 0
+        cfg.forward_on_seen = 1 if self.plan_on == "truth" and not self.movers_config.static else 0
         cfg.range_sd = sensor.range_sd / cell
         cfg.range_share = sensor.range_share
         cfg.angle_sd = math.radians(sensor.angle_sd_deg)

@@ -36,6 +36,7 @@ from ._jit import njit
 from .config import named_preset, replace_known
 from .planning import geodesic_distance
 from .raster import largest_component, neighbour
+from .robot import collides
 
 __all__ = ["MoverConfig", "MOVER_PRESETS", "mover_preset", "mover_names", "Crowd", "new_crowd", "no_crowd",
            "move_crowd", "disc_range", "touches_crowd", "YIELD_MARGIN", "GIVE_WAY_POSES"]
@@ -244,8 +245,8 @@ def touches_crowd(crowd_x, crowd_y, crowd_radius, x, y, radius):
 
 
 @njit
-def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_x, waypoint_y, next_hop, robot_x,
-               robot_y, robot_radius, robot_speed):
+def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_x, waypoint_y, next_hop, truth, edt,
+               robot_x, robot_y, robot_radius, robot_speed):
     """One pose of every mover: a paused one waits; a walking one steps ``speed`` px along the
     shortest path to its waypoint (``next_hop``), pausing on arrival; one whose step would come
     within ``YIELD_MARGIN`` of the robot's reach (its radius and one pose's drive: the robot moves
@@ -259,8 +260,7 @@ def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_
         j = route[i, leg[i]]
         if (x[i] - robot_x) ** 2 + (y[i] - robot_y) ** 2 < keep * keep:  # the robot came near: make room
             # a person the robot comes at hurries aside, as fast as the robot drives if need be
-            _step_aside(x, y, i, max(speed[i], robot_speed), next_hop[j], waypoint_x[j], waypoint_y[j], robot_x,
-                        robot_y, keep)
+            _step_aside(x, y, i, max(speed[i], robot_speed), truth, edt, radius, robot_x, robot_y, keep)
             continue
         if pause[i] > 0:
             pause[i] -= 1
@@ -336,23 +336,21 @@ _ASIDE = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2, -math.pi / 2)
 
 
 @njit
-def _step_aside(x, y, i, speed, hops, wx, wy, robot_x, robot_y, keep):
+def _step_aside(x, y, i, step, truth, edt, radius, robot_x, robot_y, keep):
     """Mover ``i`` stands nearer the robot than ``keep``: it steps away from the robot by
-    ``speed``, straight away or up to 90 deg to either side, the first way its disc fits (a cell with
-    a path to its waypoint, ``hops``); cornered, it stays."""
+    ``step``, straight away or up to 90 deg to either side, the first way its disc fits (no
+    obstacle cell's centre within ``radius``, the robot's own rule: ``robot.collides``); cornered,
+    it stays. Off its path afterwards, it finds its way back (``_back_to_path``)."""
     dx = x[i] - robot_x
     dy = y[i] - robot_y
     d = math.hypot(dx, dy)
     if d >= keep or d == 0.0:
         return
-    h, w = hops.shape
     away = math.atan2(dy, dx)
     for turn in _ASIDE:
-        nx = x[i] + math.cos(away + turn) * speed
-        ny = y[i] + math.sin(away + turn) * speed
-        cx = int(math.floor(nx))
-        cy = int(math.floor(ny))
-        if 0 <= cx < w and 0 <= cy < h and (hops[cy, cx] >= 0 or (cx == wx and cy == wy)):
+        nx = x[i] + math.cos(away + turn) * step
+        ny = y[i] + math.sin(away + turn) * step
+        if not collides(truth, edt, nx, ny, radius):
             x[i] = nx
             y[i] = ny
             return

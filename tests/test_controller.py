@@ -90,10 +90,10 @@ def test_steer_drives_straight_at_a_goal_ahead_and_turns_in_place_for_one_behind
     st, cfg = _loop()
     grid, _ = _known_rooms()
     clear = np.full(181, 100.0)
-    assert steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, clear, ANGLES) == (cfg["speed"], cfg["speed"])
-    v_left, v_right = steer(st, cfg, grid, 40.5, 60.5, 0.0, 20.5, 60.5, clear, ANGLES)
+    assert steer(st, cfg, grid, grid, 40.5, 60.5, 0.0, 60.5, 60.5, clear, ANGLES) == (cfg["speed"], cfg["speed"])
+    v_left, v_right = steer(st, cfg, grid, grid, 40.5, 60.5, 0.0, 20.5, 60.5, clear, ANGLES)
     assert v_left == -v_right and abs(v_left) == cfg["speed"]
-    v_left, v_right = steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 62.5, clear, ANGLES)  # a little to the left
+    v_left, v_right = steer(st, cfg, grid, grid, 40.5, 60.5, 0.0, 60.5, 62.5, clear, ANGLES)  # a little to the left
     assert 0 <= v_left < v_right <= cfg["speed"]
     assert st["evade_phase"] == 0 and st["evades"] == 0
 
@@ -106,7 +106,7 @@ def test_steer_starts_an_evasion_towards_the_freer_side_when_the_way_ahead_is_bl
     readings = np.full(181, 100.0)
     readings[90] = cfg["obstacle_dist"] - 1.0  # dead ahead
     readings[ANGLES > 0] = 10.0  # the positive side is the narrower one
-    v_left, v_right = steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES)
+    v_left, v_right = steer(st, cfg, grid, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES)
     assert (st["evade_phase"], st["evade_dir"], st["evades"]) == (1, -1, 1)
     assert (v_left, v_right) == (cfg["speed"], -cfg["speed"])
 
@@ -121,10 +121,10 @@ def test_a_robot_retracing_its_poses_is_not_turned_back_by_the_obstacle_cone():
     readings = np.full(181, 100.0)
     readings[90] = cfg["obstacle_dist"] - 1.0  # dead ahead
     st["retracing"] = 1
-    assert steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES) == (cfg["speed"], cfg["speed"])
+    assert steer(st, cfg, grid, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES) == (cfg["speed"], cfg["speed"])
     assert st["evade_phase"] == 0
     st["retracing"] = 0
-    steer(st, cfg, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES)
+    steer(st, cfg, grid, grid, 40.5, 60.5, 0.0, 60.5, 60.5, readings, ANGLES)
     assert st["evade_phase"] == 1
 
 
@@ -133,15 +133,15 @@ def test_evade_turns_until_clear_then_drives_on_for_its_poses_then_hands_back():
 
     st, cfg = _loop()
     grid, _ = _known_rooms()
-    assert evade(st, cfg, grid, 40.5, 60.5, 0.0, np.full(181, 100.0), ANGLES)[0] is False  # none in progress
+    assert evade(st, cfg, grid, grid, 40.5, 60.5, 0.0, np.full(181, 100.0), ANGLES)[0] is False  # none in progress
     st["evade_phase"] = 1
     st["evade_dir"] = 1
     blocked = np.full(181, 100.0)
     blocked[90] = 1.0
-    assert evade(st, cfg, grid, 40.5, 60.5, 0.0, blocked, ANGLES) == (True, -cfg["speed"], cfg["speed"])
+    assert evade(st, cfg, grid, grid, 40.5, 60.5, 0.0, blocked, ANGLES) == (True, -cfg["speed"], cfg["speed"])
     clear = np.full(181, 100.0)
     driven = 0
-    while evade(st, cfg, grid, 40.5, 60.5, 0.0, clear, ANGLES)[0]:
+    while evade(st, cfg, grid, grid, 40.5, 60.5, 0.0, clear, ANGLES)[0]:
         driven += 1
     assert driven == cfg["evade_poses"] and st["evade_phase"] == 0
 
