@@ -65,7 +65,8 @@ def test_training_writes_a_run_folder(tiny_model):
     assert len(baseline) == 2 and {b["agent"] for b in baseline} == {"ttr"}
     meta = json.loads(export.with_suffix(".json").read_text())
     assert meta["max_markers"] == 8 and meta["observation"] == "v2"
-    assert {"preset": "map3", "robot": {"m2p": 10}, "sensor": "ideal", "pose": "exact"} in meta["trained_on"]["robots"]
+    assert {"preset": "map3", "robot": {"m2p": 10}, "sensor": "ideal", "pose": "exact",
+            "movers": "static"} in meta["trained_on"]["robots"]
     assert meta["validation"]["sensor"] == "ideal" and meta["validation"]["pose"] == "exact"
     assert [110, 150] in meta["trained_on"]["sizes"]
 
