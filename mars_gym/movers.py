@@ -340,7 +340,8 @@ def _step_aside(x, y, i, step, truth, edt, radius, robot_x, robot_y, keep):
     """Mover ``i`` stands nearer the robot than ``keep``: it steps away from the robot by
     ``step``, straight away or up to 90 deg to either side, the first way its disc fits (no
     obstacle cell's centre within ``radius``, the robot's own rule: ``robot.collides``); cornered,
-    it stays. Off its path afterwards, it finds its way back (``_back_to_path``)."""
+    it stays. Off its path afterwards, it steps back onto it from a cell beside it
+    (``_back_to_path``); from farther off it stands where it is (rare: a step is under a cell)."""
     dx = x[i] - robot_x
     dy = y[i] - robot_y
     d = math.hypot(dx, dy)
