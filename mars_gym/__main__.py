@@ -70,9 +70,9 @@ def run(args: argparse.Namespace) -> dict:
                 raise ValueError(f"{option} writes the odometry the robot integrated; under --pose matched only the "
                                  "matched pose is kept: record with --pose odometry or exact")
     if args.bag:
-        from .bags import _typestore
+        from .bags import typestore
 
-        _typestore()  # rosbags is there, before the run
+        typestore()  # rosbags is there, before the run
         if Path(args.bag).exists():
             raise ValueError(f"--bag {args.bag!r} exists: a bag is written to a new folder")
     world = load_map(args.map)

@@ -23,14 +23,15 @@ import numpy as np
 from .knowledge import FREE, OCCUPIED
 from .recording import Recording
 
-__all__ = ["read_bag", "write_bag", "is_bag", "RosbagsMissing"]
+__all__ = ["read_bag", "write_bag", "is_bag", "typestore", "RosbagsMissing"]
 
 
 class RosbagsMissing(RuntimeError):
     """Bags need ``rosbags``, an optional extra."""
 
 
-def _typestore():
+def typestore():
+    """The ROS 2 message types ``rosbags`` knows, or ``RosbagsMissing`` where it is not installed."""
     try:
         from rosbags.typesys import Stores, get_typestore
     except ImportError as exc:
@@ -66,7 +67,7 @@ def _poses_at(times: np.ndarray, stamps: np.ndarray, poses: np.ndarray) -> np.nd
 def read_bag(path: str | os.PathLike, scan_topic: str = "/scan", odom_topic: str = "/odom",
              truth_topic: str | None = None, max_range: float | None = None) -> Recording:
     """A ROS 1 bag's or a rosbag2 folder's scans with the odometry (and truth) at each."""
-    store = _typestore()
+    store = typestore()
     from rosbags.highlevel import AnyReader
 
     path = Path(path)
@@ -130,7 +131,7 @@ def write_bag(recording: Recording, path: str | os.PathLike, grid: np.ndarray | 
     """Write the recording as a rosbag2 folder (sqlite3), replacing none: ``/scan``, ``/odom``,
     ``/tf``, ``/ground_truth`` (where the truth is known) and, with ``grid``, ``/map`` (G's
     values, ``resolution`` m per cell, ``origin`` the lower-left corner) at the last scan's time."""
-    store = _typestore()
+    store = typestore()
     from rosbags.rosbag2 import Writer
 
     path = Path(path)

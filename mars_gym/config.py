@@ -192,6 +192,18 @@ def replace_known(config, what: str, overrides: dict):
     return dataclasses.replace(config, **overrides)
 
 
+def preset_key(config, presets: dict, value=str) -> str:
+    """A config as it goes into a run's key: its preset's name where it is that preset, else the
+    name with every field that differs from it (each written by ``value``). The sensor's, the
+    pose's and the movers' settings are keyed so."""
+    base = presets.get(config.name)
+    if base == config:
+        return config.name
+    changed = [f"{f.name}={value(getattr(config, f.name))}" for f in dataclasses.fields(config)
+               if f.name != "name" and (base is None or getattr(base, f.name) != getattr(config, f.name))]
+    return f"{config.name}(" + ",".join(changed) + ")"
+
+
 def preset(name: str | RobotConfig = "map1", /, **overrides) -> RobotConfig:
     """The preset ``name`` (map1, map2, map3) with ``overrides`` applied."""
     return named_preset(PRESETS, name, RobotConfig, "preset", overrides)

@@ -24,7 +24,6 @@ beams pass (``fusion.fuse``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import numbers
 from collections import namedtuple
@@ -33,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jit import njit
-from .config import named_preset, replace_known
+from .config import named_preset, preset_key, replace_known
 from .planning import geodesic_distance
 from .raster import largest_component, neighbour
 from .robot import collides
@@ -110,12 +109,7 @@ class MoverConfig:
 
     def key(self) -> str:
         """The movers as they go into a run's key: the preset's name, or every changed field."""
-        base = MOVER_PRESETS.get(self.name)
-        if base == self:
-            return self.name
-        changed = [f"{f.name}={getattr(self, f.name)}" for f in dataclasses.fields(self)
-                   if f.name != "name" and (base is None or getattr(base, f.name) != getattr(self, f.name))]
-        return f"{self.name}(" + ",".join(changed) + ")"
+        return preset_key(self, MOVER_PRESETS)
 
 
 #: ``static`` is the paper's world (no mover, the default); ``office`` a few people who stop at

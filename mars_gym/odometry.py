@@ -25,7 +25,7 @@ import numbers
 from dataclasses import dataclass
 
 from ._jit import njit
-from .config import named_preset, replace_known
+from .config import named_preset, preset_key, replace_known
 
 __all__ = ["PoseConfig", "POSE_MODES", "POSE_PRESETS", "pose_preset", "pose_names", "odometry_step",
            "propagate_covariance", "NORMALS_PER_POSE"]
@@ -90,12 +90,7 @@ class PoseConfig:
 
     def key(self) -> str:
         """The pose setting as it goes into a run's key: the preset's name, or the fields changed."""
-        base = POSE_PRESETS.get(self.name)
-        if base == self:
-            return self.name
-        changed = [f"{f.name}={getattr(self, f.name)}" for f in dataclasses.fields(self)
-                   if f.name != "name" and (base is None or getattr(base, f.name) != getattr(self, f.name))]
-        return f"{self.name}(" + ",".join(changed) + ")"
+        return preset_key(self, POSE_PRESETS)
 
 
 #: the odometry figures (ours: 5 % of distance, 5 % of turn, 0.02 rad per metre) are those the

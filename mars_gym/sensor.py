@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jit import njit
-from .config import named_preset, replace_known
+from .config import named_preset, preset_key, replace_known
 from .lidar import cast_ray, dda_next, dda_start
 from .movers import disc_range
 
@@ -94,13 +94,7 @@ class SensorConfig:
 
     def key(self) -> str:
         """The sensor as it goes into a run's key: the preset's name, or every field when changed."""
-        base = SENSOR_PRESETS.get(self.name)
-        if base == self:
-            return self.name
-        changed = [f"{f.name}={getattr(self, f.name):g}" if not isinstance(getattr(self, f.name), bool)
-                   else f"{f.name}={getattr(self, f.name)}" for f in dataclasses.fields(self)
-                   if f.name != "name" and (base is None or getattr(base, f.name) != getattr(self, f.name))]
-        return f"{self.name}(" + ",".join(changed) + ")"
+        return preset_key(self, SENSOR_PRESETS, lambda v: str(v) if isinstance(v, bool) else f"{v:g}")
 
 
 #: Datasheet accuracies (a +-bound) are read as two standard deviations. The dropout and spurious

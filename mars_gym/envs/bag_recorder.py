@@ -24,9 +24,9 @@ class RecordEpisodeBags(gym.Wrapper):
 
     def __init__(self, env: gym.Env, folder: str | os.PathLike, name_prefix: str = "episode"):
         super().__init__(env)
-        from ..bags import _typestore
+        from ..bags import typestore
 
-        _typestore()  # rosbags is there, before any episode
+        typestore()  # rosbags is there, before any episode
         self.folder = check_writable(folder, "folder", folder=True)
         self.name_prefix = name_prefix
         self.episode = 0

@@ -119,18 +119,23 @@ def movers_markdown(rows: list[dict], maps: list[str], agents_order: list[str]) 
                 continue
 
             def mean(key, g=g):
-                return float(np.mean([float(r[key]) for r in g if r.get(key) not in (None, "")] or [math.nan]))
+                return _column_mean(g, key)
             lines.append(f"| {m} | {a} | {len(g)} | {mean('ghost_cells'):.0f} | {100 * mean('ghost_share'):.3f} | "
                          f"{mean('ghost_cells_peak'):.0f} | {mean('mover_collisions'):.1f} | "
                          f"{mean('abandoned_by_movers'):.1f} | {mean('movers_retried'):.1f} |")
     return lines + [""]
 
 
+def _column_mean(g: list[dict], key: str) -> float:
+    """The mean of a column over runs that have it (an older runs.csv may leave it empty)."""
+    return float(np.mean([float(r[key]) for r in g if r.get(key) not in (None, "")] or [math.nan]))
+
+
 def _quality_cells(g: list[dict]) -> str:
     """The accuracy columns of Table 4: occupied precision and recall, false free (%), pose error
     (RMS px), collisions and false markers (docs/realism.md)."""
     def mean(key):
-        return float(np.mean([float(r[key]) for r in g if r.get(key) not in (None, "")] or [math.nan]))
+        return _column_mean(g, key)
     return (f"{mean('occupied_precision'):.3f} | {mean('occupied_recall'):.3f} | {100 * mean('false_free'):.3f} | "
             f"{mean('pose_error_rms_px'):.2f} | {mean('collisions'):.1f} | {mean('false_markers'):.0f}")
 
