@@ -38,12 +38,15 @@ from .raster import largest_component, neighbour
 from .robot import collides
 
 __all__ = ["MoverConfig", "MOVER_PRESETS", "mover_preset", "mover_names", "Crowd", "new_crowd", "no_crowd",
-           "move_crowd", "disc_range", "touches_crowd", "YIELD_MARGIN", "GIVE_WAY_POSES"]
+           "move_crowd", "disc_range", "touches_crowd", "YIELD_MARGIN", "GIVE_WAY_POSES", "WALL_MARGIN"]
 
 #: a mover waits where its next step would come within this (px) of the robot's disc
 YIELD_MARGIN = 1.0
 #: ... and gives way (takes its next waypoint) after waiting this many poses
 GIVE_WAY_POSES = 30
+#: a mover's path keeps this much (px) more than its radius from the walls, so that it has room to
+#: step aside from the robot (a person against a wall, met from the side, was run into)
+WALL_MARGIN = 1.0
 #: the route each mover walks, drawn ahead: this many waypoints, then it starts over
 ROUTE_LENGTH = 64
 
@@ -175,9 +178,9 @@ def new_crowd(config: MoverConfig, free: np.ndarray, edt: np.ndarray, robot_x: f
     if config.static:
         return no_crowd()
     radius = config.radius * robot_radius
-    # the robot starts in the largest free component; a mover walks where its disc fits, in the
-    # part of it nearest the robot
-    room = _component_of(largest_component(free) & (edt > radius), robot_x, robot_y)
+    # the robot starts in the largest free component; a mover walks where its disc fits with
+    # ``WALL_MARGIN`` to spare (room to step aside from the robot), in the part nearest the robot
+    room = _component_of(largest_component(free) & (edt > radius + WALL_MARGIN), robot_x, robot_y)
     cells = np.argwhere(room)
     capacity = int(0.1 * cells.shape[0] / (math.pi * radius * radius))
     if config.count > capacity:
@@ -325,30 +328,38 @@ def _back_to_path(hops, cx, cy, wx, wy):
     return -1
 
 
-#: the directions a mover tries to step aside in, from straight away from the robot (rad)
-_ASIDE = (0.0, math.pi / 4, -math.pi / 4, math.pi / 2, -math.pi / 2)
+#: a mover steps aside in one of this many directions around it
+_ASIDE_DIRECTIONS = 16
 
 
 @njit
 def _step_aside(x, y, i, step, truth, edt, radius, robot_x, robot_y, keep):
-    """Mover ``i`` stands nearer the robot than ``keep``: it steps away from the robot by
-    ``step``, straight away or up to 90 deg to either side, the first way its disc fits (no
-    obstacle cell's centre within ``radius``, the robot's own rule: ``robot.collides``); cornered,
-    it stays. Off its path afterwards, it steps back onto it from a cell beside it
-    (``_back_to_path``); from farther off it stands where it is (rare: a step is under a cell)."""
+    """Mover ``i`` stands nearer the robot than ``keep``: it steps by ``step`` in whichever of
+    ``_ASIDE_DIRECTIONS`` directions takes it farthest from the robot with its disc clear of the
+    walls (no obstacle cell's centre within ``radius``, the robot's own rule: ``robot.collides``),
+    so that a person against a wall slides along it rather than stand in the robot's way; one that
+    no step takes farther off stays. Off its path afterwards, it steps back onto it from a cell
+    beside it (``_back_to_path``)."""
     dx = x[i] - robot_x
     dy = y[i] - robot_y
-    d = math.hypot(dx, dy)
-    if d >= keep or d == 0.0:
+    best = dx * dx + dy * dy
+    if best >= keep * keep or best == 0.0:
         return
     away = math.atan2(dy, dx)
-    for turn in _ASIDE:
+    bx = x[i]
+    by = y[i]
+    for k in range(_ASIDE_DIRECTIONS):
+        # straight away first, then ever wider to either side: a tie goes to the straighter step
+        turn = ((k + 1) // 2) * (2.0 * math.pi / _ASIDE_DIRECTIONS) * (1.0 if k % 2 == 1 else -1.0)
         nx = x[i] + math.cos(away + turn) * step
         ny = y[i] + math.sin(away + turn) * step
-        if not collides(truth, edt, nx, ny, radius):
-            x[i] = nx
-            y[i] = ny
-            return
+        d = (nx - robot_x) ** 2 + (ny - robot_y) ** 2
+        if d > best + 1e-12 and not collides(truth, edt, nx, ny, radius):
+            best = d
+            bx = nx
+            by = ny
+    x[i] = bx
+    y[i] = by
 
 
 @njit

@@ -121,6 +121,44 @@ def test_the_robot_never_passes_through_a_mover():
     assert metrics["mover_collisions"] <= metrics["collisions"]
 
 
+def test_a_mover_against_a_wall_slides_along_it_out_of_the_robots_way():
+    from mars_gym.movers import YIELD_MARGIN, move_crowd, new_crowd
+    from mars_gym.raster import clearance
+    from mars_gym.robot import collides
+
+    truth = np.ones((20, 40), dtype=np.uint8)
+    truth[:, :1] = truth[:, -1:] = truth[:1] = truth[-1:] = 0
+    edt = clearance(truth)
+    crowd = new_crowd(mover_preset("office", count=1), truth.astype(bool), edt, 30.0, 10.0, 2.0, 1.0,
+                      np.random.default_rng(0))
+    # paused, its disc against the bottom wall (whose cells' centres lie at y = 19.5)
+    crowd.x[0], crowd.y[0], crowd.pause[0] = 20.0, 19.5 - crowd.radius - 0.01, 10**6
+    robot_x, robot_y = 20.0, crowd.y[0] - 2.0 - crowd.radius - 0.5  # straight above it, nearer than it keeps
+    gap = []
+    for _ in range(6):
+        move_crowd(crowd.x, crowd.y, crowd.radius, crowd.speed, crowd.pause, crowd.waited, crowd.route, crowd.pauses,
+                   crowd.leg, crowd.waypoint_x, crowd.waypoint_y, crowd.next_hop, truth, edt, robot_x, robot_y, 2.0,
+                   1.0)
+        gap.append(math.hypot(crowd.x[0] - robot_x, crowd.y[0] - robot_y) - 2.0 - crowd.radius)
+        robot_y += 0.5  # the robot comes on at half a pixel per pose
+    # straight away is the wall: the mover slides along it and the robot, coming on, never reaches it
+    assert min(gap) > 0.0 and gap[-1] > gap[0] and max(gap) <= 2.0 + 1.0 + YIELD_MARGIN
+    assert abs(crowd.x[0] - 20.0) > 4.0 * abs(crowd.y[0] - (19.5 - crowd.radius - 0.01))
+    assert not collides(truth, edt, crowd.x[0], crowd.y[0], crowd.radius)
+
+
+def test_a_movers_path_leaves_it_room_to_step_aside_from_the_walls():
+    from mars_gym.movers import WALL_MARGIN
+
+    ex = Explorer("map2", "map2", movers="crowd")
+    ex.reset(np.random.default_rng(3))
+    crowd, edt = ex.crowd, ex.world.edt
+    on_path = (crowd.next_hop >= 0).any(axis=0)
+    assert on_path.sum() > 1000
+    assert edt[on_path].min() > crowd.radius + WALL_MARGIN
+    assert edt[crowd.waypoint_y, crowd.waypoint_x].min() > crowd.radius + WALL_MARGIN
+
+
 def test_static_keeps_every_pinned_pose_and_draws_nothing_more():
     runs = []
     for movers in (None, "static"):

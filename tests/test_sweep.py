@@ -325,3 +325,16 @@ def test_the_sweep_gives_marker_settings_to_agents_by_their_action_type_not_thei
     assert by_label["frontier"].env == {"prune_unreachable": False}
     with pytest.raises(dataclasses.FrozenInstanceError):
         by_label["frontier"].seed = 3
+
+
+def test_the_retry_rule_is_a_setting_of_its_own_in_the_key_and_the_row():
+    def tasks(*extra):
+        args = cli.build_parser().parse_args(["--maps", "map1", "--agents", "msp", "--seeds", "1", *extra])
+        return cli.build_tasks(args)[0]
+
+    paper, retry = tasks("--movers", "office")[0], tasks("--movers", "office", "--retry-blocked")[0]
+    assert paper.row()["movers"] == "office" and retry.row()["movers"] == "office(retry_blocked=True)"
+    assert paper.settings != retry.settings and paper.key() != retry.key()
+    assert retry.movers_config().retry_blocked and not paper.movers_config().retry_blocked
+    with pytest.raises(ValueError, match="--retry-blocked needs --movers"):
+        tasks("--retry-blocked")

@@ -34,7 +34,7 @@ from mars_gym.config import preset as make_preset
 from mars_gym.envs.mars_explore import DECISIONS
 from mars_gym.explorer import PLANNERS, PRUNE_DEFAULT, Explorer
 from mars_gym.files import check_writable, write_atomic
-from mars_gym.movers import mover_names
+from mars_gym.movers import mover_names, mover_preset
 from mars_gym.odometry import pose_names
 from mars_gym.sensor import sensor_names
 from mars_gym.world import MapError, World
@@ -104,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--movers", choices=mover_names(), default="static",
                         help="people walking through every run's map: static (the paper's frozen world), "
                              "office (a few), crowd (tens); docs/movers.md")
+    parser.add_argument("--retry-blocked", action="store_true",
+                        help="with --movers: a marker abandoned where a mover stood returns to the list once the "
+                             "fused map shows its spot reachable again (off: the paper's rule)")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                         help="workers of the pool / local Ray; 0: every run in this process, one after another "
                              "(for a debugger)")
@@ -139,13 +142,17 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
     if args.preset is not None and args.preset not in preset_names():
         raise ValueError(f"--preset {args.preset!r}: unknown; known: {preset_names()}")
     prune = args.prune == "on"
+    if args.retry_blocked and args.movers == "static":
+        raise ValueError("--retry-blocked needs --movers (office, crowd): with no mover, no marker is blocked by one")
+    movers_settings = (("retry_blocked", True),) if args.retry_blocked else ()
+    movers_label = mover_preset(args.movers, **dict(movers_settings)).key()
     robots = []  # per map: its preset, the robot, the run size, the settings key
     for entry in maps:  # before the agents: a learned one loads torch and its model
         name = args.preset or default_preset_name(entry.world.builtin_name)
         cfg = make_preset(name, **overrides)  # bad keys or values fail here
         Explorer(entry.world, cfg).start_candidates()  # a map no robot fits fails here, naming both
         robots.append((name, expected_poses(entry.world, cfg),
-                       settings_key(name, overrides, prune, args.decision, args.sensor, args.pose, args.movers)))
+                       settings_key(name, overrides, prune, args.decision, args.sensor, args.pose, movers_label)))
     specs = [parse_agent(text) for text in (args.agents or agents.names())]
     if any(s.name == "ppo" for s in specs):
         from agents.ppo import DEFAULT_MODEL
@@ -183,7 +190,7 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
                                          params=spec.params, agent_params=spec.params_json,
                                          env={**env, "prune_unreachable": prune}, seed=seed, settings=key,
                                          overrides=overrides, cost=cost, sensor=args.sensor, pose=args.pose,
-                                         movers=args.movers))
+                                         movers=args.movers, movers_settings=movers_settings))
     labels = list(dict.fromkeys(labels))
     if args.reference != DEFAULT_REFERENCE and args.reference not in labels:
         raise ValueError(f"--reference {args.reference!r}: not an agent of this sweep ({labels})")

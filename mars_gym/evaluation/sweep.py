@@ -166,11 +166,19 @@ class RunTask:
     sensor: str = "ideal"  # the LiDAR's preset (part of the settings key when not ideal)
     pose: str = "exact"  # how the robot knows its pose (likewise)
     movers: str = "static"  # people walking through the map (likewise)
+    movers_settings: tuple = ()  # (field, value) pairs over the movers' preset: ``retry_blocked``
+
+    def movers_config(self):
+        from mars_gym.movers import mover_preset
+
+        return mover_preset(self.movers, **dict(self.movers_settings))
 
     def row(self) -> dict:
         """The fields a runs.csv row keeps of its task."""
-        return {k: getattr(self, k) for k in ("map", "map_digest", "map_set", "preset", "agent", "agent_params",
-                                              "seed", "settings", "sensor", "pose", "movers")}
+        row = {k: getattr(self, k) for k in ("map", "map_digest", "map_set", "preset", "agent", "agent_params",
+                                             "seed", "settings", "sensor", "pose")}
+        row["movers"] = self.movers_config().key() if self.movers_settings else self.movers
+        return row
 
     def slot(self) -> tuple:
         return run_slot(self.row())
@@ -216,7 +224,7 @@ def _run(task: RunTask, world: World | None) -> dict:
     if world.digest() != task.map_digest:
         raise MapError(f"map {task.path!r} changed on disk since the sweep started")
     env = MarsExploreEnv(map=world, preset=task.preset, robot=task.overrides, sensor=task.sensor, pose=task.pose,
-                         movers=task.movers, **options)
+                         movers=task.movers_config(), **options)
     result = agents.run_episode(agent, env, seed=task.seed)
     out = {"planner": env.planner, "prune": int(env.prune_unreachable)}
     if task.image:
