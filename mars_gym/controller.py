@@ -65,17 +65,37 @@ def front_blocked(readings, rel_angles, cone, obstacle_dist, radius):
 
 
 @njit
-def _forward_blocked(grid, seen, cfg, x, y, theta, v_left, v_right, radius):
+def _forward_blocked(grid, seen, cfg, x, y, theta, v_left, v_right, radius, readings, rel_angles):
     """Would the translation of these wheel speeds run into a known obstacle? Known: in the grid
     the robot plans on, and with ``cfg.forward_on_seen`` (a route planned on the truth among
-    movers) in G, ``seen``, too: a person the LiDAR shows is no wall of the truth."""
+    movers) in G, ``seen``, too: a person the LiDAR shows is no wall of the truth. Among movers
+    (``cfg.forward_on_returns``) also where a return of the last scan would lie inside the
+    robot's disc: a person's disc passes between cell centres, which the cell tests miss."""
     v = 0.5 * (v_left + v_right)
     nx = x + v * math.cos(theta)
     ny = y + v * math.sin(theta)
     # G marks obstacles 0 like the ground truth: the robot's own collision test, run on G
     if obstacle_within(grid, nx, ny, radius):
         return True
+    if cfg.forward_on_returns != 0 and _return_within(readings, rel_angles, cfg.max_range, v, radius):
+        return True
     return cfg.forward_on_seen != 0 and obstacle_within(seen, nx, ny, radius)
+
+
+@njit
+def _return_within(readings, rel_angles, max_range, v, radius):
+    """Whether a return (a reading short of ``max_range``) would lie within ``radius`` of the
+    robot after ``v`` px straight ahead (in the robot's frame: the scan was taken where it stands)."""
+    r2 = radius * radius
+    for b in range(rel_angles.shape[0]):
+        r = readings[b]
+        if r >= max_range:
+            continue
+        ex = r * math.cos(rel_angles[b]) - v
+        ey = r * math.sin(rel_angles[b])
+        if ex * ex + ey * ey < r2:
+            return True
+    return False
 
 
 @njit
@@ -150,7 +170,7 @@ def evade(st, cfg, grid, seen, x, y, theta, readings, rel_angles):
         st.evade_timer = cfg.evade_poses
     if st.evade_phase == 2:  # driving along the free side for mOd
         if front_blocked(readings, rel_angles, cfg.cone, mod, radius) or _forward_blocked(
-                grid, seen, cfg, x, y, theta, speed, speed, radius):
+                grid, seen, cfg, x, y, theta, speed, speed, radius, readings, rel_angles):
             st.evade_phase = 1
             vl, vr = _turn(speed, st.evade_dir)
             return True, vl, vr
@@ -236,7 +256,7 @@ def steer(st, cfg, grid, seen, x, y, theta, gx, gy, readings, rel_angles):
     err = math.atan2(gy - y, gx - x) - theta
     err = math.atan2(math.sin(err), math.cos(err))
     if st.retracing != 0:
-        return _retrace_step(cfg, grid, seen, x, y, theta, gx, gy, err)
+        return _retrace_step(cfg, grid, seen, x, y, theta, gx, gy, err, readings, rel_angles)
     if abs(err) > cfg.turn_in_place:
         return _turn(speed, 1 if err > 0 else -1)
     diff = 0.5 * err * cfg.wheel_base
@@ -248,7 +268,7 @@ def steer(st, cfg, grid, seen, x, y, theta, gx, gy, readings, rel_angles):
     v_left = base - 0.5 * diff
     v_right = base + 0.5 * diff
     if front_blocked(readings, rel_angles, cfg.cone, cfg.obstacle_dist, cfg.radius) or _forward_blocked(
-            grid, seen, cfg, x, y, theta, v_left, v_right, cfg.radius):
+            grid, seen, cfg, x, y, theta, v_left, v_right, cfg.radius, readings, rel_angles):
         st.evade_phase = 1
         st.evade_dir = evade_direction(readings, rel_angles)
         st.evades += 1
@@ -261,7 +281,7 @@ RETRACE_TURN = 0.05
 
 
 @njit
-def _retrace_step(cfg, grid, seen, x, y, theta, gx, gy, err):
+def _retrace_step(cfg, grid, seen, x, y, theta, gx, gy, err, readings, rel_angles):
     """A wedged robot's way back along its own poses: face the next one, then step straight at it,
     no farther than it lies. Every waypoint is a pose it stood on, so the cone evasion that
     spins a robot standing closer than mOd to walls never starts; a step onto a known obstacle
@@ -271,7 +291,7 @@ def _retrace_step(cfg, grid, seen, x, y, theta, gx, gy, err):
     if abs(err) > RETRACE_TURN:
         return turn
     v = min(speed, math.hypot(gx - x, gy - y))
-    if _forward_blocked(grid, seen, cfg, x, y, theta, v, v, cfg.radius):
+    if _forward_blocked(grid, seen, cfg, x, y, theta, v, v, cfg.radius, readings, rel_angles):
         return turn
     return v, v
 

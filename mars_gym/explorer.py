@@ -561,6 +561,8 @@ class Explorer:
         cfg.exact_walk = 1 if sensor.ideal and self.movers_config.static else 0
         cfg.exact_fuse = 1 if not self.noisy and not self.movers_config.static else 0
         cfg.forward_on_seen = 1 if self.plan_on == "truth" and not self.movers_config.static else 0
+        # a person is a disc, not cells: the scan's returns show where one stands to the sub-pixel
+        cfg.forward_on_returns = 0 if self.movers_config.static else 1
         cfg.range_sd = sensor.range_sd / cell
         cfg.range_share = sensor.range_share
         cfg.angle_sd = math.radians(sensor.angle_sd_deg)

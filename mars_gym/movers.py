@@ -249,17 +249,22 @@ def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_
     within ``YIELD_MARGIN`` of the robot's reach (its radius and one pose's drive: the robot moves
     after the movers) waits, and takes its next waypoint after ``GIVE_WAY_POSES``; one the robot
     came nearer than that, walking or paused, steps aside (``_step_aside``), at the robot's speed
-    where its own is less."""
+    where its own is less; one cornered there walks on along its path, paused or not, where that
+    takes it farther from the robot (else a robot and a person in a corner would wait on each other
+    for ever)."""
     h = next_hop.shape[1]
     w = next_hop.shape[2]
     keep = robot_radius + robot_speed + radius + YIELD_MARGIN
     for i in range(x.shape[0]):
         j = route[i, leg[i]]
-        if (x[i] - robot_x) ** 2 + (y[i] - robot_y) ** 2 < keep * keep:  # the robot came near: make room
+        near2 = (x[i] - robot_x) ** 2 + (y[i] - robot_y) ** 2
+        cornered = False
+        if near2 < keep * keep:  # the robot came near: make room
             # a person the robot comes at hurries aside, as fast as the robot drives if need be
-            _step_aside(x, y, i, max(speed[i], robot_speed), truth, edt, radius, robot_x, robot_y, keep)
-            continue
-        if pause[i] > 0:
+            if _step_aside(x, y, i, max(speed[i], robot_speed), truth, edt, radius, robot_x, robot_y, keep):
+                continue
+            cornered = True  # no step aside takes it farther off: it walks on if its path does
+        if pause[i] > 0 and not cornered:
             pause[i] -= 1
             continue
         gx = waypoint_x[j] + 0.5
@@ -303,7 +308,7 @@ def move_crowd(x, y, radius, speed, pause, waited, route, pauses, leg, waypoint_
                 break
         rdx = nx - robot_x
         rdy = ny - robot_y
-        if rdx * rdx + rdy * rdy < keep * keep:
+        if rdx * rdx + rdy * rdy < keep * keep and not (cornered and rdx * rdx + rdy * rdy > near2):
             waited[i] += 1  # yield to the robot
             if waited[i] >= GIVE_WAY_POSES:
                 waited[i] = 0
@@ -337,14 +342,14 @@ def _step_aside(x, y, i, step, truth, edt, radius, robot_x, robot_y, keep):
     """Mover ``i`` stands nearer the robot than ``keep``: it steps by ``step`` in whichever of
     ``_ASIDE_DIRECTIONS`` directions takes it farthest from the robot with its disc clear of the
     walls (no obstacle cell's centre within ``radius``, the robot's own rule: ``robot.collides``),
-    so that a person against a wall slides along it rather than stand in the robot's way; one that
-    no step takes farther off stays. Off its path afterwards, it steps back onto it from a cell
-    beside it (``_back_to_path``)."""
+    so that a person against a wall slides along it rather than stand in the robot's way. Returns
+    whether it stepped (a cornered one walks on along its path where that leads away). Off its
+    path afterwards, it steps back onto it from a cell beside it (``_back_to_path``)."""
     dx = x[i] - robot_x
     dy = y[i] - robot_y
     best = dx * dx + dy * dy
     if best >= keep * keep or best == 0.0:
-        return
+        return False
     away = math.atan2(dy, dx)
     bx = x[i]
     by = y[i]
@@ -358,8 +363,10 @@ def _step_aside(x, y, i, step, truth, edt, radius, robot_x, robot_y, keep):
             best = d
             bx = nx
             by = ny
+    moved = bx != x[i] or by != y[i]
     x[i] = bx
     y[i] = by
+    return moved
 
 
 @njit

@@ -112,6 +112,7 @@ LOOP_CONFIG = np.dtype([
     ("exact_walk", _I),  # the ideal sensor walks cell by cell (sensor.sense)
     ("exact_fuse", _I),  # the ideal sensor at the exact pose among movers: one walk (fusion.fuse_exact_scan)
     ("forward_on_seen", _I),  # routes planned on the truth among movers: a step into G's obstacles is refused too
+    ("forward_on_returns", _I),  # among movers: a step that would put a return inside the robot's disc is refused
     ("wrap_beams", _I),  # the beams close a circle (a beam's neighbours wrap around)
     ("pose_mode", _I),  # index into odometry.POSE_MODES
     ("turn_per_turn", _F),

@@ -147,6 +147,24 @@ def test_a_mover_against_a_wall_slides_along_it_out_of_the_robots_way():
     assert not collides(truth, edt, crowd.x[0], crowd.y[0], crowd.radius)
 
 
+def test_the_robot_refuses_a_step_that_puts_a_return_inside_its_disc_among_movers_only():
+    from mars_gym.controller import _return_within
+
+    # a person beside the robot, 80 deg off its heading, 0.02 px clear of its disc: the cells of G
+    # miss it, its return does not
+    angles = np.radians(np.arange(-90.0, 91.0))
+    readings = np.full(angles.shape, 70.0)
+    readings[170] = 4.02
+    assert _return_within(readings, angles, 70.0, 1.0, 4.0)  # a step ahead would overlap it
+    assert not _return_within(readings, angles, 70.0, 0.0, 4.0)  # turning in place does not
+    readings[170] = 70.0  # no return: nothing there
+    assert not _return_within(readings, angles, 70.0, 1.0, 4.0)
+    for movers, flag in (("static", 0), ("office", 1)):
+        ex = Explorer("map1", "map1", movers=movers)
+        ex.reset(np.random.default_rng(0))
+        assert ex._loop_config[0]["forward_on_returns"] == flag  # the paper's robot keeps its own tests
+
+
 def test_a_movers_path_leaves_it_room_to_step_aside_from_the_walls():
     from mars_gym.movers import WALL_MARGIN
 
