@@ -28,7 +28,7 @@ from .ros import write_ros_map
 from .scan_matching import match_scan
 from .sensor import SensorConfig, sensor_preset
 
-__all__ = ["replay", "ReplayResult", "MATCHERS", "MAX_CANVAS_CELLS"]
+__all__ = ["replay", "ReplayResult", "MATCHERS", "MAX_CANVAS_CELLS", "range_step"]
 
 MATCHERS = ("matched", "none")
 #: a canvas larger than this many cells is refused (a log in the wrong unit, or a wild odometry)
@@ -58,6 +58,16 @@ class ReplayResult:
         pgm, yml = write_ros_map(self.grid, out / "map", resolution=self.resolution,
                                  origin=(self.origin[0], self.origin[1], 0.0))
         return csv, pgm, yml
+
+
+def range_step(ranges: np.ndarray, sample: int = 200_000) -> float:
+    """The precision a log keeps its ranges to (m): the least gap between two distinct finite
+    ranges (of up to ``sample`` of them), at most 1 cm; 0 for one range or none."""
+    flat = ranges[np.isfinite(ranges)].ravel()[:sample]
+    values = np.unique(flat)
+    if values.size < 2:
+        return 0.0
+    return float(min(np.diff(values).min(), 0.01))
 
 
 def _check_resolution(resolution) -> float:
@@ -113,7 +123,11 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     weights, inlier = np.zeros(k), np.zeros(k, dtype=np.bool_)
     cov = np.zeros((3, 3))
     max_px = rec.max_range / res
-    range_sd, share = sensor.range_sd / res, sensor.range_share
+    # a log keeps its ranges to some precision (a CARMEN log written by us to 0.1 mm): an exact
+    # range rounded down would give its hit to the free cell before the wall, so the fusion's
+    # range sd is at least half the log's step
+    range_sd = max(sensor.range_sd, 0.5 * range_step(rec.ranges)) / res
+    share = sensor.range_share
     turn_px = pose.turn_per_metre * res
     fwd_turn = pose.forward_per_turn / res
     wrap = bool(abs(abs(rec.angles[-1] - rec.angles[0]) + abs(rec.angles[1] - rec.angles[0]) - 2 * math.pi) < 1e-6)

@@ -396,12 +396,12 @@ def test_summary_keeps_an_imperfect_robots_runs_apart_with_their_accuracy():
 
 
 def test_a_lost_robot_ends_its_episode_even_with_the_completion_check():
-    # this seed's matcher drifts off map1 (docs/realism.md); the completion check must not go on
-    ex = Explorer("map1", "map1", sensor="rplidar_a1", pose="matched", completion_check=True)
+    # a belief that leaves the map (a matcher that lost the pose): the completion check must not go on
+    ex = Explorer("map1", "map1", sensor="rplidar_a1", pose="odometry", completion_check=True)
     ex.reset(np.random.default_rng(0))
+    k = ex.poses
+    ex.px[k] -= ex.world.shape[1]  # the belief jumps a map's width off to the left
     ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=300_000)
-    h, w = ex.world.shape
-    xs, ys = ex.trajectory[:, 0], ex.trajectory[:, 1]
-    inside = (0 <= xs) & (xs < w) & (0 <= ys) & (ys < h)
     assert ex.lost and ex.done and ex.metrics()["lost"]
-    assert inside[:-1].all() and not inside[-1]  # it ended at the first pose its belief left the map
+    assert ex.poses == k + 1  # it ended at the first pose after its belief left the map
+    assert ex.trajectory[-1, 0] < 0 and (ex.trajectory[:k, 0] >= 0).all()

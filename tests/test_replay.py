@@ -84,6 +84,10 @@ def test_a_simulated_run_written_and_replayed_gives_its_poses_back(tmp_path):
     assert len(xs) > 100
     near = [np.min(np.hypot(sim[:, 1] - x, sim[:, 0] - y)) <= 1.5 for x, y in zip(wx[::25], wy[::25])]
     assert np.mean(near) > 0.95
+    # cell for cell: an exact range kept to the log's precision still gives its hit to the wall's
+    # cell, not to the free cell before it (30 % of them did)
+    cx, cy = np.rint(wx).astype(int), np.rint(wy).astype(int)
+    assert np.mean(ex.grid[cy, cx] == OCCUPIED) > 0.99
     matched = replay(rec, resolution=ex.cell_size, matcher="matched")
     error_px = np.hypot(*(matched.poses[:, :2] - rec.truth[:, :2]).T) / ex.cell_size
     assert np.sqrt(np.mean(error_px ** 2)) < 0.5
@@ -162,3 +166,12 @@ def test_every_episode_of_the_env_is_written_as_a_bag(tmp_path):
     assert first.ranges.shape[0] >= 3000 and first.ranges.shape[1] == 181
     np.testing.assert_allclose(first.truth, first.odometry)  # the exact pose
     assert seen and all(p % 100 == 0 for p in seen)  # the caller's own hook still ran
+
+
+def test_the_range_step_of_a_log_is_its_precision():
+    from mars_gym.replay import range_step
+
+    ranges = np.array([[1.25, 1.5, np.inf], [2.0, 1.25, np.nan]])
+    assert range_step(ranges) == 0.01  # at most a centimetre
+    assert range_step(np.round(np.linspace(1.0, 1.1, 50), 4)[None]) == pytest.approx(0.002, abs=1e-9)
+    assert range_step(np.array([[np.inf, 3.0]])) == 0.0
