@@ -351,6 +351,9 @@ PRUNE_DEFAULT = False
 BLOCK_RULES = ("local", "disk")
 #: the ghosts' peak is counted at a decision this many poses after the last count at most
 GHOST_SAMPLE_POSES = 1000
+#: a ghost within this (px) of a mover's disc is the mover as the LiDAR shows it now, not a ghost left
+#: behind (``Explorer.stale_ghosts``): its disc's edge and the hit a cell beyond it
+STANDING_MARGIN = 1.5
 #: a view target (the completion check's) is reached this close to its cell's centre (px)
 VIEW_REACH = 1.0
 #: poses of noise an imperfect robot draws at a time
@@ -671,6 +674,7 @@ class Explorer:
         self.abandoned_by_movers = 0
         self.movers_retried = 0
         self._ghost_cells = 0
+        self._stale_ghost_cells = 0
         self._next_ghost_count = 0
         self._retry_spots: list[tuple[int, int, np.ndarray, np.ndarray]] = []
         n_beams = self.rel_angles.shape[0]
@@ -785,6 +789,21 @@ class Explorer:
         """Ghost cells as a mask: G calls them occupied, the static truth has them free (where a
         mover was seen and no later beam has passed; noise leaves some too)."""
         return (self.grid == OCCUPIED) & self.world.free
+
+    def stale_ghosts(self) -> np.ndarray:
+        """The ghosts no mover stands on now (beyond ``STANDING_MARGIN`` px of every mover's
+        disc): obstacles left where a person was, the trails that mapping stacks never clear. A
+        person the LiDAR shows where they stand is a ghost of the static truth but mapped right."""
+        ghosts = self.ghosts()
+        crowd = self.crowd
+        if crowd.x.shape[0] == 0 or not ghosts.any():
+            return ghosts
+        ys, xs = np.nonzero(ghosts)
+        reach = crowd.radius + STANDING_MARGIN
+        near = ((xs[:, None] + 0.5 - crowd.x[None]) ** 2 + (ys[:, None] + 0.5 - crowd.y[None]) ** 2
+                <= reach * reach).any(axis=1)
+        ghosts[ys[near], xs[near]] = False
+        return ghosts
 
     def _after_movers(self, event: int, target_before: int) -> int:
         """The movers' books at a return of the pose loop: the ghosts' peak (counted every
@@ -1128,8 +1147,11 @@ class Explorer:
         movers and the retry rule's retries."""
         if exact:
             self._ghost_cells = int(np.count_nonzero(self.ghosts())) if self.realism else 0
+            self._stale_ghost_cells = int(np.count_nonzero(self.stale_ghosts())) if self.realism else 0
         self.ghost_cells_peak = max(self.ghost_cells_peak, self._ghost_cells)
-        return {"ghost_cells": self._ghost_cells, "ghost_share": self._ghost_cells / max(1, self._n_reachable),
+        free = max(1, self._n_reachable)
+        return {"ghost_cells": self._ghost_cells, "ghost_share": self._ghost_cells / free,
+                "stale_ghost_cells": self._stale_ghost_cells, "stale_ghost_share": self._stale_ghost_cells / free,
                 "ghost_cells_peak": self.ghost_cells_peak, "mover_collisions": int(self._st.mover_collisions),
                 "abandoned_by_movers": self.abandoned_by_movers, "movers_retried": self.movers_retried}
 

@@ -204,6 +204,20 @@ def test_an_office_run_counts_what_the_movers_did():
     metrics = env.unwrapped.metrics()
     assert 0 <= metrics["ghost_cells"] <= metrics["ghost_cells_peak"]
     assert metrics["ghost_share"] < 0.001  # ghosts at the end: under 0.1 % of the free space
+    assert 0 <= metrics["stale_ghost_cells"] <= metrics["ghost_cells"] and "stale_ghost_cells" in info
+    # a ghost where a mover stands now is the mover, seen; one where none stands is left behind
+    from mars_gym.explorer import STANDING_MARGIN
+
+    crowd = ex.crowd
+    free_y, free_x = np.nonzero(ex.world.free & (ex.grid != OCCUPIED))
+    far = np.hypot(free_x[:, None] + 0.5 - crowd.x, free_y[:, None] + 0.5 - crowd.y).min(axis=1)
+    lone = np.argmax(far)
+    under = (int(crowd.y[0]), int(crowd.x[0]))
+    ex.grid[free_y[lone], free_x[lone]] = OCCUPIED
+    ex.grid[under] = OCCUPIED
+    stale = ex.stale_ghosts()
+    assert far[lone] > crowd.radius + STANDING_MARGIN
+    assert stale[free_y[lone], free_x[lone]] and not stale[under] and ex.ghosts()[under]
     env.close()
 
 

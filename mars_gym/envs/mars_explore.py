@@ -487,6 +487,7 @@ class MarsExploreEnv(gym.Env):
             "lost": m["lost"],
             # what the movers did (docs/movers.md); 0 in the static world
             "ghost_cells": m["ghost_cells"],
+            "stale_ghost_cells": m["stale_ghost_cells"],
             "mover_collisions": m["mover_collisions"],
             "abandoned_by_movers": m["abandoned_by_movers"],
         }

@@ -17,14 +17,15 @@ from .stats import paired_poses, ratio_summary
 COLUMNS = ["map", "map_digest", "map_set", "preset", "agent", "agent_params", "seed", "settings", "sensor", "pose",
            "movers", "planner", "prune", "poses", "completeness", "completeness_reachable", "accuracy",
            "occupied_precision", "occupied_recall", "false_free", "pose_error_rms_px", "pose_error_max_px",
-           "collisions", "false_markers", "lost", "ghost_cells", "ghost_share", "ghost_cells_peak",
-           "mover_collisions", "abandoned_by_movers", "movers_retried", "path_px", "markers_created",
+           "collisions", "false_markers", "lost", "ghost_cells", "ghost_share", "stale_ghost_cells",
+           "stale_ghost_share", "ghost_cells_peak", "mover_collisions", "abandoned_by_movers", "movers_retried",
+           "path_px", "markers_created",
            "markers_abandoned", "targets_capped", "markers_pruned", "poses_abandoned", "poses_pruned", "decisions",
            "pt_s", "nt_s", "tt_s", "terminated", "truncated", "error"]
 #: the map's and the pose's quality against the truth (docs/realism.md), from ``Explorer.metrics``
 QUALITY_COLUMNS = ("occupied_precision", "occupied_recall", "false_free", "pose_error_rms_px", "pose_error_max_px",
-                   "collisions", "false_markers", "lost", "ghost_cells", "ghost_share", "ghost_cells_peak",
-                   "mover_collisions", "abandoned_by_movers", "movers_retried")
+                   "collisions", "false_markers", "lost", "ghost_cells", "ghost_share", "stale_ghost_cells",
+                   "stale_ghost_share", "ghost_cells_peak", "mover_collisions", "abandoned_by_movers", "movers_retried")
 
 # design §11: the paper's figures (10 runs each), NP mean and std, and MC where below 100 %.
 PAPER_NP = {
@@ -108,10 +109,11 @@ def movers_markdown(rows: list[dict], maps: list[str], agents_order: list[str]) 
     groups = _groups(moving)
     lines = ["## Movers: what people walking through the map left behind", "",
              "Ghost cells: cells G calls occupied that are free in the static truth, at the end (and as % of the",
-             "free space the robot starts in) and at their peak; collisions with movers; targets abandoned with a",
+             "free space the robot starts in) and at their peak; stale: those no mover stands on at the end (left",
+             "behind, not a person seen where they stand); collisions with movers; targets abandoned with a",
              "mover's ghost near their spot, and markers the retry rule gave back. Means over the runs.", "",
-             "| map | agent | runs | ghost cells | ghost % | ghost peak | mover collisions | abandoned by movers "
-             "| retried |", "|---|---|---|---|---|---|---|---|---|"]
+             "| map | agent | runs | ghost cells | ghost % | stale ghost % | ghost peak | mover collisions "
+             "| abandoned by movers | retried |", "|---|---|---|---|---|---|---|---|---|---|"]
     for m in maps:
         for a in agents_order:
             g = groups.get((m, a))
@@ -121,7 +123,8 @@ def movers_markdown(rows: list[dict], maps: list[str], agents_order: list[str]) 
             def mean(key, g=g):
                 return _column_mean(g, key)
             lines.append(f"| {m} | {a} | {len(g)} | {mean('ghost_cells'):.0f} | {100 * mean('ghost_share'):.3f} | "
-                         f"{mean('ghost_cells_peak'):.0f} | {mean('mover_collisions'):.1f} | "
+                         f"{100 * mean('stale_ghost_share'):.3f} | {mean('ghost_cells_peak'):.0f} | "
+                         f"{mean('mover_collisions'):.1f} | "
                          f"{mean('abandoned_by_movers'):.1f} | {mean('movers_retried'):.1f} |")
     return lines + [""]
 
