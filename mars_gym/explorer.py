@@ -790,11 +790,12 @@ class Explorer:
         mover was seen and no later beam has passed; noise leaves some too)."""
         return (self.grid == OCCUPIED) & self.world.free
 
-    def stale_ghosts(self) -> np.ndarray:
+    def stale_ghosts(self, ghosts: np.ndarray | None = None) -> np.ndarray:
         """The ghosts no mover stands on now (beyond ``STANDING_MARGIN`` px of every mover's
         disc): obstacles left where a person was, the trails that mapping stacks never clear. A
-        person the LiDAR shows where they stand is a ghost of the static truth but mapped right."""
-        ghosts = self.ghosts()
+        person the LiDAR shows where they stand is a ghost of the static truth but mapped right.
+        ``ghosts``: the mask of ``ghosts()`` where the caller has it (it is cleared in place)."""
+        ghosts = self.ghosts() if ghosts is None else ghosts
         crowd = self.crowd
         if crowd.x.shape[0] == 0 or not ghosts.any():
             return ghosts
@@ -1146,8 +1147,12 @@ class Explorer:
         the truth's free space the robot starts in, collisions with movers, targets abandoned by
         movers and the retry rule's retries."""
         if exact:
-            self._ghost_cells = int(np.count_nonzero(self.ghosts())) if self.realism else 0
-            self._stale_ghost_cells = int(np.count_nonzero(self.stale_ghosts())) if self.realism else 0
+            if self.realism:
+                ghosts = self.ghosts()
+                self._ghost_cells = int(np.count_nonzero(ghosts))
+                self._stale_ghost_cells = int(np.count_nonzero(self.stale_ghosts(ghosts)))
+            else:
+                self._ghost_cells = self._stale_ghost_cells = 0
         self.ghost_cells_peak = max(self.ghost_cells_peak, self._ghost_cells)
         free = max(1, self._n_reachable)
         return {"ghost_cells": self._ghost_cells, "ghost_share": self._ghost_cells / free,

@@ -123,7 +123,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     weights, inlier = np.zeros(k), np.zeros(k, dtype=np.bool_)
     cov = np.zeros((3, 3))
     max_px = rec.max_range / res
-    # a log keeps its ranges to some precision (a CARMEN log written by us to 0.1 mm): an exact
+    # a log keeps its ranges to some precision (a CARMEN log written by us to 1e-6 m): an exact
     # range rounded down would give its hit to the free cell before the wall, so the fusion's
     # range sd is at least half the log's step
     range_sd = max(sensor.range_sd, 0.5 * range_step(rec.ranges)) / res

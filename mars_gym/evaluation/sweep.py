@@ -177,7 +177,7 @@ class RunTask:
         """The fields a runs.csv row keeps of its task."""
         row = {k: getattr(self, k) for k in ("map", "map_digest", "map_set", "preset", "agent", "agent_params",
                                              "seed", "settings", "sensor", "pose")}
-        row["movers"] = self.movers_config().key() if self.movers_settings else self.movers
+        row["movers"] = self.movers_config().key()  # the preset's name, or it with the fields changed
         return row
 
     def slot(self) -> tuple:
