@@ -62,6 +62,8 @@ class PPOAgent(Agent):
         # eval.py keys runs by it: a retrained model is a new agent, its runs are made again
         self.identity = {"model_sha1": hashlib.sha1(self.model_path.read_bytes()).hexdigest()[:12]}
         self.deterministic = bool(deterministic)
+        # greedy decisions under fixed weights: the traced and frozen actor, about 2x the eager speed
+        self.actor = self.model.policy.frozen_actor() if self.deterministic else None
         self.name = "ppo"
         self._checked = None
 
@@ -97,7 +99,7 @@ class PPOAgent(Agent):
             self.check_env(env)
         masks = np.asarray(env.unwrapped.action_masks(), dtype=bool)
         if self.deterministic:
-            action = self.model.policy.greedy_slot(obs, masks)
+            action = self.actor(obs, masks)
         else:
             action, _ = self.model.predict(obs, action_masks=masks, deterministic=False)
             action = int(np.asarray(action).reshape(()))

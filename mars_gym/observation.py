@@ -344,12 +344,11 @@ class MarkerObservation(ObservationType):
                 clock.lap("path_distance")
         mask = np.zeros(k, dtype=np.float32)
         mask[:n] = 1.0
-        m = explorer.metrics(exact=False)
         theta = explorer.pose[2]
         robot = np.array([
             math.cos(theta),
             math.sin(theta),
-            2.0 * m["completeness"] / 100.0 - 1.0,
+            2.0 * explorer.completeness / 100.0 - 1.0,  # the kernel's counters, not metrics()' dict
             2.0 * min(1.0, n_all / k) - 1.0,
             2.0 * min(1.0, explorer.poses / max_episode_poses) - 1.0,
             min(1.0, math.pi / cfg.turn_rate / range_poses),

@@ -155,3 +155,65 @@ def test_the_shipped_model_loads_into_a_default_env_and_its_json_says_what_it_re
     model = MaskablePPO.load(DEFAULT_MODEL, env=env, device="cpu")  # SB3 checks the spaces
     assert isinstance(model.policy, MarkerSetPolicy)
     assert meta["trained_on"]["robots"] and meta["validation"]["ratio_to_rule"] < 1.0
+
+
+def _episode_observations(env, count, seed=0):
+    """Observations along an episode driven by slot 0, with their action masks."""
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for _ in range(count):
+        out.append((obs, env.action_masks().copy()))
+        obs, _, terminated, truncated, _ = env.step(0)
+        if terminated or truncated:
+            break
+    return out
+
+
+@pytest.mark.parametrize("which", ["fresh", "shipped"])
+def test_the_frozen_actor_gives_the_eager_policy_s_logits_and_choices(set_model, which):
+    from agents.ppo import DEFAULT_MODEL
+
+    if which == "fresh":
+        env, model = set_model
+        policy = model.policy
+    else:
+        policy = MaskablePPO.load(DEFAULT_MODEL, device="cpu").policy
+        env = MarsExploreEnv(map=rooms_map(), preset="map3", observation="v2", max_markers=32)
+    policy.set_training_mode(False)
+    frozen = policy.frozen_actor()
+    seen = set()
+    for obs, masks in _episode_observations(env, 40):
+        n = max(1, int(obs["mask"].sum()))
+        seen.add(n)
+        eager = _logits(policy, obs)
+        np.testing.assert_allclose(frozen.logits(obs), eager[:n], rtol=1e-5, atol=1e-4)
+        assert frozen(obs, masks) == policy.greedy_slot(obs, masks) == int(np.argmax(np.where(masks, eager, -np.inf)))
+    assert len(seen) >= 3, f"the episode should show several marker counts, saw {sorted(seen)}"
+    space = env.observation_space
+    empty = {k: np.zeros(space[k].shape, np.float32) for k in space}
+    np.testing.assert_allclose(frozen.logits(empty), _logits(policy, empty)[:1], rtol=1e-5, atol=1e-4)
+
+
+def test_the_frozen_actor_keeps_the_weights_it_was_made_with(set_model, tmp_path):
+    env, model = set_model
+    obs = _obs_with_markers(env)
+    model.save(tmp_path / "copy.zip")
+    policy = MaskablePPO.load(tmp_path / "copy.zip", device="cpu").policy
+    frozen = policy.frozen_actor()
+    before = frozen.logits(obs).copy()
+    with th.no_grad():
+        for p in policy.parameters():
+            p.add_(0.05)
+    np.testing.assert_array_equal(frozen.logits(obs), before)
+    assert np.abs(policy.frozen_actor().logits(obs) - before).max() > 1e-3
+
+
+def test_a_mask_from_another_step_is_named(set_model):
+    env, model = set_model
+    obs = dict(_obs_with_markers(env))
+    obs["mask"] = np.zeros_like(obs["mask"])
+    obs["mask"][:2] = 1.0
+    masks = np.zeros(env.max_markers, dtype=bool)
+    masks[:3] = True
+    with pytest.raises(ValueError, match="different steps"):
+        model.policy.frozen_actor()(obs, masks)

@@ -3,7 +3,9 @@
 For each agent, one episode on ``--map`` (with its preset) runs for ``--decisions`` decisions; the
 process CPU time of the agent's ``act`` calls and of the env's steps are reported apart, so that an
 agent's own work (frontier search, selection rule, network) can be compared with the simulation
-it drives. Compilation is done first, on a short warm-up episode, and excluded.
+it drives. The step's share that builds the agent's observation (observation v2 for the learned
+selector, none for the scripted rules) is reported too: a decision's cost is ``act`` plus it.
+Compilation is done first, on a short warm-up episode, and excluded.
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ from mars_gym.world import MapError, load_map
 def _episode(name: str, world, preset: str, decisions: int, seed: int) -> dict:
     agent = agents.make(name, seed=seed)
     env = MarsExploreEnv(map=world, preset=preset, **agent.env_options)
+    observe_s = _time_observations(env)
     obs, info = env.reset(seed=seed)
+    observe_s[0] = 0.0
     t = time.process_time()
     agent.reset(env, obs, info, seed=seed)
     act_s, step_s, n = time.process_time() - t, 0.0, 0
@@ -38,8 +42,28 @@ def _episode(name: str, world, preset: str, decisions: int, seed: int) -> dict:
         step_s += time.process_time() - t
         done = term or trunc
         n += 1
+    per = 1000.0 / max(1, n)
     return {"agent": name, "decisions": n, "poses": info["poses"], "act_s": act_s, "step_s": step_s,
-            "act_ms_per_decision": 1000.0 * act_s / max(1, n), "finished": bool(done)}
+            "observe_s": observe_s[0], "act_ms_per_decision": per * act_s,
+            "observe_ms_per_decision": per * observe_s[0],
+            "decision_ms": per * (act_s + observe_s[0]), "finished": bool(done)}
+
+
+def _time_observations(env) -> list[float]:
+    """Accumulates the CPU seconds of this env's observation builder (a bench's instrument: the
+    observer's ``observe`` is wrapped on this env alone)."""
+    observer = env.unwrapped.observer
+    observe = observer.observe
+    total = [0.0]
+
+    def timed(*args, **kwargs):
+        t = time.process_time()
+        out = observe(*args, **kwargs)
+        total[0] += time.process_time() - t
+        return out
+
+    observer.observe = timed
+    return total
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,10 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"map": args.map, "preset": preset, "results": results}))
         return 0
     print(f"{args.map} (preset {preset}), up to {args.decisions} decisions, CPU seconds")
-    print(f"{'agent':<14} {'decisions':>9} {'poses':>10} {'act s':>8} {'step s':>8} {'act ms/decision':>16}")
+    print(f"{'agent':<14} {'decisions':>9} {'poses':>10} {'act s':>8} {'step s':>8} {'act ms':>8} "
+          f"{'obs ms':>8} {'decision ms':>12}")
     for r in results:
         print(f"{r['agent']:<14} {r['decisions']:>9} {r['poses']:>10,} {r['act_s']:>8.2f} {r['step_s']:>8.2f} "
-              f"{r['act_ms_per_decision']:>16.2f}")
+              f"{r['act_ms_per_decision']:>8.3f} {r['observe_ms_per_decision']:>8.3f} {r['decision_ms']:>12.3f}")
+    print("act ms and obs ms: per decision; decision ms: the two together (the observation is part of the step)")
     return 0
 
 

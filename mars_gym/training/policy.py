@@ -17,6 +17,8 @@ action masks of the env set the empty slots' logits to -inf.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -24,7 +26,7 @@ from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-__all__ = ["MarkerSetExtractor", "SlotActorCritic", "SlotLogits", "MarkerSetPolicy"]
+__all__ = ["MarkerSetExtractor", "SlotActorCritic", "SlotLogits", "MarkerSetPolicy", "SlotActor", "FrozenActor"]
 
 
 def _slot_layout(observation_space: spaces.Dict) -> tuple[int, int, int]:
@@ -146,16 +148,105 @@ class MarkerSetPolicy(MaskableActorCriticPolicy):
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 
     def greedy_slot(self, obs: dict, masks) -> int:
-        """The most likely unmasked slot of one observation, from the logits directly: what
-        ``predict(deterministic=True)`` returns, without its per-call checks and copies, so that a
-        decision costs the network's forward pass and not SB3's overhead."""
+        """The most likely unmasked slot of one observation: what ``predict(deterministic=True)``
+        returns, without its per-call checks and copies, from ``SlotActor`` (the eager network, as it
+        is now). For many decisions under fixed weights ``frozen_actor()`` is about twice as fast."""
         with th.no_grad():
-            tensors = {k: th.as_tensor(np.asarray(v, dtype=np.float32)).unsqueeze(0) for k, v in obs.items()}
-            latent = self.mlp_extractor.forward_actor(self.extract_features(tensors, self.pi_features_extractor))
-            logits = self.action_net(latent)[0].numpy()
-        return int(np.argmax(np.where(np.asarray(masks, dtype=bool), logits, -np.inf)))
+            markers, robot, n = _occupied(obs, self.features_extractor)
+            logits = SlotActor(self)(markers, robot)[0].numpy()
+        return _masked_argmax(logits, masks, n)
+
+    def frozen_actor(self) -> FrozenActor:
+        """A traced and frozen copy of the actor with the weights as they are now (see ``FrozenActor``)."""
+        return FrozenActor(self)
 
     def _get_constructor_parameters(self) -> dict:
         data = super()._get_constructor_parameters()
         data["critic_dim"] = self.critic_dim
         return data
+
+
+class SlotActor(nn.Module):
+    """The actor's path alone (encoder, attention, per-slot MLP, pointer head) over the occupied
+    slots only: ``markers`` (B, n, F) and ``robot`` (B, R) give n logits per row.
+
+    The occupied slots are the first n, and an empty slot enters attention only as a masked key,
+    whose weight is exactly zero: so leaving the empty slots out, and the critic's pooling with them,
+    changes each occupied slot's logit only by float rounding (tested against the policy's own
+    logits), and a decision costs what its markers cost. The modules are the policy's, not copies.
+    """
+
+    def __init__(self, policy: MarkerSetPolicy):
+        super().__init__()
+        fx = policy.pi_features_extractor
+        self.encoder, self.layers = fx.encoder, fx.layers
+        self.actor, self.score = policy.mlp_extractor.actor, policy.action_net.score
+
+    def forward(self, markers: th.Tensor, robot: th.Tensor) -> th.Tensor:
+        x = self.encoder(th.cat([markers, robot.unsqueeze(1).expand(-1, markers.shape[1], -1)], dim=-1))
+        for layer in self.layers:
+            x = layer(x)
+        return self.score(self.actor(x)).squeeze(-1)
+
+
+class FrozenActor:
+    """``SlotActor`` traced (``torch.jit.trace``) and frozen (``torch.jit.freeze``, weights folded in
+    as constants) for greedy decisions: what a sweep or a validation runs, decision after decision,
+    under weights that do not change. 0.24 ms a decision of 32 markers against 0.56 ms for the eager
+    ``SlotActor`` and 0.9 ms for the whole eager policy (one thread). A trained policy's later updates
+    do not reach it: make another.
+
+    TorchScript is deprecated from torch 2.10 on; ``torch.export`` keeps the fused attention kernel
+    out of its graph and runs at the eager speed. So the trace stays while torch has it (its warning
+    silenced here), and where it fails the eager ``SlotActor`` decides, with the same logits
+    (``traced`` says which).
+    """
+
+    def __init__(self, policy: MarkerSetPolicy):
+        import warnings
+
+        self.extractor = policy.features_extractor
+        k, f = self.extractor.n_slots, self.extractor.n_slot_features
+        example = (th.zeros(1, min(2, k), f), th.zeros(1, self.extractor.n_robot))
+        # a copy: freezing folds the weights in without copying them, so a trace of the policy's own
+        # modules would follow some of an optimiser's in-place updates and not others
+        actor = copy.deepcopy(SlotActor(policy)).eval()
+        self.traced = True
+        with th.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", th.jit.TracerWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            try:
+                self.module = th.jit.freeze(th.jit.trace(actor, example).eval())
+            except (AttributeError, RuntimeError):  # a torch without TorchScript
+                self.module, self.traced = actor, False
+
+    def logits(self, obs: dict) -> np.ndarray:
+        """The occupied slots' logits of one observation (slot 0's alone when none is occupied)."""
+        with th.no_grad():
+            markers, robot, _ = _occupied(obs, self.extractor)
+            return self.module(markers, robot)[0].numpy()
+
+    def __call__(self, obs: dict, masks) -> int:
+        """The most likely unmasked slot, as ``MarkerSetPolicy.greedy_slot``."""
+        with th.no_grad():
+            markers, robot, n = _occupied(obs, self.extractor)
+            logits = self.module(markers, robot)[0].numpy()
+        return _masked_argmax(logits, masks, n)
+
+
+def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor, int]:
+    """One observation's occupied slots (1, n, F), its robot row (1, R) and n (>= 1: with no
+    occupied slot, slot 0 alone, as the extractor keeps it)."""
+    k, f = fx.n_slots, fx.n_slot_features
+    n = max(1, int(np.count_nonzero(np.asarray(obs["mask"]) > 0.5)))
+    markers = th.as_tensor(np.asarray(obs["markers"], dtype=np.float32).reshape(k, f)[:n]).unsqueeze(0)
+    robot = th.as_tensor(np.asarray(obs["robot"], dtype=np.float32)).unsqueeze(0)
+    return markers, robot, n
+
+
+def _masked_argmax(logits: np.ndarray, masks, n: int) -> int:
+    masks = np.asarray(masks, dtype=bool)
+    if masks[n:].any():
+        raise ValueError(f"the action mask allows slot {int(np.flatnonzero(masks[n:])[0]) + n}, but the "
+                         f"observation has {n} occupied slot(s): mask and observation are of different steps")
+    return int(np.argmax(np.where(masks[:n], logits, -np.inf)))

@@ -67,11 +67,12 @@ def validate(policy, cfg: dict, baseline: list[dict]) -> dict:
     limit = float(cfg["validation"]["pose_limit"])
     ratios, completeness, truncated, decisions, poses = [], [], 0, 0, 0
     t0 = time.perf_counter()
+    greedy = policy.frozen_actor()  # the weights do not change during a validation
     for b in baseline:
         env = validation_env(cfg, b["family"], b["map_seed"], max_episode_poses=int(limit * b["poses"]))
         obs, info = env.reset(seed=b["start"])
         while True:
-            obs, _, terminated, trunc, info = env.step(policy.greedy_slot(obs, env.action_masks()))
+            obs, _, terminated, trunc, info = env.step(greedy(obs, env.action_masks()))
             if terminated or trunc:
                 break
         truncated += int(trunc)

@@ -33,6 +33,7 @@ def collect_demos(kwargs: dict, episodes: int, seed: int, rule: str = "ttr", pol
 
     env = MarsExploreEnv(**{**kwargs, "shaping_gamma": None, "action_type": "marker"})
     rng = np.random.default_rng(rng_seed)
+    greedy = policy.frozen_actor() if policy is not None else None  # fixed weights while it drives
     obs_list, masks, actions, driven = [], [], [], 0
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
@@ -46,7 +47,7 @@ def collect_demos(kwargs: dict, episodes: int, seed: int, rule: str = "ttr", pol
                 masks.append(mask)
                 actions.append(int(hit[0]))
             if policy is not None:
-                marker = int(slots[policy.greedy_slot(obs, mask)])
+                marker = int(slots[greedy(obs, mask)])
             obs, _, terminated, truncated, _ = env.step(marker)
             driven += 1
             if terminated or truncated:
