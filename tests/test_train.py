@@ -27,7 +27,7 @@ TINY = {
                    "value_epochs": 2},
     "validation": {"map_seeds": [900000, 900001], "start_seeds": 1, "freq": 128},
     "checkpoint_freq": 64,
-    "ppo": {"n_steps": 32, "batch_size": 64, "n_epochs": 1},
+    "ppo": {"n_steps": 16, "batch_size": 64, "n_epochs": 1},  # 2 workers per entry: 64 steps a rollout
 }
 
 
@@ -151,3 +151,61 @@ def test_training_takes_the_sensor_and_pose_and_the_model_records_them(tmp_path)
     with pytest.raises(SystemExit):  # an unknown preset is refused by the command line, before any work
         main(["--config", str(config), "--run", str(tmp_path / "run"), "--sensor", "nope"])
     assert not (tmp_path / "run").exists()
+
+
+def test_a_run_made_before_the_speed_settings_resumes_as_it_ran(tmp_path):
+    from mars_gym.training.config import OLD_DEFAULTS, load_config, resume_problem, stages
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY))
+    new = load_config(config)
+    assert new["workers_per_entry"] == 2 and len(stages(new)[0][2]) == 2 * len(TINY["curriculum"][0]["envs"])
+    old = yaml.safe_load(yaml.safe_dump(new))
+    for key in OLD_DEFAULTS:
+        del old[key]
+    saved = tmp_path / "config.yaml"
+    saved.write_text(yaml.safe_dump(old))
+    as_saved = load_config(saved, saved_run=True)  # what train.py --resume reads from the run folder
+    assert as_saved["workers_per_entry"] == 1 and as_saved["torch_threads"] == {"collect": 1, "update": 1}
+    assert resume_problem(old, as_saved) is None
+    assert "the run was made with another" in resume_problem(old, new)
+
+
+@pytest.mark.parametrize("key, value, named", [("workers_per_entry", 0, "workers_per_entry"),
+                                               ("torch_threads", {"learn": 2}, "torch_threads.learn"),
+                                               ("torch_threads", {"collect": 1, "update": 0}, "torch_threads.update")])
+def test_bad_speed_settings_are_named(tmp_path, key, value, named):
+    from mars_gym.training.config import load_config
+
+    config = tmp_path / "bad.yaml"
+    config.write_text(yaml.safe_dump({**TINY, key: value}))
+    with pytest.raises(ValueError, match=named):
+        load_config(config)
+
+
+def test_the_observed_masks_are_the_workers_own(tmp_path):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from mars_gym.training.config import env_kwargs, load_config, stages
+    from mars_gym.training.environments import ObservedActionMasks, make_env_fn
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY))
+    cfg = load_config(config)
+    envs = stages(cfg)[0][2]
+    inner = DummyVecEnv([make_env_fn(env_kwargs(cfg, env), rank, 5) for rank, env in enumerate(envs)])
+    venv = ObservedActionMasks(inner)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    seen_counts, dones = set(), 0
+    for _ in range(400):
+        ours = np.stack(venv.env_method("action_masks"))
+        theirs = np.stack(inner.env_method("action_masks"))
+        np.testing.assert_array_equal(ours, theirs)
+        seen_counts.update(int(m.sum()) for m in ours)
+        actions = [int(rng.choice(np.flatnonzero(m))) for m in ours]
+        _, _, done, _ = venv.step(np.array(actions))
+        dones += int(done.sum())
+    assert dones >= 1, "the test should cross an episode's end (the reset's masks)"
+    assert len(seen_counts) >= 3
+    assert venv.env_method("get_wrapper_attr", "max_markers") == inner.env_method("get_wrapper_attr", "max_markers")

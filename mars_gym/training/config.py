@@ -77,11 +77,13 @@ def env_kwargs(cfg: dict, env: dict | None = None, maps=None) -> dict:
 
 
 def stages(cfg: dict) -> list[tuple[int, int, list[dict]]]:
-    """(first step, last step, worker env sections) of each curriculum stage."""
+    """(first step, last step, worker env sections) of each curriculum stage: each entry of a
+    stage runs in ``workers_per_entry`` workers."""
     out, start = [], 0
+    copies = int(cfg.get("workers_per_entry", 1))
     for stage in cfg["curriculum"]:
         end = start + int(stage["timesteps"])
-        out.append((start, end, [worker_env(cfg, entry) for entry in stage["envs"]]))
+        out.append((start, end, [worker_env(cfg, entry) for entry in stage["envs"] for _ in range(copies)]))
         start = end
     return out
 
@@ -90,10 +92,12 @@ def total_timesteps(cfg: dict) -> int:
     return stages(cfg)[-1][1]
 
 
-def load_config(path: Path, env_overrides: dict | None = None) -> dict:
+def load_config(path: Path, env_overrides: dict | None = None, saved_run: bool = False) -> dict:
     """A training config: the keys it gives over the defaults of ppo.yaml (``DEFAULT_CONFIG``), then
     ``env_overrides`` over its ``env`` table (train.py's --sensor, --pose and --movers), checked before
-    anything is made, so that a partial config runs and a bad one fails naming file and key."""
+    anything is made, so that a partial config runs and a bad one fails naming file and key. A run
+    folder's own config (``saved_run``) lacks only keys added since it was made: those take
+    ``OLD_DEFAULTS``, what the run ran with, so that it resumes as it was."""
     if not path.is_file():
         raise ValueError(f"no config file {path}")
     try:
@@ -103,6 +107,8 @@ def load_config(path: Path, env_overrides: dict | None = None) -> dict:
     if not isinstance(given, dict):
         raise ValueError(f"{path}: a config is a mapping of keys, got {type(given).__name__}")
     defaults = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    if saved_run:
+        given = {**{k: v for k, v in OLD_DEFAULTS.items() if k not in given}, **given}
     try:
         cfg = merge_config(defaults, given)
         if env_overrides:
@@ -186,6 +192,12 @@ def check_config(cfg: dict) -> None:
 
     _check_tables(cfg)
     _positive_int("checkpoint_freq", cfg["checkpoint_freq"])
+    _positive_int("workers_per_entry", cfg["workers_per_entry"])
+    threads = cfg["torch_threads"]
+    if not isinstance(threads, dict) or set(threads) != {"collect", "update"}:
+        raise ValueError(f"'torch_threads' must be a table of 'collect' and 'update', got {threads!r}")
+    for key, value in threads.items():
+        _positive_int(f"torch_threads.{key}", value)
     for key in ("train_seeds", "size"):
         value = cfg["env"][key]
         if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, int) for v in value)):
@@ -221,11 +233,16 @@ def check_config(cfg: dict) -> None:
             raise ValueError(f"'warm_start.{key}' must be an integer >= 0, got {ws[key]!r}")
 
 
+#: what a config made before these keys existed ran with
+OLD_DEFAULTS = {"workers_per_entry": 1, "torch_threads": {"collect": 1, "update": 1}}
+
+
 def resume_problem(saved: dict, cfg: dict) -> str | None:
     """Why a run made with ``saved`` cannot go on under ``cfg`` (None when it can): everything
     must be the same, except that ``cfg`` may append stages to the curriculum (a longer run). A run
     made before the sensor, pose and movers settings existed ran the ideal robot in a static world."""
-    saved, cfg = ({**c, "env": {"sensor": "ideal", "pose": "exact", "movers": "static", **(c.get("env") or {})}}
+    saved, cfg = ({**OLD_DEFAULTS, **c,
+                   "env": {"sensor": "ideal", "pose": "exact", "movers": "static", **(c.get("env") or {})}}
                   for c in (saved, cfg))
     for key in sorted(set(saved) | set(cfg)):
         if key != "curriculum" and saved.get(key) != cfg.get(key):

@@ -1,12 +1,15 @@
 """The training envs: each worker a Monitor-wrapped ``MarsExplore-v0`` made from a config's
 keywords (``config.env_kwargs``), in a SubprocVecEnv (one process per worker) or, for one worker,
-a DummyVecEnv."""
+a DummyVecEnv, under ``ObservedActionMasks``."""
 
 from __future__ import annotations
 
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
 from .config import env_kwargs
 
-__all__ = ["make_env_fn", "make_vec_env"]
+__all__ = ["make_env_fn", "make_vec_env", "ObservedActionMasks"]
 
 
 def make_env_fn(kwargs: dict, rank: int, seed: int):
@@ -29,4 +32,33 @@ def make_vec_env(cfg: dict, envs: list[dict], seed: int):
     fns = [make_env_fn(env_kwargs(cfg, env), rank, seed) for rank, env in enumerate(envs)]
     venv = SubprocVecEnv(fns, start_method="spawn") if len(fns) > 1 else DummyVecEnv(fns)
     venv.seed(seed)
-    return venv
+    return ObservedActionMasks(venv)
+
+
+class ObservedActionMasks(VecEnvWrapper):
+    """MaskablePPO asks every worker for its ``action_masks()`` after every step, a round trip to
+    each process (0.4 ms a step with 4 workers). The env's masks are the observation's occupied
+    slots (``mask``), and slot 0 when none is occupied (``MarsExploreEnv.action_masks``), so this
+    wrapper answers from the observation it has just passed on. Any other ``env_method`` goes to
+    the workers."""
+
+    def __init__(self, venv):
+        super().__init__(venv)
+        self._last = None
+
+    def reset(self):
+        self._last = self.venv.reset()
+        return self._last
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self._last = obs
+        return obs, rewards, dones, infos
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        if method_name == "action_masks" and indices is None and isinstance(self._last, dict) \
+                and "mask" in self._last and not method_args and not method_kwargs:
+            masks = np.asarray(self._last["mask"]) > 0.5
+            masks[:, 0] = True
+            return list(masks)
+        return self.venv.env_method(method_name, *method_args, indices=indices, **method_kwargs)

@@ -16,8 +16,8 @@ env:                        # the base of every worker's env; a curriculum entry
   sensor: ideal             # the LiDAR (mars_gym.sensor presets; docs/realism.md); train.py --sensor
   pose: exact               # exact | odometry | matched (mars_gym.odometry); train.py --pose
   movers: static            # static | office | crowd (mars_gym.movers; docs/movers.md); train.py --movers
-# Stages in order, each with its env steps and one env per worker (the same number in every
-# stage: the rollout buffer is n_steps x workers); an entry gives the env keys it changes.
+# Stages in order, each with its env steps and its env entries (the same number in every stage:
+# the rollout buffer is n_steps x entries x workers_per_entry); an entry gives the env keys it changes.
 curriculum:
   - timesteps: 100000
     envs:
@@ -63,6 +63,8 @@ policy:
   critic_dim: 128
 checkpoint_freq: 20000
 seed: 0
+workers_per_entry: 2        # each curriculum entry runs in this many workers: 8 envs, one batched forward pass
+torch_threads: {collect: 1, update: 2}   # the learner's torch threads: 1 while the workers step, 2 in PPO's update
 ppo:
   n_steps: 256              # per worker
   batch_size: 256

@@ -21,17 +21,20 @@ from mars_gym.files import atomic_path, write_atomic
 from .config import env_kwargs, stages, total_timesteps
 from .validation import read_validation
 
-__all__ = ["latest_checkpoint", "save_checkpoint", "save_model", "add_train_time", "export"]
+__all__ = ["latest_checkpoint", "checkpoint_steps", "save_checkpoint", "save_model", "add_train_time", "export"]
 
 
 def latest_checkpoint(run: Path) -> Path | None:
     """The checkpoint of the most steps in ``run/checkpoints``, or None."""
-    found = []
-    for p in (run / "checkpoints").glob("*_steps.zip"):
-        m = re.search(r"_(\d+)_steps\.zip$", p.name)
-        if m:
-            found.append((int(m.group(1)), p))
+    found = [(checkpoint_steps(p), p) for p in (run / "checkpoints").glob("*_steps.zip")
+             if re.search(r"_(\d+)_steps\.zip$", p.name)]
     return max(found)[1] if found else None
+
+
+def checkpoint_steps(path: Path) -> int:
+    """The PPO steps a checkpoint's name records (0 for any other model: a warm start)."""
+    m = re.search(r"_(\d+)_steps\.zip$", Path(path).name)
+    return int(m.group(1)) if m else 0
 
 
 def save_checkpoint(model, run: Path) -> Path:

@@ -45,7 +45,7 @@ from mars_gym.sensor import sensor_names
 
 from .config import DEFAULT_CONFIG, load_config, policy_kwargs, resume_problem, stages
 from .environments import make_vec_env
-from .run_folder import add_train_time, export, latest_checkpoint, save_checkpoint, save_model
+from .run_folder import add_train_time, checkpoint_steps, export, latest_checkpoint, save_checkpoint, save_model
 from .validation import read_validation, run_validation, validation_baseline
 from .warm_start import warm_start
 
@@ -91,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_config(Path(config), env_overrides={k: v for k, v in (("sensor", args.sensor),
                                                                          ("pose", args.pose),
-                                                                         ("movers", args.movers)) if v is not None})
+                                                                         ("movers", args.movers)) if v is not None},
+                          saved_run=Path(config) == run / "config.yaml")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -113,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     from .callbacks import training_callbacks
     from .policy import MarkerSetPolicy
 
-    th.set_num_threads(1)  # the workers hold the other core
+    th.set_num_threads(int(cfg["torch_threads"]["collect"]))  # the workers hold the other core
     seed = int(cfg.get("seed", 0))
     plan = stages(cfg)
     tb = str(run / "tb")
@@ -124,17 +125,23 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     checkpoint = latest_checkpoint(run) if args.resume else None
     venv = None
-    if checkpoint is not None:
-        print(f"resuming from {checkpoint}", flush=True)
-        model = MaskablePPO.load(checkpoint, device="cpu", tensorboard_log=tb)
-    elif (run / "warm_start.zip").is_file():
-        print(f"resuming from {run / 'warm_start.zip'}", flush=True)
-        model = MaskablePPO.load(run / "warm_start.zip", device="cpu", tensorboard_log=tb)
+    start_from = checkpoint if checkpoint is not None else run / "warm_start.zip"
+    if start_from.is_file():
+        print(f"resuming from {start_from}", flush=True)
+        # loaded for the workers of the stage it is in, with the config's hyperparameters: a warm
+        # start made under other settings (another workers_per_entry, n_steps) takes this run's
+        steps = checkpoint_steps(start_from)
+        index = next((i for i, (_, end, _) in enumerate(plan) if steps < end), len(plan) - 1)
+        venv = make_vec_env(cfg, plan[index][2], seed + 100 * index + steps)
+        model = MaskablePPO.load(start_from, env=venv, device="cpu", tensorboard_log=tb,
+                                 custom_objects=dict(cfg["ppo"]))
+        venv_stage = index
     else:
         venv = make_vec_env(cfg, plan[0][2], seed)
         model = MaskablePPO(MarkerSetPolicy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
                             policy_kwargs=policy_kwargs(cfg), **cfg["ppo"])
         warm_start(model, cfg, run, seed)
+        venv_stage = 0
     baseline = validation_baseline(cfg, run)
     if not read_validation(run):
         run_validation(model, cfg, run, baseline)  # the warm start's point of the curve
@@ -142,11 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     for index, (start, end, envs) in enumerate(plan):
         if model.num_timesteps >= end:
             continue
-        if venv is None or index > 0:
-            if venv is not None:
-                venv.close()
-            venv = make_vec_env(cfg, envs, seed + 100 * index + model.num_timesteps)
-        model.set_env(venv)
+        if index != venv_stage:
+            venv.close()
+            venv, venv_stage = make_vec_env(cfg, envs, seed + 100 * index + model.num_timesteps), index
+            model.set_env(venv)
         print(f"stage {index + 1}/{len(plan)}: steps {max(start, model.num_timesteps)}-{end}", flush=True)
         model.learn(total_timesteps=end - model.num_timesteps, callback=training_callbacks(cfg, run, baseline),
                     progress_bar=progress, reset_num_timesteps=False, tb_log_name="ppo")
