@@ -1,12 +1,19 @@
 """Where training time goes: MaskablePPO on one env of the training config, under cProfile.
 
     python -m mars_gym.training.profile [--config CONFIG.yaml] [--steps 4096] [--model warm_start.zip]
+    python -m mars_gym.training.profile --workers [--config CONFIG.yaml] [--steps 8192] [--model M]
 
 Runs ``--steps`` env steps of ``learn`` in this process (one env, no workers, so every second is
 seen) and splits the wall time into the simulator (``Explorer.advance``: poses, LiDAR, markers,
 planning), the observation, the env's other work, the policy's forward passes while collecting,
 the PPO update and the rest (SB3's buffers and callbacks). With ``--model`` the policy starts
 from that model (a warm start behaves like the trained policy; a fresh policy wanders).
+
+``--workers`` measures training as ``train.py`` runs it instead, with no profiler: the first
+stage's workers (``workers_per_entry`` per entry), the config's hyperparameters and torch threads,
+and decisions/s summed over the workers, with the wall time split into PPO's update, the policy's
+forward passes while collecting, and the rest (the workers' steps and SB3). The speed settings of
+ppo.yaml were chosen with it; give a config that changes one of them to measure it.
 """
 
 from __future__ import annotations
@@ -42,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", default=None, help="training config (default the shipped ppo.yaml)")
     parser.add_argument("--steps", type=int, default=4096)
     parser.add_argument("--model", default=None, help="start from this model (e.g. a run's warm_start.zip)")
+    parser.add_argument("--workers", action="store_true",
+                        help="time training as train.py runs it (the first stage's workers), no profiler")
     args = parser.parse_args(argv)
     from .config import DEFAULT_CONFIG, env_kwargs, load_config, policy_kwargs
     from .environments import make_env_fn
@@ -63,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.workers:
+        return _workers(cfg, args.steps, args.model, config or DEFAULT_CONFIG)
     import torch as th
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -106,6 +117,65 @@ def main(argv: list[str] | None = None) -> int:
     print("| part | s | share |\n|---|---|---|")
     for row, s in rows:
         print(f"| {row} | {s:.1f} | {100 * s / wall:.0f} % |")
+    return 0
+
+
+def _workers(cfg: dict, steps: int, model_path: str | None, config) -> int:
+    """``--workers``: the first stage's workers, timed as train.py runs them."""
+    import torch as th
+    from sb3_contrib import MaskablePPO
+
+    from .callbacks import TorchThreadsCallback
+    from .config import policy_kwargs, stages
+    from .environments import make_vec_env
+    from .policy import MarkerSetPolicy
+
+    threads = cfg["torch_threads"]
+    th.set_num_threads(int(threads["collect"]))
+    venv = make_vec_env(cfg, stages(cfg)[0][2], int(cfg.get("seed", 0)))
+    try:
+        if model_path:
+            try:
+                model = MaskablePPO.load(model_path, env=venv, device="cpu", custom_objects=dict(cfg["ppo"]))
+            except ValueError as exc:
+                print(f"error: --model {model_path!r} does not read the env of {config} ({exc})", file=sys.stderr)
+                return 2
+        else:
+            model = MaskablePPO(MarkerSetPolicy, venv, device="cpu", seed=0, policy_kwargs=policy_kwargs(cfg),
+                                **cfg["ppo"])
+        callback = TorchThreadsCallback(threads["collect"], threads["update"])
+        rollout = model.n_steps * venv.num_envs
+        model.learn(rollout, callback=callback)  # start the workers, compile their kernels
+        spent = {"update": 0.0, "forward": 0.0}
+        train, forward = model.train, model.policy.forward
+
+        def timed_train():
+            t = time.perf_counter()
+            train()
+            spent["update"] += time.perf_counter() - t
+
+        def timed_forward(*a, **k):
+            t = time.perf_counter()
+            out = forward(*a, **k)
+            spent["forward"] += time.perf_counter() - t
+            return out
+
+        model.train, model.policy.forward = timed_train, timed_forward
+        t0 = time.perf_counter()
+        model.learn(steps, callback=TorchThreadsCallback(threads["collect"], threads["update"]),
+                    reset_num_timesteps=False)
+        wall = time.perf_counter() - t0
+    finally:
+        venv.close()
+    done = model.num_timesteps - rollout
+    print(f"{done} env steps in {wall:.1f} s: {done / wall:.0f} decisions/s, {venv.num_envs} workers, "
+          f"rollout {rollout} ({model.n_steps} per worker), {model.n_epochs} epochs of batches of "
+          f"{model.batch_size}, torch threads {threads['collect']} collecting / {threads['update']} updating")
+    rows = [("PPO update (train)", spent["update"]), ("policy forward while collecting", spent["forward"]),
+            ("the workers' steps, SB3 and the rest", wall - spent["update"] - spent["forward"])]
+    print("| part | s | share |\n|---|---|---|")
+    for row, sec in rows:
+        print(f"| {row} | {sec:.1f} | {100 * sec / wall:.0f} % |")
     return 0
 
 
