@@ -89,7 +89,8 @@ def test_a_partial_training_config_runs_over_the_defaults_and_a_typo_fails_first
                        "ppo: {n_steps: 32}\n")
     cfg = train.load_config(partial)
     assert train.total_timesteps(cfg) == 64 and cfg["env"]["max_markers"] == 8
-    assert [env["size"] for env in train.stages(cfg)[0][2]] == [[200, 300], [150, 200]]
+    # each entry in workers_per_entry (2) workers, in the entries' order
+    assert [env["size"] for env in train.stages(cfg)[0][2]] == [[200, 300], [200, 300], [150, 200], [150, 200]]
     assert cfg["ppo"]["n_steps"] == 32 and cfg["ppo"]["batch_size"] == 256
     for text, named in (("curriculum: [{timesteps: 8, envs: [{sise: [1, 2]}]}]", "unknown env key 'sise'"),
                         ("curriculum: [{timesteps: 8, envs: [{}]}, {timesteps: 8, envs: [{}, {}]}]",

@@ -66,9 +66,9 @@ seed: 0
 workers_per_entry: 2        # each curriculum entry runs in this many workers: 8 envs, one batched forward pass
 torch_threads: {collect: 1, update: 2}   # the learner's torch threads: 1 while the workers step, 2 in PPO's update
 ppo:
-  n_steps: 256              # per worker
+  n_steps: 128              # per worker: 8 workers, 1,024 a rollout (the shipped model: 256 x 4 workers)
   batch_size: 256
-  n_epochs: 4
+  n_epochs: 2               # the shipped model: 4 (docs/ppo.md, the A/B of the speed settings)
   learning_rate: 0.0001
   gamma: 0.995
   gae_lambda: 0.95
