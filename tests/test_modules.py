@@ -2,6 +2,7 @@
 work one by one. The fast lane (``pytest -m "not slow"``) touches every module through these."""
 
 import importlib
+import json
 import pkgutil
 import runpy
 import sys
@@ -96,3 +97,33 @@ def test_the_warm_start_collects_labels_of_the_rule():
     obs, masks, actions, driven = collect_demos(kwargs, 1, seed=0)
     assert len(obs) == len(actions) == masks.shape[0] and 0 < len(actions) <= driven
     assert np.all(masks[np.arange(len(actions)), actions])  # the rule's slot is an occupied one
+
+
+def test_validation_spans_the_config_s_sets_of_robots_and_sensors(tmp_path):
+    import yaml
+
+    from mars_gym.training import validation as val
+    from mars_gym.training.config import DEFAULT_CONFIG, load_config
+
+    cfg = load_config(DEFAULT_CONFIG)
+    sets = val.validation_sets(cfg)
+    assert {e["preset"] for e in sets} == {"map1", "map2", "map3"}
+    assert {e["sensor"] for e in sets} == {"ideal", "lds01"}
+    assert len({json.dumps(e["robot"], sort_keys=True) for e in sets}) >= 5  # robots between the presets too
+    episodes = val.validation_episodes(cfg)
+    assert len(episodes) == len(sets) * 4 * 2 and {e[0] for e in episodes} == set(range(len(sets)))
+    lds = next(i for i, e in enumerate(sets) if e["sensor"] == "lds01" and e["preset"] == "map2")
+    env = val.validation_env(cfg, "cave", 900000, set_index=lds)
+    env.reset(seed=0)
+    assert env.config.name == "map2" and env.explorer.realism and env.explorer.world.free.shape == (400, 600)
+    # a run made before the sets validated the base env alone; its validation.csv takes new rows
+    (tmp_path / "validation.csv").write_text("timesteps,ratio,worst,wins,episodes,truncated,completeness_gap,"
+                                             "decisions,poses,seconds,best\n0,0.9,1.2,3,4,0,0.0,10,20,1.0,1\n")
+    val.append_validation(tmp_path, {**dict.fromkeys(val.VALIDATION_COLUMNS, 1), "timesteps": 7,
+                                     "set_ratios": "0.9;1.1"})
+    rows = val.read_validation(tmp_path)
+    assert [r["set_ratios"] for r in rows] == ["", "0.9;1.1"]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"validation": {"sets": [{}, {"sensor": "nope"}]}}))
+    with pytest.raises(ValueError, match=r"validation.sets\[1\]"):
+        load_config(bad)

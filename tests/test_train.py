@@ -25,7 +25,8 @@ TINY = {
                                                                                    {"robot": {"m2p": 10}}]}],
     "warm_start": {"episodes": 1, "dagger_rounds": 1, "dagger_episodes": 1, "epochs": 1, "value_episodes": 1,
                    "value_epochs": 2},
-    "validation": {"map_seeds": [900000, 900001], "start_seeds": 1, "freq": 128},
+    "validation": {"map_seeds": [900000, 900001], "start_seeds": 1, "freq": 128,
+                   "sets": [{}, {"sensor": "lds01", "robot": {"m2p": 10}}]},
     "checkpoint_freq": 64,
     "ppo": {"n_steps": 16, "batch_size": 64, "n_epochs": 1},  # 2 workers per entry: 64 steps a rollout
 }
@@ -60,14 +61,17 @@ def test_training_writes_a_run_folder(tiny_model):
     rows = list(csv.DictReader((run / "validation.csv").open()))
     steps = [int(r["timesteps"]) for r in rows]
     assert steps[0] == 0 and steps[-1] == 384 and steps == sorted(set(steps))
-    assert all(int(r["episodes"]) == 2 for r in rows) and rows[0]["best"] == "1"
+    assert all(int(r["episodes"]) == 4 for r in rows) and rows[0]["best"] == "1"
+    assert all(len(r["set_ratios"].split(";")) == 2 for r in rows)  # a ratio per validation set
     baseline = json.loads((run / "validation_baseline.json").read_text())
-    assert len(baseline) == 2 and {b["agent"] for b in baseline} == {"ttr"}
+    assert len(baseline) == 4 and {b["agent"] for b in baseline} == {"ttr"}
+    assert [b["set"] for b in baseline] == [0, 0, 1, 1]
     meta = json.loads(export.with_suffix(".json").read_text())
     assert meta["max_markers"] == 8 and meta["observation"] == "v2"
     assert {"preset": "map3", "robot": {"m2p": 10}, "sensor": "ideal", "pose": "exact",
             "movers": "static"} in meta["trained_on"]["robots"]
     assert meta["validation"]["sensor"] == "ideal" and meta["validation"]["pose"] == "exact"
+    assert meta["validation"]["sets"] == TINY["validation"]["sets"]
     assert [110, 150] in meta["trained_on"]["sizes"]
 
 
@@ -161,12 +165,13 @@ def test_a_run_made_before_the_speed_settings_resumes_as_it_ran(tmp_path):
     new = load_config(config)
     assert new["workers_per_entry"] == 2 and len(stages(new)[0][2]) == 2 * len(TINY["curriculum"][0]["envs"])
     old = yaml.safe_load(yaml.safe_dump(new))
-    for key in OLD_DEFAULTS:
-        del old[key]
+    del old["workers_per_entry"], old["torch_threads"], old["validation"]["sets"]  # what such a run saved
+    assert set(OLD_DEFAULTS) == {"workers_per_entry", "torch_threads", "validation"}
     saved = tmp_path / "config.yaml"
     saved.write_text(yaml.safe_dump(old))
     as_saved = load_config(saved, saved_run=True)  # what train.py --resume reads from the run folder
     assert as_saved["workers_per_entry"] == 1 and as_saved["torch_threads"] == {"collect": 1, "update": 1}
+    assert as_saved["validation"]["sets"] == [{}]  # the base env alone, as it validated
     assert resume_problem(old, as_saved) is None
     assert "the run was made with another" in resume_problem(old, new)
 

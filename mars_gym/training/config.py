@@ -108,7 +108,7 @@ def load_config(path: Path, env_overrides: dict | None = None, saved_run: bool =
         raise ValueError(f"{path}: a config is a mapping of keys, got {type(given).__name__}")
     defaults = yaml.safe_load(DEFAULT_CONFIG.read_text())
     if saved_run:
-        given = {**{k: v for k, v in OLD_DEFAULTS.items() if k not in given}, **given}
+        given = _fill_missing(given, OLD_DEFAULTS)
     try:
         cfg = merge_config(defaults, given)
         if env_overrides:
@@ -219,6 +219,14 @@ def check_config(cfg: dict) -> None:
         for env in envs:
             MarsExploreEnv(**env_kwargs(cfg, env))
     val = cfg["validation"]
+    sets = val["sets"]
+    if not isinstance(sets, list) or not sets or not all(isinstance(e, dict) for e in sets):
+        raise ValueError(f"'validation.sets' must be a list of env entries (as a curriculum entry's), got {sets!r}")
+    for i, entry in enumerate(sets):
+        try:
+            MarsExploreEnv(**env_kwargs(cfg, worker_env(cfg, entry)))
+        except ValueError as exc:
+            raise ValueError(f"'validation.sets[{i}]': {exc}") from exc
     seeds = val["map_seeds"]
     if not (isinstance(seeds, list) and len(seeds) == 2 and seeds[1] > seeds[0]):
         raise ValueError(f"'validation.map_seeds' must be [first, stop], got {seeds!r}")
@@ -234,15 +242,26 @@ def check_config(cfg: dict) -> None:
 
 
 #: what a config made before these keys existed ran with
-OLD_DEFAULTS = {"workers_per_entry": 1, "torch_threads": {"collect": 1, "update": 1}}
+OLD_DEFAULTS = {"workers_per_entry": 1, "torch_threads": {"collect": 1, "update": 1}, "validation": {"sets": [{}]}}
+
+
+def _fill_missing(given: dict, defaults: dict) -> dict:
+    """``given`` with the keys of ``defaults`` it lacks, table by table."""
+    out = dict(given)
+    for key, value in defaults.items():
+        if key not in out:
+            out[key] = value
+        elif isinstance(value, dict) and isinstance(out[key], dict):
+            out[key] = _fill_missing(out[key], value)
+    return out
 
 
 def resume_problem(saved: dict, cfg: dict) -> str | None:
     """Why a run made with ``saved`` cannot go on under ``cfg`` (None when it can): everything
     must be the same, except that ``cfg`` may append stages to the curriculum (a longer run). A run
     made before the sensor, pose and movers settings existed ran the ideal robot in a static world."""
-    saved, cfg = ({**OLD_DEFAULTS, **c,
-                   "env": {"sensor": "ideal", "pose": "exact", "movers": "static", **(c.get("env") or {})}}
+    saved, cfg = (_fill_missing({**c, "env": {"sensor": "ideal", "pose": "exact", "movers": "static",
+                                              **(c.get("env") or {})}}, OLD_DEFAULTS)
                   for c in (saved, cfg))
     for key in sorted(set(saved) | set(cfg)):
         if key != "curriculum" and saved.get(key) != cfg.get(key):

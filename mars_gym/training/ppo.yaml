@@ -52,9 +52,18 @@ warm_start:                 # behaviour cloning of a scripted rule, DAgger, a va
   value_episodes: 6         # Monte Carlo returns of the cloned policy
   value_epochs: 30
 validation:                 # model selection: paired episodes against the rule, no test uses them
-  map_seeds: [900000, 900002]   # per family: 8 maps
-  start_seeds: 3                # x 3 starts = 24 episodes
-  freq: 70000               # env steps between validations (and one after the warm start)
+  map_seeds: [900000, 900002]   # per family and set: 2 maps
+  start_seeds: 1                # x 4 families x 8 sets = 64 episodes
+  sets:                     # every robot of training and between them, both sensors: env keys over the base env
+    - {}                                                        # map3 robot at m2p 20, 200 x 300 (the base)
+    - {robot: {m2p: 5}}                                         # the map3 robot at its own speed
+    - {preset: map2, style: map2, size: [400, 600], robot: {}}  # the map2 robot
+    - {preset: map1, style: map1, size: [600, 900], robot: {}}  # the map1 robot
+    - {preset: map2, style: map2, size: [300, 450], robot: {max_range: 45, obstacle_dist: 7, m2p: 10, radius: 3}}
+    - {preset: map1, style: map1, size: [450, 700], robot: {max_range: 100, obstacle_dist: 11, m2p: 20, radius: 5}}
+    - {sensor: lds01}                                           # the realistic sensor (TurtleBot3's LiDAR)
+    - {preset: map2, style: map2, size: [400, 600], robot: {}, sensor: lds01}
+  freq: 100000              # env steps between validations (and one after the warm start)
   pose_limit: 4             # an episode is cut at this many times the rule's poses (counted as truncated)
 policy:
   embed_dim: 64

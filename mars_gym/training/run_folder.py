@@ -87,6 +87,7 @@ def export(run: Path, cfg: dict, target: Path) -> None:
             "validation": {"map_seeds": cfg["validation"]["map_seeds"], "size": e["size"], "style": e["style"],
                            "preset": kwargs["preset"], "robot": kwargs["robot"], "sensor": kwargs["sensor"],
                            "pose": kwargs["pose"], "movers": kwargs["movers"],
+                           "sets": cfg["validation"].get("sets") or [{}],
                            "ratio_to_rule": float(best[-1]["ratio"]) if best else None},
             "source": source.name}
     meta["trained_on"]["sizes"] = [list(s) for s in meta["trained_on"]["sizes"]]

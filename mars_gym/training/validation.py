@@ -1,7 +1,12 @@
 """Validation of the learned selector during training (``validation`` of the config): every
 ``freq`` steps the greedy policy runs the same paired episodes as the scripted rule, on generated
 maps that training never draws; the geometric-mean ratio of poses picks ``best_model.zip`` and
-``validation.csv`` holds the curve."""
+``validation.csv`` holds the curve.
+
+The episodes span ``validation.sets``: each set is an env entry over the base env, as a curriculum
+entry is (a robot, a map style and size, a sensor), so that model selection sees every robot and
+sensor the model will be tested with, not the base robot alone. ``validation.csv`` keeps each
+set's ratio beside the overall one (``set_ratios``)."""
 
 from __future__ import annotations
 
@@ -16,46 +21,59 @@ import numpy as np
 
 from mars_gym.files import atomic_path, write_atomic
 
-from .config import env_kwargs
+from .config import env_kwargs, worker_env
 
-__all__ = ["validation_episodes", "validation_env", "validation_baseline", "validate", "run_validation",
-           "read_validation", "append_validation", "VALIDATION_COLUMNS"]
+__all__ = ["validation_sets", "validation_episodes", "validation_env", "validation_baseline", "validate",
+           "run_validation", "read_validation", "append_validation", "VALIDATION_COLUMNS"]
 
 
-def validation_episodes(cfg: dict) -> list[tuple[str, int, int]]:
-    """(family, map seed, start seed) of every validation episode: the base env's families, size and style."""
+def validation_sets(cfg: dict) -> list[dict]:
+    """The env section of each validation set: the base env with the set's entry over it."""
+    return [worker_env(cfg, entry) for entry in cfg["validation"].get("sets") or [{}]]
+
+
+def validation_episodes(cfg: dict) -> list[tuple[int, str, int, int]]:
+    """(set, family, map seed, start seed) of every validation episode: each set's families, its
+    size and style, the config's map seeds and starts."""
     lo, hi = cfg["validation"]["map_seeds"]
-    return [(family, map_seed, start) for family in cfg["env"]["families"] for map_seed in range(lo, hi)
+    return [(index, family, map_seed, start) for index, env in enumerate(validation_sets(cfg))
+            for family in env["families"] for map_seed in range(lo, hi)
             for start in range(int(cfg["validation"]["start_seeds"]))]
 
 
-def validation_env(cfg: dict, family: str, map_seed: int, max_episode_poses: int | None = None, **options):
-    """The training env of the config (``env_kwargs``) on one generated validation map; ``options``
-    override keywords (a scripted rule's ``env_options``)."""
+def validation_env(cfg: dict, family: str, map_seed: int, max_episode_poses: int | None = None,
+                   set_index: int = 0, **options):
+    """The env of validation set ``set_index`` (``env_kwargs`` of its section) on one generated
+    validation map; ``options`` override keywords (a scripted rule's ``env_options``)."""
     from mars_gym.envs import MarsExploreEnv
     from mars_gym.mapgen import generate
     from mars_gym.world import World
 
-    e = cfg["env"]
+    e = validation_sets(cfg)[set_index]
     grid = generate(family, *e["size"], seed=map_seed, style=e["style"])
     world = World.from_image(grid, name=f"{family}_{e['style']}_{map_seed}")
-    return MarsExploreEnv(**{**env_kwargs(cfg, maps=world), "max_episode_poses": max_episode_poses, **options})
+    return MarsExploreEnv(**{**env_kwargs(cfg, e, maps=world), "max_episode_poses": max_episode_poses, **options})
 
 
 def validation_baseline(cfg: dict, run: Path) -> list[dict]:
     """The rule's poses on the validation episodes (computed once per run folder)."""
     path = run / "validation_baseline.json"
+    episodes = validation_episodes(cfg)
     if path.is_file():
-        return json.loads(path.read_text())
+        saved = json.loads(path.read_text())
+        if [(b.get("set", 0), b["family"], b["map_seed"], b["start"]) for b in saved] == episodes:
+            return saved
+        raise ValueError(f"{path} holds other validation episodes than the config's validation.sets, map_seeds "
+                         "and start_seeds; a run keeps its validation (move the file aside to make it again)")
     import agents
 
     rule = "ttr" if cfg["warm_start"].get("rule", "ttr") == "ttr" else "msp"
     out = []
-    for family, map_seed, start in validation_episodes(cfg):
+    for set_index, family, map_seed, start in episodes:
         agent = agents.make(rule)
-        env = validation_env(cfg, family, map_seed, **agent.env_options)
+        env = validation_env(cfg, family, map_seed, set_index=set_index, **agent.env_options)
         r = agents.run_episode(agent, env, seed=start)
-        out.append({"family": family, "map_seed": map_seed, "start": start, "agent": rule,
+        out.append({"set": set_index, "family": family, "map_seed": map_seed, "start": start, "agent": rule,
                     "poses": int(r["poses"]), "completeness": float(r["completeness"])})
     write_atomic(path, json.dumps(out, indent=1) + "\n")
     return out
@@ -65,11 +83,12 @@ def validate(policy, cfg: dict, baseline: list[dict]) -> dict:
     """The greedy policy on the validation episodes: geometric-mean ratio of poses to the rule's,
     paired episode by episode; an episode past ``pose_limit`` x the rule's poses is truncated."""
     limit = float(cfg["validation"]["pose_limit"])
-    ratios, completeness, truncated, decisions, poses = [], [], 0, 0, 0
+    ratios, completeness, truncated, decisions, poses, sets = [], [], 0, 0, 0, []
     t0 = time.perf_counter()
     greedy = policy.frozen_actor()  # the weights do not change during a validation
     for b in baseline:
-        env = validation_env(cfg, b["family"], b["map_seed"], max_episode_poses=int(limit * b["poses"]))
+        env = validation_env(cfg, b["family"], b["map_seed"], max_episode_poses=int(limit * b["poses"]),
+                             set_index=int(b.get("set", 0)))
         obs, info = env.reset(seed=b["start"])
         while True:
             obs, _, terminated, trunc, info = env.step(greedy(obs, env.action_masks()))
@@ -77,24 +96,28 @@ def validate(policy, cfg: dict, baseline: list[dict]) -> dict:
                 break
         truncated += int(trunc)
         ratios.append(info["poses"] / b["poses"])
+        sets.append(int(b.get("set", 0)))
         completeness.append(info["completeness"] - b["completeness"])
         decisions += info["decisions"]
         poses += info["poses"]
-    return {"ratio": float(np.exp(np.mean(np.log(ratios)))), "worst": float(max(ratios)),
+    logs, sets = np.log(ratios), np.array(sets)
+    set_ratios = ";".join(f"{np.exp(logs[sets == i].mean()):.4f}" for i in sorted(set(sets.tolist())))
+    return {"ratio": float(np.exp(np.mean(np.log(ratios)))), "worst": float(max(ratios)), "set_ratios": set_ratios,
             "wins": int(sum(r < 1 for r in ratios)), "episodes": len(ratios), "truncated": truncated,
             "completeness_gap": float(np.mean(completeness)), "decisions": decisions, "poses": poses,
             "seconds": time.perf_counter() - t0}
 
 
 VALIDATION_COLUMNS = ("timesteps", "ratio", "worst", "wins", "episodes", "truncated", "completeness_gap",
-                      "decisions", "poses", "seconds", "best")
+                      "decisions", "poses", "seconds", "best", "set_ratios")
 
 
 def append_validation(run: Path, row: dict) -> None:
     """One row more in validation.csv, the file rewritten atomically."""
     path = run / "validation.csv"
     rows = read_validation(run)
-    rows.append({k: row[k] for k in VALIDATION_COLUMNS})
+    rows.append(row)
+    rows = [{k: r.get(k, "") for k in VALIDATION_COLUMNS} for r in rows]  # rows of older runs: no set_ratios
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=VALIDATION_COLUMNS)
     writer.writeheader()
@@ -123,6 +146,7 @@ def run_validation(model, cfg: dict, run: Path, baseline: list[dict]) -> dict:
     append_validation(run, result)
     print(f"[validation] {result['timesteps']} steps: poses / rule = {result['ratio']:.3f} (worst "
           f"{result['worst']:.2f}, wins {result['wins']}/{result['episodes']}, truncated {result['truncated']}, "
-          f"completeness {result['completeness_gap']:+.3f} pt; {result['seconds']:.0f} s)"
+          f"completeness {result['completeness_gap']:+.3f} pt; per set {result['set_ratios']}; "
+          f"{result['seconds']:.0f} s)"
           f"{' best' if result['best'] else ''}", flush=True)
     return result
