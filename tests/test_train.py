@@ -214,3 +214,40 @@ def test_the_observed_masks_are_the_workers_own(tmp_path):
     assert dones >= 1, "the test should cross an episode's end (the reset's masks)"
     assert len(seen_counts) >= 3
     assert venv.env_method("get_wrapper_attr", "max_markers") == inner.env_method("get_wrapper_attr", "max_markers")
+
+
+def test_an_adaptive_stage_draws_more_of_the_sets_validation_says_it_loses(tmp_path):
+    from mars_gym.training.config import LOSS_WEIGHT_POWER, load_config, validation_weighted_envs, worker_env
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump({**TINY, "curriculum": TINY["curriculum"] + [{"timesteps": 64,
+                                                                                   "envs": "validation"}]}))
+    cfg = load_config(config)
+    sets = [worker_env(cfg, e) for e in cfg["validation"]["sets"]]
+    draws = [validation_weighted_envs(cfg, [0.8, 1.3], seed) for seed in range(2000)]
+    assert all(len(d) == 2 * 2 for d in draws)  # the first stage's 2 entries, 2 workers each
+    share = np.mean([env == sets[1] for d in draws for env in d])
+    expected = 1.3 ** LOSS_WEIGHT_POWER / (0.8 ** LOSS_WEIGHT_POWER + 1.3 ** LOSS_WEIGHT_POWER)
+    assert abs(share - expected) < 0.03 and share > 0.8
+    assert validation_weighted_envs(cfg, [0.8, 1.3], 7) == validation_weighted_envs(cfg, [0.8, 1.3], 7)
+    uniform = np.mean([env == sets[1] for s in range(2000) for env in validation_weighted_envs(cfg, None, s)])
+    assert abs(uniform - 0.5) < 0.03
+    first = tmp_path / "first.yaml"
+    first.write_text(yaml.safe_dump({**TINY, "curriculum": [{"timesteps": 64, "envs": "validation"}]}))
+    with pytest.raises(ValueError, match=r"curriculum\[0\].envs"):
+        load_config(first)
+
+
+@pytest.mark.slow  # a training run in a subprocess
+def test_a_run_with_an_adaptive_stage_redraws_its_workers_at_each_validation(tmp_path):
+    config = tmp_path / "adaptive.yaml"
+    config.write_text(yaml.safe_dump({**TINY, "curriculum": [{"timesteps": 64, "envs": [{}, {}]},
+                                                             {"timesteps": 128, "envs": "validation"}],
+                                      "validation": {**TINY["validation"], "freq": 64}}))
+    run = tmp_path / "run"
+    out = subprocess.run([sys.executable, str(ROOT / "train" / "train.py"), "--config", str(config), "--run",
+                          str(run), "--no-progress"], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.count("workers drawn from validation") == 2, out.stdout
+    steps = [int(r["timesteps"]) for r in csv.DictReader((run / "validation.csv").open())]
+    assert steps == [0, 64, 128, 192]

@@ -14,6 +14,7 @@ from mars_gym.mapgen import MapSampler
 from mars_gym.observation import feature_names
 
 __all__ = ["DEFAULT_CONFIG", "load_config", "check_config", "merge_config", "env_kwargs", "stages",
+           "is_adaptive", "validation_weighted_envs", "FROM_VALIDATION", "LOSS_WEIGHT_POWER",
            "total_timesteps", "worker_env", "resume_problem", "policy_kwargs"]
 
 #: the shipped hyperparameters and training env (package data); a config file gives the keys it changes
@@ -76,16 +77,50 @@ def env_kwargs(cfg: dict, env: dict | None = None, maps=None) -> dict:
     }
 
 
+#: a stage whose ``envs`` is this string draws its entries from ``validation.sets``
+FROM_VALIDATION = "validation"
+#: an adaptive stage draws set i with weight ratio_i ** LOSS_WEIGHT_POWER (its last validation
+#: ratio to the rule): a set at 1.26 is drawn 2.5x as often as one at 1.0, 6x as often as 0.8
+LOSS_WEIGHT_POWER = 4.0
+
+
 def stages(cfg: dict) -> list[tuple[int, int, list[dict]]]:
     """(first step, last step, worker env sections) of each curriculum stage: each entry of a
-    stage runs in ``workers_per_entry`` workers."""
+    stage runs in ``workers_per_entry`` workers. An adaptive stage (``envs: validation``) lists
+    every env it may draw, one per validation set (``validation_weighted_envs`` draws them)."""
     out, start = [], 0
     copies = int(cfg.get("workers_per_entry", 1))
     for stage in cfg["curriculum"]:
         end = start + int(stage["timesteps"])
-        out.append((start, end, [worker_env(cfg, entry) for entry in stage["envs"] for _ in range(copies)]))
+        if is_adaptive(stage):
+            envs = [worker_env(cfg, entry) for entry in cfg["validation"].get("sets") or [{}]]
+        else:
+            envs = [worker_env(cfg, entry) for entry in stage["envs"] for _ in range(copies)]
+        out.append((start, end, envs))
         start = end
     return out
+
+
+def is_adaptive(stage: dict) -> bool:
+    """Whether a curriculum stage draws its entries from the validation sets."""
+    return stage.get("envs") == FROM_VALIDATION
+
+
+def validation_weighted_envs(cfg: dict, set_ratios: list[float] | None, seed: int) -> list[dict]:
+    """The worker env sections of an adaptive stage: as many entries as the first stage has, each
+    a validation set drawn with weight ``ratio ** LOSS_WEIGHT_POWER`` (uniform without ratios),
+    each in ``workers_per_entry`` workers. Deterministic in ``seed``, so a resumed run draws the same."""
+    import numpy as np
+
+    sets = cfg["validation"].get("sets") or [{}]
+    entries = len(cfg["curriculum"][0]["envs"])
+    if set_ratios is None or len(set_ratios) != len(sets):
+        weights = np.ones(len(sets))
+    else:
+        weights = np.maximum(np.asarray(set_ratios, dtype=float), 1e-3) ** LOSS_WEIGHT_POWER
+    chosen = np.random.default_rng(seed).choice(len(sets), size=entries, p=weights / weights.sum())
+    copies = int(cfg.get("workers_per_entry", 1))
+    return [worker_env(cfg, sets[int(i)]) for i in sorted(chosen.tolist()) for _ in range(copies)]
 
 
 def total_timesteps(cfg: dict) -> int:
@@ -192,6 +227,14 @@ def check_config(cfg: dict) -> None:
 
     _check_tables(cfg)
     _positive_int("checkpoint_freq", cfg["checkpoint_freq"])
+    sets = cfg["validation"]["sets"]  # first: an adaptive stage's envs are these
+    if not isinstance(sets, list) or not sets or not all(isinstance(e, dict) for e in sets):
+        raise ValueError(f"'validation.sets' must be a list of env entries (as a curriculum entry's), got {sets!r}")
+    for i, entry in enumerate(sets):
+        try:
+            MarsExploreEnv(**env_kwargs(cfg, worker_env(cfg, entry)))
+        except ValueError as exc:
+            raise ValueError(f"'validation.sets[{i}]': {exc}") from exc
     _positive_int("workers_per_entry", cfg["workers_per_entry"])
     threads = cfg["torch_threads"]
     if not isinstance(threads, dict) or set(threads) != {"collect", "update"}:
@@ -209,8 +252,14 @@ def check_config(cfg: dict) -> None:
         if not isinstance(stage, dict) or set(stage) != {"timesteps", "envs"}:
             raise ValueError(f"'curriculum[{i}]' must have exactly 'timesteps' and 'envs', got {stage!r}")
         _positive_int(f"curriculum[{i}].timesteps", stage["timesteps"])
+        if is_adaptive(stage):
+            if i == 0:
+                raise ValueError(f"'curriculum[0].envs' must list its env entries, not {FROM_VALIDATION!r}: the "
+                                 "warm start runs on them, and an adaptive stage draws as many entries as they are")
+            continue
         if not isinstance(stage["envs"], list) or not stage["envs"]:
-            raise ValueError(f"'curriculum[{i}].envs' must be a list of env entries")
+            raise ValueError(f"'curriculum[{i}].envs' must be a list of env entries or {FROM_VALIDATION!r} (drawn "
+                             f"from validation.sets, weighted by the last validation), got {stage['envs']!r}")
         if workers is not None and len(stage["envs"]) != workers:
             raise ValueError(f"'curriculum[{i}].envs' has {len(stage['envs'])} workers, stage 0 has {workers}: "
                              "every stage needs the same number")
@@ -219,14 +268,6 @@ def check_config(cfg: dict) -> None:
         for env in envs:
             MarsExploreEnv(**env_kwargs(cfg, env))
     val = cfg["validation"]
-    sets = val["sets"]
-    if not isinstance(sets, list) or not sets or not all(isinstance(e, dict) for e in sets):
-        raise ValueError(f"'validation.sets' must be a list of env entries (as a curriculum entry's), got {sets!r}")
-    for i, entry in enumerate(sets):
-        try:
-            MarsExploreEnv(**env_kwargs(cfg, worker_env(cfg, entry)))
-        except ValueError as exc:
-            raise ValueError(f"'validation.sets[{i}]': {exc}") from exc
     seeds = val["map_seeds"]
     if not (isinstance(seeds, list) and len(seeds) == 2 and seeds[1] > seeds[0]):
         raise ValueError(f"'validation.map_seeds' must be [first, stop], got {seeds!r}")

@@ -43,7 +43,16 @@ from mars_gym.movers import mover_names
 from mars_gym.odometry import POSE_MODES
 from mars_gym.sensor import sensor_names
 
-from .config import DEFAULT_CONFIG, load_config, policy_kwargs, resume_problem, stages
+from .config import (
+    DEFAULT_CONFIG,
+    is_adaptive,
+    load_config,
+    policy_kwargs,
+    resume_problem,
+    stages,
+    validation_weighted_envs,
+    worker_env,
+)
 from .environments import make_vec_env
 from .run_folder import add_train_time, checkpoint_steps, export, latest_checkpoint, save_checkpoint, save_model
 from .validation import read_validation, run_validation, validation_baseline
@@ -132,10 +141,10 @@ def main(argv: list[str] | None = None) -> int:
         # start made under other settings (another workers_per_entry, n_steps) takes this run's
         steps = checkpoint_steps(start_from)
         index = next((i for i, (_, end, _) in enumerate(plan) if steps < end), len(plan) - 1)
-        venv = make_vec_env(cfg, plan[index][2], seed + 100 * index + steps)
+        venv = make_vec_env(cfg, _stage_envs(cfg, run, plan, index, steps)[0], seed + 100 * index + steps)
         model = MaskablePPO.load(start_from, env=venv, device="cpu", tensorboard_log=tb,
                                  custom_objects=dict(cfg["ppo"]))
-        venv_stage = index
+        venv_stage = None if is_adaptive(cfg["curriculum"][index]) else index
     else:
         venv = make_vec_env(cfg, plan[0][2], seed)
         model = MaskablePPO(MarkerSetPolicy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
@@ -146,16 +155,21 @@ def main(argv: list[str] | None = None) -> int:
     if not read_validation(run):
         run_validation(model, cfg, run, baseline)  # the warm start's point of the curve
     progress = not args.no_progress and _has_progress_bar()
-    for index, (start, end, envs) in enumerate(plan):
-        if model.num_timesteps >= end:
-            continue
-        if index != venv_stage:
-            venv.close()
-            venv, venv_stage = make_vec_env(cfg, envs, seed + 100 * index + model.num_timesteps), index
-            model.set_env(venv)
-        print(f"stage {index + 1}/{len(plan)}: steps {max(start, model.num_timesteps)}-{end}", flush=True)
-        model.learn(total_timesteps=end - model.num_timesteps, callback=training_callbacks(cfg, run, baseline),
-                    progress_bar=progress, reset_num_timesteps=False, tb_log_name="ppo")
+    for index, (start, end, _) in enumerate(plan):
+        while model.num_timesteps < end:
+            adaptive = is_adaptive(cfg["curriculum"][index])
+            envs, chunk_end = _stage_envs(cfg, run, plan, index, model.num_timesteps)
+            if adaptive or index != venv_stage:  # an adaptive stage draws its workers anew each chunk
+                venv.close()
+                venv = make_vec_env(cfg, envs, seed + 100 * index + model.num_timesteps)
+                venv_stage = None if adaptive else index
+                model.set_env(venv)
+            drawn = f", workers drawn from validation: {_drawn(envs, cfg)}" if adaptive else ""
+            print(f"stage {index + 1}/{len(plan)}: steps {max(start, model.num_timesteps)}-{chunk_end}{drawn}",
+                  flush=True)
+            model.learn(total_timesteps=chunk_end - model.num_timesteps,
+                        callback=training_callbacks(cfg, run, baseline), progress_bar=progress,
+                        reset_num_timesteps=False, tb_log_name="ppo")
         save_checkpoint(model, run)
     if venv is not None:
         venv.close()
@@ -168,6 +182,27 @@ def main(argv: list[str] | None = None) -> int:
     if args.export:
         export(run, cfg, Path(args.export))
     return 0
+
+
+def _stage_envs(cfg: dict, run: Path, plan: list, index: int, steps: int) -> tuple[list[dict], int]:
+    """The worker envs of stage ``index`` at ``steps``, and the step its chunk ends at: a listed
+    stage's own envs to its end; an adaptive stage's drawn from the validation sets by the last
+    validation's ratios (``validation_weighted_envs``), up to the next validation."""
+    _, end, envs = plan[index]
+    if not is_adaptive(cfg["curriculum"][index]):
+        return envs, end
+    rows = read_validation(run)
+    last = rows[-1] if rows else {}
+    ratios = [float(r) for r in last["set_ratios"].split(";")] if last.get("set_ratios") else None
+    next_validation = int(last.get("timesteps", 0)) + int(cfg["validation"]["freq"])
+    return validation_weighted_envs(cfg, ratios, int(cfg.get("seed", 0)) + steps), \
+        min(end, max(next_validation, steps + 1))
+
+
+def _drawn(envs: list[dict], cfg: dict) -> str:
+    """Which validation sets the workers of an adaptive chunk run, as set indices."""
+    sets = [worker_env(cfg, entry) for entry in cfg["validation"].get("sets") or [{}]]
+    return ", ".join(str(sets.index(env)) for env in envs[:: int(cfg.get("workers_per_entry", 1))])
 
 
 def _has_progress_bar() -> bool:
