@@ -251,3 +251,12 @@ def test_a_run_with_an_adaptive_stage_redraws_its_workers_at_each_validation(tmp
     assert out.stdout.count("workers drawn from validation") == 2, out.stdout
     steps = [int(r["timesteps"]) for r in csv.DictReader((run / "validation.csv").open())]
     assert steps == [0, 64, 128, 192]
+
+
+def test_the_next_run_s_config_loads_and_ends_adaptive():
+    from mars_gym.training.config import is_adaptive, load_config, stages
+
+    cfg = load_config(ROOT / "train" / "ppo_all_robots.yaml")
+    assert is_adaptive(cfg["curriculum"][-1]) and not is_adaptive(cfg["curriculum"][0])
+    trained = {(e["preset"], e["sensor"]) for _, _, envs in stages(cfg)[:-1] for e in envs}
+    assert {("map1", "ideal"), ("map2", "ideal"), ("map3", "ideal"), ("map3", "lds01")} <= trained
