@@ -260,3 +260,15 @@ def test_the_next_run_s_config_loads_and_ends_adaptive():
     assert is_adaptive(cfg["curriculum"][-1]) and not is_adaptive(cfg["curriculum"][0])
     trained = {(e["preset"], e["sensor"]) for _, _, envs in stages(cfg)[:-1] for e in envs}
     assert {("map1", "ideal"), ("map2", "ideal"), ("map3", "ideal"), ("map3", "lds01")} <= trained
+
+
+def test_a_baseline_of_other_episodes_is_named(tmp_path):
+    from mars_gym.training.config import load_config
+    from mars_gym.training.validation import validation_baseline
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY))
+    (tmp_path / "validation_baseline.json").write_text(json.dumps(
+        [{"family": "office", "map_seed": 900000, "start": 0, "agent": "ttr", "poses": 10, "completeness": 99.0}]))
+    with pytest.raises(ValueError, match="other validation episodes"):
+        validation_baseline(load_config(config), tmp_path)

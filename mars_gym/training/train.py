@@ -151,7 +151,11 @@ def main(argv: list[str] | None = None) -> int:
                             policy_kwargs=policy_kwargs(cfg), **cfg["ppo"])
         warm_start(model, cfg, run, seed)
         venv_stage = 0
-    baseline = validation_baseline(cfg, run)
+    try:
+        baseline = validation_baseline(cfg, run)
+    except ValueError as exc:  # the run folder's baseline is of other episodes than the config's
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if not read_validation(run):
         run_validation(model, cfg, run, baseline)  # the warm start's point of the curve
     progress = not args.no_progress and _has_progress_bar()
