@@ -14,7 +14,7 @@ from mars_gym.mapgen import MapSampler
 from mars_gym.observation import feature_names
 
 __all__ = ["DEFAULT_CONFIG", "load_config", "check_config", "merge_config", "env_kwargs", "stages",
-           "is_adaptive", "validation_weighted_envs", "FROM_VALIDATION", "LOSS_WEIGHT_POWER",
+           "is_adaptive", "validation_sets", "validation_weighted_envs", "FROM_VALIDATION", "LOSS_WEIGHT_POWER",
            "total_timesteps", "worker_env", "resume_problem", "policy_kwargs"]
 
 #: the shipped hyperparameters and training env (package data); a config file gives the keys it changes
@@ -93,12 +93,17 @@ def stages(cfg: dict) -> list[tuple[int, int, list[dict]]]:
     for stage in cfg["curriculum"]:
         end = start + int(stage["timesteps"])
         if is_adaptive(stage):
-            envs = [worker_env(cfg, entry) for entry in cfg["validation"].get("sets") or [{}]]
+            envs = validation_sets(cfg)
         else:
             envs = [worker_env(cfg, entry) for entry in stage["envs"] for _ in range(copies)]
         out.append((start, end, envs))
         start = end
     return out
+
+
+def validation_sets(cfg: dict) -> list[dict]:
+    """The env section of each validation set: the base env with the set's entry over it."""
+    return [worker_env(cfg, entry) for entry in cfg["validation"].get("sets") or [{}]]
 
 
 def is_adaptive(stage: dict) -> bool:
@@ -112,7 +117,7 @@ def validation_weighted_envs(cfg: dict, set_ratios: list[float] | None, seed: in
     each in ``workers_per_entry`` workers. Deterministic in ``seed``, so a resumed run draws the same."""
     import numpy as np
 
-    sets = cfg["validation"].get("sets") or [{}]
+    sets = validation_sets(cfg)
     entries = len(cfg["curriculum"][0]["envs"])
     if set_ratios is None or len(set_ratios) != len(sets):
         weights = np.ones(len(sets))
@@ -120,7 +125,7 @@ def validation_weighted_envs(cfg: dict, set_ratios: list[float] | None, seed: in
         weights = np.maximum(np.asarray(set_ratios, dtype=float), 1e-3) ** LOSS_WEIGHT_POWER
     chosen = np.random.default_rng(seed).choice(len(sets), size=entries, p=weights / weights.sum())
     copies = int(cfg.get("workers_per_entry", 1))
-    return [worker_env(cfg, sets[int(i)]) for i in sorted(chosen.tolist()) for _ in range(copies)]
+    return [sets[int(i)] for i in sorted(chosen.tolist()) for _ in range(copies)]
 
 
 def total_timesteps(cfg: dict) -> int:

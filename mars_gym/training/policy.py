@@ -152,9 +152,8 @@ class MarkerSetPolicy(MaskableActorCriticPolicy):
         returns, without its per-call checks and copies, from ``SlotActor`` (the eager network, as it
         is now). For many decisions under fixed weights ``frozen_actor()`` is about twice as fast."""
         with th.no_grad():
-            markers, robot, n = _occupied(obs, self.features_extractor)
-            logits = SlotActor(self)(markers, robot)[0].numpy()
-        return _masked_argmax(logits, masks, n)
+            logits = SlotActor(self)(*_occupied(obs, self.features_extractor))[0].numpy()
+        return _masked_argmax(logits, masks)
 
     def frozen_actor(self) -> FrozenActor:
         """A traced and frozen copy of the actor with the weights as they are now (see ``FrozenActor``)."""
@@ -223,28 +222,27 @@ class FrozenActor:
     def logits(self, obs: dict) -> np.ndarray:
         """The occupied slots' logits of one observation (slot 0's alone when none is occupied)."""
         with th.no_grad():
-            markers, robot, _ = _occupied(obs, self.extractor)
-            return self.module(markers, robot)[0].numpy()
+            return self.module(*_occupied(obs, self.extractor))[0].numpy()
 
     def __call__(self, obs: dict, masks) -> int:
         """The most likely unmasked slot, as ``MarkerSetPolicy.greedy_slot``."""
-        with th.no_grad():
-            markers, robot, n = _occupied(obs, self.extractor)
-            logits = self.module(markers, robot)[0].numpy()
-        return _masked_argmax(logits, masks, n)
+        return _masked_argmax(self.logits(obs), masks)
 
 
-def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor, int]:
-    """One observation's occupied slots (1, n, F), its robot row (1, R) and n (>= 1: with no
-    occupied slot, slot 0 alone, as the extractor keeps it)."""
+def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor]:
+    """One observation's occupied slots (1, n, F) and its robot row (1, R); n >= 1: with no
+    occupied slot, slot 0 alone, as the extractor keeps it."""
     k, f = fx.n_slots, fx.n_slot_features
     n = max(1, int(np.count_nonzero(np.asarray(obs["mask"]) > 0.5)))
     markers = th.as_tensor(np.asarray(obs["markers"], dtype=np.float32).reshape(k, f)[:n]).unsqueeze(0)
     robot = th.as_tensor(np.asarray(obs["robot"], dtype=np.float32)).unsqueeze(0)
-    return markers, robot, n
+    return markers, robot
 
 
-def _masked_argmax(logits: np.ndarray, masks, n: int) -> int:
+def _masked_argmax(logits: np.ndarray, masks) -> int:
+    """The best of the n occupied slots' logits that ``masks`` allows; a mask allowing a slot past
+    them belongs to another step's observation."""
+    n = logits.shape[0]
     masks = np.asarray(masks, dtype=bool)
     if masks[n:].any():
         raise ValueError(f"the action mask allows slot {int(np.flatnonzero(masks[n:])[0]) + n}, but the "

@@ -21,19 +21,22 @@ from mars_gym.files import atomic_path, write_atomic
 from .config import env_kwargs, stages, total_timesteps
 from .validation import read_validation
 
+#: a checkpoint's file name, ppo_<steps>_steps.zip
+CHECKPOINT_NAME = re.compile(r"_(\d+)_steps\.zip$")
+
 __all__ = ["latest_checkpoint", "checkpoint_steps", "save_checkpoint", "save_model", "add_train_time", "export"]
 
 
 def latest_checkpoint(run: Path) -> Path | None:
     """The checkpoint of the most steps in ``run/checkpoints``, or None."""
-    found = [(checkpoint_steps(p), p) for p in (run / "checkpoints").glob("*_steps.zip")
-             if re.search(r"_(\d+)_steps\.zip$", p.name)]
+    found = [(int(m.group(1)), p) for p in (run / "checkpoints").glob("*_steps.zip")
+             if (m := CHECKPOINT_NAME.search(p.name))]
     return max(found)[1] if found else None
 
 
 def checkpoint_steps(path: Path) -> int:
     """The PPO steps a checkpoint's name records (0 for any other model: a warm start)."""
-    m = re.search(r"_(\d+)_steps\.zip$", Path(path).name)
+    m = CHECKPOINT_NAME.search(Path(path).name)
     return int(m.group(1)) if m else 0
 
 

@@ -50,8 +50,8 @@ from .config import (
     policy_kwargs,
     resume_problem,
     stages,
+    validation_sets,
     validation_weighted_envs,
-    worker_env,
 )
 from .environments import make_vec_env
 from .run_folder import add_train_time, checkpoint_steps, export, latest_checkpoint, save_checkpoint, save_model
@@ -144,13 +144,13 @@ def main(argv: list[str] | None = None) -> int:
         venv = make_vec_env(cfg, _stage_envs(cfg, run, plan, index, steps)[0], seed + 100 * index + steps)
         model = MaskablePPO.load(start_from, env=venv, device="cpu", tensorboard_log=tb,
                                  custom_objects=dict(cfg["ppo"]))
-        venv_stage = None if is_adaptive(cfg["curriculum"][index]) else index
+        venv_key = _venv_key(cfg, index, steps)
     else:
         venv = make_vec_env(cfg, plan[0][2], seed)
         model = MaskablePPO(MarkerSetPolicy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
                             policy_kwargs=policy_kwargs(cfg), **cfg["ppo"])
         warm_start(model, cfg, run, seed)
-        venv_stage = 0
+        venv_key = _venv_key(cfg, 0, 0)
     try:
         baseline = validation_baseline(cfg, run)
     except ValueError as exc:  # the run folder's baseline is of other episodes than the config's
@@ -163,10 +163,10 @@ def main(argv: list[str] | None = None) -> int:
         while model.num_timesteps < end:
             adaptive = is_adaptive(cfg["curriculum"][index])
             envs, chunk_end = _stage_envs(cfg, run, plan, index, model.num_timesteps)
-            if adaptive or index != venv_stage:  # an adaptive stage draws its workers anew each chunk
+            if _venv_key(cfg, index, model.num_timesteps) != venv_key:
                 venv.close()
                 venv = make_vec_env(cfg, envs, seed + 100 * index + model.num_timesteps)
-                venv_stage = None if adaptive else index
+                venv_key = _venv_key(cfg, index, model.num_timesteps)
                 model.set_env(venv)
             drawn = f", workers drawn from validation: {_drawn(envs, cfg)}" if adaptive else ""
             print(f"stage {index + 1}/{len(plan)}: steps {max(start, model.num_timesteps)}-{chunk_end}{drawn}",
@@ -203,9 +203,15 @@ def _stage_envs(cfg: dict, run: Path, plan: list, index: int, steps: int) -> tup
         min(end, max(next_validation, steps + 1))
 
 
+def _venv_key(cfg: dict, index: int, steps: int) -> tuple:
+    """What the workers were made for: a listed stage keeps its workers to its end; an adaptive
+    stage draws them anew for each chunk, which starts at ``steps``."""
+    return (index, steps) if is_adaptive(cfg["curriculum"][index]) else (index,)
+
+
 def _drawn(envs: list[dict], cfg: dict) -> str:
     """Which validation sets the workers of an adaptive chunk run, as set indices."""
-    sets = [worker_env(cfg, entry) for entry in cfg["validation"].get("sets") or [{}]]
+    sets = validation_sets(cfg)
     return ", ".join(str(sets.index(env)) for env in envs[:: int(cfg.get("workers_per_entry", 1))])
 
 

@@ -21,15 +21,10 @@ import numpy as np
 
 from mars_gym.files import atomic_path, write_atomic
 
-from .config import env_kwargs, worker_env
+from .config import env_kwargs, validation_sets
 
 __all__ = ["validation_sets", "validation_episodes", "validation_env", "validation_baseline", "validate",
            "run_validation", "read_validation", "append_validation", "VALIDATION_COLUMNS"]
-
-
-def validation_sets(cfg: dict) -> list[dict]:
-    """The env section of each validation set: the base env with the set's entry over it."""
-    return [worker_env(cfg, entry) for entry in cfg["validation"].get("sets") or [{}]]
 
 
 def validation_episodes(cfg: dict) -> list[tuple[int, str, int, int]]:
