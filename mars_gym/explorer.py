@@ -289,7 +289,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
             new_obstacles, n_cleared = fuse(
                 grid, log_odds, d2, nx, ny, ntheta, rel_angles, readings, returned, cfg.max_range,
                 cfg.guard_no_returns != 0, cfg.dropout > 0.0, cfg.wrap_beams != 0, cfg.range_sd, cfg.range_share,
-                math.sqrt(max(pose_cov[0, 0] + pose_cov[1, 1], 0.0)), end_x, end_y, beam_free,
+                math.sqrt(max(pose_cov[0, 0] + pose_cov[1, 1], 0.0)),
+                math.sqrt(max(pose_cov[2, 2], 0.0) + cfg.angle_sd * cfg.angle_sd), end_x, end_y, beam_free,
                 offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally, counts, unknown_blocks,
                 block_size)
             st.cleared += n_cleared

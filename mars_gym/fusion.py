@@ -144,7 +144,7 @@ def _sin_incidence(readings, returned, rel_angles, b, n, wrap):
 
 @njit
 def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops, wrap,
-         range_sd, range_share, pose_sd, end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts,
+         range_sd, range_share, pose_sd, angle_sd, end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts,
          unknown_blocks, block_size):
     """Fuse one scan, taken at the believed pose (x, y, theta), into the belief and G.
 
@@ -152,12 +152,15 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
     as out of range, which may propose its end cell as a marker). Returns (obstacle cells new in
     G, obstacle cells of G cleared).
 
-    A return's range is uncertain by ``range_sd + range_share * range`` (px): the cells within one
-    such sd before its end are not missed (the inverse sensor model's band around the return),
-    so that a reading long by the noise does not free the wall it passed. So is the stretch that
-    the believed pose's own uncertainty (``pose_sd`` px) can move onto the wall: ``pose_sd`` across
-    the beam is ``pose_sd / sin(incidence)`` along it, long for a beam that grazes its wall (the
-    incidence read from the neighbours' returns), which would otherwise carve the wall's cells."""
+    Every cell a return's beam passes before its hit cell is missed, however noisy the range: with
+    OctoMap's hit and miss (their ratio about 2) a wall cell stays occupied under a range sd of up to
+    about 2 px, while a band of unmissed cells before the end (one range sd, as before) left the
+    cell in front of the wall more often hit than missed, so that walls grew towards the robot and
+    the matched pose slid with them (docs/realism.md). What is not missed is the stretch that an
+    error *across* the beam moves onto a wall it grazes: ``across`` (the believed position's sd
+    ``pose_sd`` and its heading's and the beam's jitter ``angle_sd`` (rad) at the range) is
+    ``across * cot(incidence)`` along the beam (the incidence read from the neighbours' returns),
+    up to ``_MAX_POSE_BAND``; without it a jittered beam along a wall carves the wall's cells."""
     h, w = grid.shape
     grid_flat = grid.ravel()
     lo_flat = log_odds.ravel()
@@ -169,11 +172,14 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
         got = returned[b]
         r = readings[b] if got else max_range
         limit = r if not got else math.inf  # a return ends at its hit
-        band = range_sd + range_share * r
-        hit_depth = min(HIT_DEPTH, _ON_BOUNDARY + 2.0 * math.sqrt(pose_sd * pose_sd + band * band))
-        if got and pose_sd > 0.0:
-            band = max(band, min(pose_sd / _sin_incidence(readings, returned, rel_angles, b, n, wrap),
-                                 _MAX_POSE_BAND))
+        range_error = range_sd + range_share * r
+        # across the beam: the believed position's sd, and its heading's and the beam's jitter at range r
+        across = math.sqrt(pose_sd * pose_sd + (r * angle_sd) ** 2)
+        hit_depth = min(HIT_DEPTH, _ON_BOUNDARY + 2.0 * math.sqrt(across * across + range_error * range_error))
+        band = 0.0
+        if got and across > 0.0:  # an error across the beam moves its end along it by cot(incidence)
+            sin_i = _sin_incidence(readings, returned, rel_angles, b, n, wrap)
+            band = min(across * math.sqrt(1.0 - sin_i * sin_i) / sin_i, _MAX_POSE_BAND)
         sure_until = r - band if got else math.inf
         trusted = not got
         if not got and guard and drops:  # a dropout beside returns: clear no further than they reach

@@ -59,7 +59,7 @@ class PoseConfig:
     step_px: float = 0.5
     step_deg: float = 0.25
     match_sigma_px: float = 0.3
-    prior_px: float = 0.1
+    prior_px: float = 0.01
     prior_deg: float = 0.1
 
     def __post_init__(self):

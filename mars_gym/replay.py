@@ -169,7 +169,8 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
         if not (0.0 <= x < w and 0.0 <= y < h):
             raise ValueError(f"{rec.source}: scan {i}: the belief left the map's canvas (the matcher lost the pose)")
         fuse(grid, log_odds, d2, x, y, th, rel, readings, returned, max_px, sensor.guard_no_returns,
-             sensor.dropout > 0.0, wrap, range_sd, share, math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)), end_x, end_y,
+             sensor.dropout > 0.0, wrap, range_sd, share, math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)),
+             math.sqrt(max(cov[2, 2], 0.0) + math.radians(sensor.angle_sd_deg) ** 2), end_x, end_y,
              beam_free, *offsets, tally, counts, blocks, block)
         out[i] = (x_min + x * res, y_max - y * res, -th)
     return ReplayResult(out, grid, (float(x_min), float(y_max - h * res)), res, time.perf_counter() - t0, n,

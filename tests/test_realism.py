@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 
 import mars_gym  # noqa: F401  (registers the env)
+import agents
+from mars_gym import World, mapgen
+from mars_gym.envs import MarsExploreEnv
 from mars_gym.explorer import Explorer
 from mars_gym.fusion import LOG_ODDS_HIT, LOG_ODDS_MAX, LOG_ODDS_SCALE, fuse, new_log_odds, repair_clearance
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
@@ -116,25 +119,50 @@ def _one_beam_world(width=30):
     return grid, d2, log_odds, tally, counts, blocks, (ox[order], oy[order], od2[order])
 
 
-def _fuse(world, readings, returned, angles, guard=True, drops=True, max_range=20.0, pose_sd=0.0):
+def _fuse(world, readings, returned, angles, guard=True, drops=True, max_range=20.0, pose_sd=0.0, range_sd=0.0,
+          angle_sd=0.0):
     grid, d2, log_odds, tally, counts, blocks, (ox, oy, od2) = world
     n = len(angles)
     end_x, end_y, beam_free = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, bool)
     fuse(grid, log_odds, d2, 0.5, 2.5, 0.0, np.asarray(angles, float), np.asarray(readings, float),
-         np.asarray(returned, bool), max_range, guard, drops, False, 0.0, 0.0, pose_sd, end_x, end_y, beam_free,
-         ox, oy, od2, tally, counts, blocks, 100)
+         np.asarray(returned, bool), max_range, guard, drops, False, range_sd, 0.0, pose_sd, angle_sd, end_x, end_y,
+         beam_free, ox, oy, od2, tally, counts, blocks, 100)
     return beam_free, end_x
 
 
-def test_an_uncertain_pose_leaves_the_cells_before_a_return_unmissed_but_only_so_far():
+def test_a_head_on_return_misses_every_cell_before_its_hit_however_uncertain():
     world = _one_beam_world()
-    _fuse(world, [9.5], [True], [0.0], pose_sd=0.3)  # from x = 0.5 the return ends at x = 10, cell 10's face
+    _fuse(world, [9.5], [True], [0.0], pose_sd=0.3, range_sd=0.3, angle_sd=0.01)  # ends on cell 10's face
     grid = world[0]
-    # the hit is half a cell deep (two pose sds, capped): wall cell 10; the band (0.3 px, head-on) spares cell 9
-    assert grid[2, 10] == OCCUPIED and grid[2, 9] == UNKNOWN and np.all(grid[2, :9] == FREE)
+    # the hit is half a cell deep (two sds, capped): wall cell 10; an error across a head-on beam
+    # does not move its end along it, so no cell before the hit is spared
+    assert grid[2, 10] == OCCUPIED and np.all(grid[2, :10] == FREE)
+
+
+def test_noisy_ranges_leave_the_wall_where_it_is():
+    # a wall at x = 10 seen head-on 300 times with a range sd of 0.4 px: the wall cell is
+    # occupied and the cell before it free (a band of unmissed cells before each end, as the
+    # fusion had, left cell 9 more often hit than missed: walls grew towards the robot)
     world = _one_beam_world()
-    _fuse(world, [9.5], [True], [0.0], pose_sd=50.0)  # dead reckoning's sd: the band stops at 2 px
-    assert np.all(world[0][2, :8] == FREE) and world[0][2, 8] == UNKNOWN
+    rng = np.random.default_rng(3)
+    for reading in 9.5 + 0.4 * rng.standard_normal(300):
+        _fuse(world, [reading], [True], [0.0], range_sd=0.4)
+    assert world[0][2, 10] == OCCUPIED and np.all(world[0][2, :10] == FREE)
+
+
+def test_a_jittered_beam_along_a_wall_does_not_carve_it():
+    # the matched pose with exact odometry and a LiDAR whose only error is 0.25 deg of beam jitter:
+    # without the graze band from the jitter (cot(incidence) x range x jitter) the beams along the
+    # walls carved them and the pose slid 49 px within 3,000 poses
+    world = World.from_image(mapgen.generate("cave", 300, 400, seed=100, style="map2"), name="cave100")
+    exact_odometry = dict(turn_per_turn=0.0, turn_per_metre=0.0, forward_per_metre=0.0, sideways_per_metre=0.0)
+    agent = agents.make("msp")
+    env = MarsExploreEnv(map=world, preset="map2", sensor="ideal", sensor_settings={"angle_sd_deg": 0.25},
+                         pose="matched", pose_settings=exact_odometry, completion_check=True,
+                         max_episode_poses=2000, **agent.env_options)
+    agents.run_episode(agent, env, seed=0)
+    m = env.unwrapped.metrics()
+    assert m["poses"] == 2000 and m["pose_error_rms_px"] < 0.3
 
 
 def test_a_short_reading_gives_its_hit_to_the_wall_not_to_the_cell_before_it():
