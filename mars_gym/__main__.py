@@ -2,7 +2,7 @@
 
     python -m mars_gym run --map NAME|PATH [--preset P] [--agent NAME] [--seed S] [--out DIR]
                            [--carmen FILE.log] [--bag FOLDER]
-                           [--sensor PRESET] [--pose exact|odometry|matched] [--cell-size M]
+                           [--sensor PRESET] [--pose POSE] [--cell-size M]
                            [--movers static|office|crowd]
                            [--show] [--video FILE] [--every N] [--log FILE] [--ros-map PREFIX]
 
@@ -31,7 +31,7 @@ from . import __version__
 from .config import default_preset_name, parse_overrides
 from .files import check_writable
 from .movers import mover_names
-from .odometry import pose_names
+from .odometry import pose_names, pose_preset
 from .replay import MATCHERS
 from .ros import DEFAULT_RESOLUTION
 from .sensor import DEFAULT_CELL_SIZE, sensor_names
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> dict:
     for option, value in (("--carmen", args.carmen), ("--bag", args.bag)):
         if value:
             check_writable(value, option)
-            if args.pose == "matched":
+            if pose_preset(args.pose).mode == "matched":
                 raise ValueError(f"{option} writes the odometry the robot integrated; under --pose matched only the "
                                  "matched pose is kept: record with --pose odometry or exact")
     if args.bag:
@@ -179,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sensor", choices=sensor_names(), default="ideal",
                    help="the LiDAR: a hardware preset (docs/realism.md); ideal is the paper's")
     p.add_argument("--pose", choices=pose_names(), default="exact",
-                   help="how the robot knows its pose: exact (the paper's), odometry or matched")
+                   help="how the robot knows its pose: exact (the paper's), odometry or matched (the *_gyro "
+                        "ones: heading from a gyro)")
     p.add_argument("--movers", choices=mover_names(), default="static",
                    help="people walking through the map: static (the paper's frozen world), office, crowd")
     p.add_argument("--cell-size", type=float, default=None, metavar="M",

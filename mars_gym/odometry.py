@@ -93,12 +93,19 @@ class PoseConfig:
         return preset_key(self, POSE_PRESETS)
 
 
+#: a gyro's heading error, per radian turned (the ``*_gyro`` presets)
+GYRO_TURN_PER_TURN = 0.005
 #: the odometry figures (ours: 5 % of distance, 5 % of turn, 0.02 rad per metre) are those the
 #: replay issue names; Stage's default odom_error is 3 % / 3 % / 5 % of x, y and heading
 POSE_PRESETS: dict[str, PoseConfig] = {
     "exact": PoseConfig("exact"),
     "odometry": PoseConfig("odometry", mode="odometry"),
     "matched": PoseConfig("matched", mode="matched"),
+    # the heading from a gyro instead of the wheels, as a TurtleBot3's firmware takes it from its
+    # IMU: 0.5 % of each turn (ours: a calibrated MEMS gyro's scale error; an uncalibrated one's
+    # datasheet tolerance is a few per cent), the rest as above
+    "odometry_gyro": PoseConfig("odometry_gyro", mode="odometry", turn_per_turn=GYRO_TURN_PER_TURN),
+    "matched_gyro": PoseConfig("matched_gyro", mode="matched", turn_per_turn=GYRO_TURN_PER_TURN),
 }
 
 

@@ -32,7 +32,7 @@ from .explorer import Explorer
 from .knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge, unknown_block_counts
 from .lidar import scan
 from .movers import mover_names
-from .odometry import POSE_MODES
+from .odometry import pose_names
 from .selection import select
 from .sensor import sensor_names
 
@@ -171,9 +171,9 @@ def parse_robot(text: str) -> tuple[str, str, str]:
     sensor, _, pose = robot.partition("+")
     pose = pose or "exact"
     movers = movers or "static"
-    if sensor not in sensor_names() or pose not in POSE_MODES or movers not in mover_names():
+    if sensor not in sensor_names() or pose not in pose_names() or movers not in mover_names():
         raise ValueError(f"robot {text!r}: give SENSOR[+POSE][@MOVERS], a sensor of {sensor_names()}, a pose of "
-                         f"{list(POSE_MODES)} and movers of {mover_names()}")
+                         f"{pose_names()} and movers of {mover_names()}")
     return sensor, pose, movers
 
 
@@ -230,7 +230,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="instead: the cost per decision of each observation feature (v2), over N decisions")
     parser.add_argument("--robots", nargs="+", default=None, metavar="SENSOR[+POSE][@MOVERS]",
                         help="instead: the whole loop's poses/s of each robot (a sensor preset of "
-                             f"{sensor_names()}, a pose of {list(POSE_MODES)}, movers of {mover_names()}), "
+                             f"{sensor_names()}, a pose of {pose_names()}, movers of {mover_names()}), "
                              "the ideal robot in the static world measured beside them")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)

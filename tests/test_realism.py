@@ -7,8 +7,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import mars_gym  # noqa: F401  (registers the env)
 import agents
+import mars_gym  # noqa: F401  (registers the env)
 from mars_gym import World, mapgen
 from mars_gym.envs import MarsExploreEnv
 from mars_gym.explorer import Explorer
@@ -372,6 +372,23 @@ def test_matching_with_exact_odometry_increments_keeps_the_pose():
     ex.reset(np.random.default_rng(0))
     ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=3000)
     assert ex.metrics()["pose_error_rms_px"] < 0.2
+
+
+def test_with_a_gyros_heading_matching_holds_the_pose_that_dead_reckoning_loses():
+    # a Hokuyo on a generated warehouse (a map no reported table uses), 6,000 poses of MSP: the
+    # matched pose stays within a pixel where dead reckoning with the same odometry drifts (measured
+    # 0.04 px against 3.2 px)
+    errors = {}
+    for pose in ("odometry_gyro", "matched_gyro"):
+        world = World.from_image(mapgen.generate("warehouse", 300, 400, seed=101, style="map2"), name="warehouse101")
+        agent = agents.make("msp")
+        env = MarsExploreEnv(map=world, preset="map2", sensor="utm30lx", pose=pose, completion_check=True,
+                             max_episode_poses=6000, **agent.env_options)
+        agents.run_episode(agent, env, seed=0)
+        errors[pose] = env.unwrapped.metrics()["pose_error_rms_px"]
+    assert pose_preset("matched_gyro").turn_per_turn == 0.1 * pose_preset("matched").turn_per_turn
+    assert errors["matched_gyro"] < 1.0 < errors["odometry_gyro"]
+    assert errors["matched_gyro"] < 0.2 * errors["odometry_gyro"]
 
 
 def test_the_trajectory_log_and_the_final_map_show_the_truth_beside_the_belief(tmp_path):

@@ -100,7 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--sensor", choices=sensor_names(), default="ideal",
                         help="the LiDAR of every run: a hardware preset (docs/realism.md); ideal is the paper's")
     parser.add_argument("--pose", choices=pose_names(), default="exact",
-                        help="how every run's robot knows its pose: exact (the paper's), odometry, matched")
+                        help="how every run's robot knows its pose: exact (the paper's), odometry, matched (the *_gyro "
+                        "ones: heading from a gyro)")
     parser.add_argument("--movers", choices=mover_names(), default="static",
                         help="people walking through every run's map: static (the paper's frozen world), "
                              "office (a few), crowd (tens); docs/movers.md")

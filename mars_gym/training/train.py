@@ -40,7 +40,7 @@ import yaml
 from mars_gym import __version__
 from mars_gym.files import check_writable, write_atomic
 from mars_gym.movers import mover_names
-from mars_gym.odometry import POSE_MODES
+from mars_gym.odometry import pose_names
 from mars_gym.sensor import sensor_names
 
 from .config import (
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--sensor", default=None, choices=sensor_names(),
                         help="the LiDAR of every worker (sets env.sensor; docs/realism.md)")
-    parser.add_argument("--pose", default=None, choices=list(POSE_MODES),
+    parser.add_argument("--pose", default=None, choices=pose_names(),
                         help="how every worker knows its pose (sets env.pose)")
     parser.add_argument("--movers", default=None, choices=mover_names(),
                         help="people walking through every worker's maps (sets env.movers; docs/movers.md)")
