@@ -386,7 +386,7 @@ def test_with_a_gyros_heading_matching_holds_the_pose_that_dead_reckoning_loses(
                              max_episode_poses=6000, **agent.env_options)
         agents.run_episode(agent, env, seed=0)
         errors[pose] = env.unwrapped.metrics()["pose_error_rms_px"]
-    assert pose_preset("matched_gyro").turn_per_turn == 0.1 * pose_preset("matched").turn_per_turn
+    assert pose_preset("matched_gyro").turn_per_turn == pytest.approx(0.1 * pose_preset("matched").turn_per_turn)
     assert errors["matched_gyro"] < 1.0 < errors["odometry_gyro"]
     assert errors["matched_gyro"] < 0.2 * errors["odometry_gyro"]
 
