@@ -14,7 +14,7 @@ log (every scan with the odometry the robot integrated and the true pose, in met
 a rosbag2 folder (the same, and the final map).
 
     python -m mars_gym slam replay LOG --resolution 0.05 --out DIR [--matcher matched|none]
-                                   [--sensor PRESET] [--max-range M]
+                                   [--sensor PRESET] [--pose matched|matched_gyro] [--max-range M]
 
 Replays a CARMEN log (FLASER, ROBOTLASER1), a ROS 1 bag or a rosbag2 folder (``--scan-topic``,
 ``--odom-topic``) through the simulator's fusion and scan matcher and
@@ -158,7 +158,8 @@ def slam_replay(args: argparse.Namespace) -> None:
         recording = read_bag(args.log, args.scan_topic, args.odom_topic, max_range=args.max_range)
     else:
         recording = read_carmen(args.log, max_range=args.max_range)
-    result = replay(recording, resolution=args.resolution, matcher=args.matcher, sensor=args.sensor, progress=True)
+    result = replay(recording, resolution=args.resolution, matcher=args.matcher, sensor=args.sensor,
+                    pose=args.pose, progress=True)
     csv, pgm, yml = result.write(args.out, recording.times)
     print(f"{recording.source}: {result.scans} scans of {recording.angles.shape[0]} beams, "
           f"{result.distance:.1f} m driven, replayed in {result.seconds:.2f} s ({args.matcher})")
@@ -211,6 +212,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="matched: scan matching (the simulator's); none: dead reckoning")
     r.add_argument("--sensor", choices=sensor_names(), default="ideal",
                    help="the range noise the fusion allows for (a sensor preset; docs/realism.md)")
+    r.add_argument("--pose", choices=[n for n in pose_names() if pose_preset(n).mode == "matched"],
+                   default="matched", help="the odometry's noise model and the matcher's settings: matched "
+                   "(wheel odometry) or matched_gyro (the heading from a gyro)")
     r.add_argument("--max-range", type=float, default=None, metavar="M",
                    help="readings at or beyond this are no-returns (default: the log's)")
     r.set_defaults(handler=slam_replay)
