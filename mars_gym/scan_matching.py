@@ -19,8 +19,11 @@ and Karto) scores every pose of a lattice over the window and Gauss-Newton start
 best one.
 
 Status (docs/realism.md): it holds the pose with exact odometry increments (0.09 px RMS over
-20,000 poses on map2, ideal sensor) but not yet under odometry noise, where it drifts in
-directions the scans constrain weakly (corridors, grazing walls) and the map follows it.
+20,000 poses on map2, ideal sensor), and with a gyro's heading and a LiDAR of a few centimetres'
+error (``matched_gyro``) to about a pixel on maps whose walls stay in range; it is lost after a
+long stretch with no wall in range (nothing here relocalises or closes a loop), and under the
+LDS-01's noise, where one scan pins the pose to only a quarter of a pixel and the map carries
+each error on.
 """
 
 from __future__ import annotations
