@@ -128,6 +128,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     # range sd is at least half the log's step
     range_sd = max(sensor.range_sd, 0.5 * range_step(rec.ranges)) / res
     share = sensor.range_share
+    jitter = math.radians(sensor.angle_sd_deg)
     turn_px = pose.turn_per_metre * res
     fwd_turn = pose.forward_per_turn / res
     wrap = bool(abs(abs(rec.angles[-1] - rec.angles[0]) + abs(rec.angles[1] - rec.angles[0]) - 2 * math.pi) < 1e-6)
@@ -170,7 +171,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
             raise ValueError(f"{rec.source}: scan {i}: the belief left the map's canvas (the matcher lost the pose)")
         fuse(grid, log_odds, d2, x, y, th, rel, readings, returned, max_px, sensor.guard_no_returns,
              sensor.dropout > 0.0, wrap, range_sd, share, math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)),
-             math.sqrt(max(cov[2, 2], 0.0) + math.radians(sensor.angle_sd_deg) ** 2), end_x, end_y,
+             math.sqrt(max(cov[2, 2], 0.0) + jitter * jitter), end_x, end_y,
              beam_free, *offsets, tally, counts, blocks, block)
         out[i] = (x_min + x * res, y_max - y * res, -th)
     return ReplayResult(out, grid, (float(x_min), float(y_max - h * res)), res, time.perf_counter() - t0, n,

@@ -150,18 +150,24 @@ def test_noisy_ranges_leave_the_wall_where_it_is():
     assert world[0][2, 10] == OCCUPIED and np.all(world[0][2, :10] == FREE)
 
 
+def _msp_on_generated(family, seed, poses, **env_options):
+    """The metrics of MSP with the completion check on a generated 300 x 400 map (one no reported
+    table uses), map2 robot, start seed 0, for ``poses`` poses at most."""
+    world = World.from_image(mapgen.generate(family, 300, 400, seed=seed, style="map2"), name=f"{family}{seed}")
+    agent = agents.make("msp")
+    env = MarsExploreEnv(map=world, preset="map2", completion_check=True, max_episode_poses=poses,
+                         **env_options, **agent.env_options)
+    agents.run_episode(agent, env, seed=0)
+    return env.unwrapped.metrics()
+
+
 def test_a_jittered_beam_along_a_wall_does_not_carve_it():
     # the matched pose with exact odometry and a LiDAR whose only error is 0.25 deg of beam jitter:
     # without the graze band from the jitter (cot(incidence) x range x jitter) the beams along the
-    # walls carved them and the pose slid 49 px within 3,000 poses
-    world = World.from_image(mapgen.generate("cave", 300, 400, seed=100, style="map2"), name="cave100")
+    # walls carved them and the pose slid 59 px within 3,000 poses
     exact_odometry = dict(turn_per_turn=0.0, turn_per_metre=0.0, forward_per_metre=0.0, sideways_per_metre=0.0)
-    agent = agents.make("msp")
-    env = MarsExploreEnv(map=world, preset="map2", sensor="ideal", sensor_settings={"angle_sd_deg": 0.25},
-                         pose="matched", pose_settings=exact_odometry, completion_check=True,
-                         max_episode_poses=2000, **agent.env_options)
-    agents.run_episode(agent, env, seed=0)
-    m = env.unwrapped.metrics()
+    m = _msp_on_generated("cave", 100, 2000, sensor="ideal", sensor_settings={"angle_sd_deg": 0.25},
+                          pose="matched", pose_settings=exact_odometry)
     assert m["poses"] == 2000 and m["pose_error_rms_px"] < 0.3
 
 
@@ -375,17 +381,10 @@ def test_matching_with_exact_odometry_increments_keeps_the_pose():
 
 
 def test_with_a_gyros_heading_matching_holds_the_pose_that_dead_reckoning_loses():
-    # a Hokuyo on a generated warehouse (a map no reported table uses), 6,000 poses of MSP: the
-    # matched pose stays within a pixel where dead reckoning with the same odometry drifts (measured
-    # 0.04 px against 3.2 px)
-    errors = {}
-    for pose in ("odometry_gyro", "matched_gyro"):
-        world = World.from_image(mapgen.generate("warehouse", 300, 400, seed=101, style="map2"), name="warehouse101")
-        agent = agents.make("msp")
-        env = MarsExploreEnv(map=world, preset="map2", sensor="utm30lx", pose=pose, completion_check=True,
-                             max_episode_poses=6000, **agent.env_options)
-        agents.run_episode(agent, env, seed=0)
-        errors[pose] = env.unwrapped.metrics()["pose_error_rms_px"]
+    # a Hokuyo on a generated warehouse, 6,000 poses of MSP: the matched pose stays within a pixel
+    # where dead reckoning with the same odometry drifts (measured 0.04 px against 3.2 px)
+    errors = {pose: _msp_on_generated("warehouse", 101, 6000, sensor="utm30lx", pose=pose)["pose_error_rms_px"]
+              for pose in ("odometry_gyro", "matched_gyro")}
     assert pose_preset("matched_gyro").turn_per_turn == pytest.approx(0.1 * pose_preset("matched").turn_per_turn)
     assert errors["matched_gyro"] < 1.0 < errors["odometry_gyro"]
     assert errors["matched_gyro"] < 0.2 * errors["odometry_gyro"]

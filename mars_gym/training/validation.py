@@ -97,7 +97,7 @@ def validate(policy, cfg: dict, baseline: list[dict]) -> dict:
         poses += info["poses"]
     logs, sets = np.log(ratios), np.array(sets)
     set_ratios = ";".join(f"{np.exp(logs[sets == i].mean()):.4f}" for i in sorted(set(sets.tolist())))
-    return {"ratio": float(np.exp(np.mean(np.log(ratios)))), "worst": float(max(ratios)), "set_ratios": set_ratios,
+    return {"ratio": float(np.exp(logs.mean())), "worst": float(max(ratios)), "set_ratios": set_ratios,
             "wins": int(sum(r < 1 for r in ratios)), "episodes": len(ratios), "truncated": truncated,
             "completeness_gap": float(np.mean(completeness)), "decisions": decisions, "poses": poses,
             "seconds": time.perf_counter() - t0}
