@@ -99,15 +99,17 @@ def _return_within(readings, rel_angles, max_range, v, radius):
 
 
 @njit
-def evade_direction(readings, rel_angles):
-    """+1 to turn towards positive angles (the freer side by summed ranges), -1 otherwise."""
+def evade_direction(readings, rel_angles, max_range):
+    """+1 to turn towards positive angles (the freer side by summed ranges, each capped at the
+    robot's range mS: a longer-reaching sensor steers as the paper's does), -1 otherwise."""
     left = 0.0
     right = 0.0
     for b in range(rel_angles.shape[0]):
+        r = min(readings[b], max_range)
         if rel_angles[b] > 0:
-            left += readings[b]
+            left += r
         elif rel_angles[b] < 0:
-            right += readings[b]
+            right += r
     return 1 if left >= right else -1
 
 
@@ -270,7 +272,7 @@ def steer(st, cfg, grid, seen, x, y, theta, gx, gy, readings, rel_angles):
     if front_blocked(readings, rel_angles, cfg.cone, cfg.obstacle_dist, cfg.radius) or _forward_blocked(
             grid, seen, cfg, x, y, theta, v_left, v_right, cfg.radius, readings, rel_angles):
         st.evade_phase = 1
-        st.evade_dir = evade_direction(readings, rel_angles)
+        st.evade_dir = evade_direction(readings, rel_angles, cfg.max_range)
         st.evades += 1
         return _turn(speed, st.evade_dir)
     return v_left, v_right

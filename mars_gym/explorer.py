@@ -240,7 +240,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
             if st.evade_phase != 1 and st.retracing == 0:
                 if st.evade_phase == 0:
                     st.evades += 1
-                    st.evade_dir = evade_direction(readings, rel_angles)
+                    st.evade_dir = evade_direction(readings, rel_angles, cfg.max_range)
                 st.evade_phase = 1
         st.was_blocked = 1 if blocked_step else 0
         k += 1
@@ -269,9 +269,9 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                 st.noise_slot += _ODOMETRY_SLOTS
                 propagate_covariance(pose_cov, theta, moved, turned, cfg.turn_per_turn, cfg.turn_per_px,
                                      cfg.forward_per_px, cfg.forward_per_turn, cfg.sideways_per_px)
-            st.noise_slot = sense(truth, edt, nqx, nqy, nqth, rel_angles, cfg.max_range, cfg.range_sd, cfg.range_share,
-                                  cfg.angle_sd, cfg.dropout, cfg.spurious, normals, uniforms, st.noise_slot,
-                                  readings, returned, cfg.exact_walk != 0, crowd.x, crowd.y, crowd.radius)
+            st.noise_slot = sense(truth, edt, nqx, nqy, nqth, rel_angles, cfg.sense_range, cfg.range_sd,
+                                  cfg.range_share, cfg.angle_sd, cfg.dropout, cfg.spurious, normals, uniforms,
+                                  st.noise_slot, readings, returned, cfg.exact_walk != 0, crowd.x, crowd.y, crowd.radius)
             if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0:
                 nx, ny, ntheta, matched = match_scan(grid, nx, ny, ntheta, rel_angles, readings, returned,
                                                      match_weights, match_inlier, pose_cov, cfg.window_px,
@@ -567,6 +567,7 @@ class Explorer:
         cfg.forward_on_seen = 1 if self.plan_on == "truth" and not self.movers_config.static else 0
         # a person is a disc, not cells: the scan's returns show where one stands to the sub-pixel
         cfg.forward_on_returns = 0 if self.movers_config.static else 1
+        cfg.sense_range = max(cfg.max_range, sensor.max_range_m / cell)
         cfg.range_sd = sensor.range_sd / cell
         cfg.range_share = sensor.range_share
         cfg.angle_sd = math.radians(sensor.angle_sd_deg)
@@ -1081,6 +1082,12 @@ class Explorer:
     def previous_target_xy(self) -> tuple[float, float] | None:
         """Where the most recent target (or goal) was, alive or ended; None before the first."""
         return self._last_target_xy
+
+    @property
+    def sense_range(self) -> float:
+        """How far the LiDAR reaches (px): the sensor's datasheet range where it exceeds the robot's
+        ``max_range`` (only the scan matcher reads beyond that), else the robot's."""
+        return float(self._loop_config[0]["sense_range"])
 
     @property
     def position(self) -> tuple[float, float]:

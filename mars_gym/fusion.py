@@ -169,7 +169,10 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
     new_obstacles = 0
     n_cleared = 0
     for b in range(n):
-        got = returned[b]
+        # a return beyond the robot's range (a sensor that reaches further: ``sensor.SensorConfig``)
+        # is fused as the ideal sensor's out-of-range beam: free out to max_range, no hit, a marker
+        came_back = returned[b]
+        got = came_back and readings[b] < max_range
         r = readings[b] if got else max_range
         limit = r if not got else math.inf  # a return ends at its hit
         range_error = range_sd + range_share * r
@@ -182,7 +185,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
             band = min(across * math.sqrt(1.0 - sin_i * sin_i) / sin_i, _MAX_POSE_BAND)
         sure_until = r - band if got else math.inf
         trusted = not got
-        if not got and guard and drops:  # a dropout beside returns: clear no further than they reach
+        if not came_back and guard and drops:  # a dropout beside returns: clear no further than they reach
             for j in (b - 1, b + 1):
                 if wrap:
                     j = j % n
@@ -196,7 +199,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
         inside = (0.0 <= x + reach * math.cos(angle) < w - 1 and 0.0 <= y + reach * math.sin(angle) < h - 1
                   and 0 <= cx < w and 0 <= cy < h)
         hit_at = r + hit_depth if got else math.inf
-        guarded = guard and not got
+        guarded = guard and not came_back
         idx = cy * w + cx
         step_row = step_y * w
         last = -1

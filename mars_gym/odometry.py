@@ -60,7 +60,7 @@ class PoseConfig:
     step_deg: float = 0.25
     match_sigma_px: float = 0.3
     prior_px: float = 0.01
-    prior_deg: float = 0.1
+    prior_deg: float = 0.03  # chosen on generated maps (docs/realism.md, fourth pass)
 
     def __post_init__(self):
         if self.mode not in POSE_MODES:

@@ -186,7 +186,7 @@ class RunRecorder:
         cell = explorer.cell_size
         h = explorer.world.shape[0]
         # the paper's kernel leaves ``returned`` alone: a beam out of range reads max_range there
-        got = explorer.returned & (explorer.readings < explorer.config.max_range)
+        got = explorer.returned & (explorer.readings < explorer.sense_range)
         r = np.where(got, explorer.readings, np.inf) * cell
         self.ranges.append(r[::-1])  # y up: the beams' order turns round, so that angles ascend
         x, y, th = explorer.pose
@@ -200,5 +200,5 @@ class RunRecorder:
         if ex is None:
             raise ValueError("no pose was recorded")
         return Recording(np.array(self.times), np.array(self.ranges), -ex.rel_angles[::-1].copy(),
-                         float(ex.config.max_range * ex.cell_size), np.array(self.odometry), np.array(self.truth),
+                         float(ex.sense_range * ex.cell_size), np.array(self.odometry), np.array(self.truth),
                          f"{ex.world.name} (simulated)")

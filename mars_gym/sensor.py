@@ -48,7 +48,12 @@ class SensorConfig:
     - ``guard_no_returns``: the mapper's rule for a beam that returned nothing (``fusion``): on,
       a no-return beam clears no cell of a known wall and, when the sensor drops beams, none past
       its neighbours' returns, and places no marker then; off, every no-return is taken as out of
-      range (what MARS assumes), to measure the trap.
+      range (what MARS assumes), to measure the trap;
+    - ``max_range_m``: the datasheet's range (m; 0: the robot's ``max_range``). Only the scan
+      matcher reads a return beyond the robot's range, as any SLAM front end would; the fused map,
+      the markers (A2: at the range limit mS) and the controller keep the robot's range, so that
+      MARS explores as the paper's robot does. Where it is shorter than the robot's range the
+      robot's range rules (the preset is then the noise model alone).
     """
 
     name: str
@@ -57,6 +62,7 @@ class SensorConfig:
     angle_sd_deg: float = 0.0
     dropout: float = 0.0
     spurious: float = 0.0
+    max_range_m: float = 0.0
     guard_no_returns: bool = True
 
     def __post_init__(self):
@@ -105,17 +111,19 @@ SENSOR_PRESETS: dict[str, SensorConfig] = {
     # ROBOTIS LDS-01 (HLS-LFCD2, TurtleBot3), e-Manual "LDS-01" specifications: range 0.12-3.5 m,
     # accuracy +-15 mm (0.12-0.499 m) and +-5.0 % (0.5-3.5 m), angular resolution 1 deg, 300 rpm
     "lds01": SensorConfig("lds01", range_sd=0.0075, range_share=0.025, angle_sd_deg=0.25, dropout=0.02,
-                          spurious=0.002),
+                          spurious=0.002, max_range_m=3.5),
     # Slamtec RPLIDAR A1M8 datasheet: range 0.15-12 m, resolution < 1 % of the distance,
     # angular resolution <= 1 deg, 5.5 Hz
     "rplidar_a1": SensorConfig("rplidar_a1", range_sd=0.001, range_share=0.005, angle_sd_deg=0.25, dropout=0.01,
-                               spurious=0.001),
+                               spurious=0.001, max_range_m=12.0),
     # Hokuyo UTM-30LX specifications: range 0.1-30 m, accuracy +-30 mm (0.1-10 m) and +-50 mm
     # (10-30 m), angular resolution 0.25 deg, 25 ms per scan
-    "utm30lx": SensorConfig("utm30lx", range_sd=0.015, angle_sd_deg=0.0625, dropout=0.002, spurious=0.0005),
+    "utm30lx": SensorConfig("utm30lx", range_sd=0.015, angle_sd_deg=0.0625, dropout=0.002, spurious=0.0005,
+                             max_range_m=30.0),
     # SICK LMS 200 technical description: range up to 80 m, statistical error 5 mm (1 sigma, mm mode,
     # up to 8 m; the +-15 mm systematic error is not modelled), angular resolution 0.25-1 deg
-    "lms200": SensorConfig("lms200", range_sd=0.005, angle_sd_deg=0.0625, dropout=0.002, spurious=0.0005),
+    "lms200": SensorConfig("lms200", range_sd=0.005, angle_sd_deg=0.0625, dropout=0.002, spurious=0.0005,
+                            max_range_m=80.0),
 }
 
 

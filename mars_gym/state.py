@@ -103,6 +103,7 @@ LOOP_CONFIG = np.dtype([
     ("local_blocks", _I),  # 1: an abandoned target blocks what G shows unreachable; 0: a disk (design §7)
     # an imperfect robot (docs/realism.md): 0 is the paper's (ideal sensor, exact pose)
     ("realism", _I),  # 1: the noisy sensor, the fused map and the believed pose run
+    ("sense_range", _F),  # the sensor's own range (px, >= max_range): the scan matcher reads returns out to it
     ("range_sd", _F),  # px
     ("range_share", _F),
     ("angle_sd", _F),  # rad

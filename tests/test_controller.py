@@ -34,10 +34,10 @@ def test_an_obstacle_counts_only_within_the_cone_the_range_and_the_robot_s_path(
 def test_evasion_turns_towards_the_freer_side():
     readings = np.full(181, 50.0)
     readings[ANGLES > 0] = 5.0  # walls on the positive side
-    assert evade_direction(readings, ANGLES) == -1
+    assert evade_direction(readings, ANGLES, 1e9) == -1
     readings = np.full(181, 50.0)
     readings[ANGLES < 0] = 5.0
-    assert evade_direction(readings, ANGLES) == 1
+    assert evade_direction(readings, ANGLES, 1e9) == 1
 
 
 def test_a_target_behind_the_robot_is_faced_in_place_before_the_robot_drives():

@@ -174,7 +174,7 @@ def test_a_jittered_beam_along_a_wall_does_not_carve_it():
 def test_a_short_reading_gives_its_hit_to_the_wall_not_to_the_cell_before_it():
     # an exact range ends on the face of its wall's cell, so a reading short by any noise at all
     # ends in the free cell before it; its hit goes half a cell deeper (two sds of the range)
-    ex = Explorer("map2", "map2", sensor="lms200")  # 0.1 px range sd
+    ex = Explorer("map2", "map2", sensor=sensor_preset("lms200", max_range_m=0.0))  # 0.1 px range sd
     ex.reset(np.random.default_rng(0))
     ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=2000)
     occupied = ex.grid == OCCUPIED
