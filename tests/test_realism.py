@@ -139,6 +139,34 @@ def test_a_head_on_return_misses_every_cell_before_its_hit_however_uncertain():
     assert grid[2, 10] == OCCUPIED and np.all(grid[2, :10] == FREE)
 
 
+def test_a_return_beyond_the_robots_range_is_fused_as_out_of_range():
+    # a sensor that reaches further than the robot's mS (a UTM-30LX's 30 m on the map2 robot's
+    # 3.5 m): the return at 25 px counts for the scan matcher only; the map is freed out to the
+    # robot's range, hit nowhere, and the beam proposes its marker as the paper's out-of-range beam
+    world = _one_beam_world()
+    beam_free, end_x = _fuse(world, [25.0], [True], [0.0], max_range=20.0)
+    grid = world[0]
+    assert beam_free[0] and end_x[0] == 20
+    assert np.all(grid[2, :21] == FREE) and np.all(grid[2, 21:] == UNKNOWN)
+    # a no-return beam beside it is still guarded: it clears no further than its neighbours reach
+    world = _one_beam_world()
+    beam_free, _ = _fuse(world, [12.0, 20.0, 12.0], [True, False, True], [-0.01, 0.0, 0.01])
+    assert not beam_free[1]
+    # and one between two returns beyond the range is trusted: its neighbours reach past mS
+    world = _one_beam_world()
+    beam_free, _ = _fuse(world, [25.0, 20.0, 25.0], [True, False, True], [-0.01, 0.0, 0.01])
+    assert beam_free.all()
+
+
+def test_the_matcher_reads_the_sensors_whole_range():
+    # the map2 robot's 3.5 m against the UTM-30LX's 30 m: the same sensor noise and gyro, the
+    # matcher given returns beyond the robot's range (1.37 px against 0.05 px RMS over 6,000 poses)
+    settings = dict(sensor="utm30lx", pose="matched_gyro")
+    short = _msp_on_generated("cave", 101, 6000, sensor_settings={"max_range_m": 0.0}, **settings)
+    whole = _msp_on_generated("cave", 101, 6000, **settings)
+    assert whole["pose_error_rms_px"] < 0.3 and short["pose_error_rms_px"] > 1.0
+
+
 def test_noisy_ranges_leave_the_wall_where_it_is():
     # a wall at x = 10 seen head-on 300 times with a range sd of 0.4 px: the wall cell is
     # occupied and the cell before it free (a band of unmissed cells before each end, as the

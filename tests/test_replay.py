@@ -93,6 +93,15 @@ def test_a_simulated_run_written_and_replayed_gives_its_poses_back(tmp_path):
     assert np.sqrt(np.mean(error_px ** 2)) < 0.5
 
 
+def test_a_recording_keeps_the_returns_beyond_the_robots_range(tmp_path):
+    # the UTM-30LX reaches 30 m, the map1 robot's markers 7.5 m: the log holds what the sensor saw
+    ex, _, rec = _simulated(tmp_path, 300, pose="odometry_gyro", sensor="utm30lx")
+    assert rec.max_range == pytest.approx(30.0) and ex.sense_range == pytest.approx(600.0)
+    robot_range = ex.config.max_range * ex.cell_size
+    far = np.isfinite(rec.ranges) & (rec.ranges > robot_range)
+    assert far.sum() > 1000 and np.all(rec.ranges[np.isfinite(rec.ranges)] < 30.0)
+
+
 def test_a_matched_run_is_refused_and_the_replay_command_writes_its_files(tmp_path, capsys):
     ex = Explorer("map1", "map1", sensor="lds01", pose="matched")
     recorder = RunRecorder()
