@@ -15,6 +15,7 @@ a rosbag2 folder (the same, and the final map).
 
     python -m mars_gym slam replay LOG --resolution 0.05 --out DIR [--matcher matched|none]
                                    [--sensor PRESET] [--pose matched|matched_gyro] [--max-range M]
+                                   [--map-range M]
 
 Replays a CARMEN log (FLASER, ROBOTLASER1), a ROS 1 bag or a rosbag2 folder (``--scan-topic``,
 ``--odom-topic``) through the simulator's fusion and scan matcher and
@@ -159,7 +160,7 @@ def slam_replay(args: argparse.Namespace) -> None:
     else:
         recording = read_carmen(args.log, max_range=args.max_range)
     result = replay(recording, resolution=args.resolution, matcher=args.matcher, sensor=args.sensor,
-                    pose=args.pose, progress=True)
+                    pose=args.pose, progress=True, map_range=args.map_range)
     csv, pgm, yml = result.write(args.out, recording.times)
     print(f"{recording.source}: {result.scans} scans of {recording.angles.shape[0]} beams, "
           f"{result.distance:.1f} m driven, replayed in {result.seconds:.2f} s ({args.matcher})")
@@ -217,6 +218,9 @@ def main(argv: list[str] | None = None) -> int:
                    "(wheel odometry) or matched_gyro (the heading from a gyro)")
     r.add_argument("--max-range", type=float, default=None, metavar="M",
                    help="readings at or beyond this are no-returns (default: the log's)")
+    r.add_argument("--map-range", type=float, default=None, metavar="M",
+                   help="returns are fused into the map out to this, and matched out to the maximum range "
+                   "(as gmapping's maxUrange; default: the log's own, a simulated run's mS, else all)")
     r.set_defaults(handler=slam_replay)
     args = parser.parse_args(argv)
     try:

@@ -271,7 +271,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                                      cfg.forward_per_px, cfg.forward_per_turn, cfg.sideways_per_px)
             st.noise_slot = sense(truth, edt, nqx, nqy, nqth, rel_angles, cfg.sense_range, cfg.range_sd,
                                   cfg.range_share, cfg.angle_sd, cfg.dropout, cfg.spurious, normals, uniforms,
-                                  st.noise_slot, readings, returned, cfg.exact_walk != 0, crowd.x, crowd.y, crowd.radius)
+                                  st.noise_slot, readings, returned, cfg.exact_walk != 0, crowd.x, crowd.y,
+                                  crowd.radius)
             if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0:
                 nx, ny, ntheta, matched = match_scan(grid, nx, ny, ntheta, rel_angles, readings, returned,
                                                      match_weights, match_inlier, pose_cov, cfg.window_px,

@@ -11,6 +11,7 @@ the odometry's path and the maximum range around it. docs/replay.md.
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import time
 from dataclasses import dataclass
@@ -79,11 +80,18 @@ def _check_resolution(resolution) -> float:
 
 def replay(recording: Recording, resolution: float = 0.05, matcher: str = "matched",
            sensor: str | SensorConfig = "ideal", pose: str | PoseConfig = "matched",
-           progress: bool = False) -> ReplayResult:
+           progress: bool = False, map_range: float | None = None) -> ReplayResult:
     """Replay ``recording`` (see the module's docstring). ``sensor`` gives the range noise the
     fusion allows for (a preset of ``sensor.SENSOR_PRESETS``); ``pose`` the odometry's noise
-    model and the matcher's settings (``odometry.PoseConfig``)."""
+    model and the matcher's settings (``odometry.PoseConfig``). ``map_range`` (m) is how far a
+    return is fused into the map, as gmapping's ``maxUrange``: the matcher reads every return, and
+    one beyond ``map_range`` frees its beam out to it (a far return fused at a heading off by
+    0.1 deg lands a pixel off at 30 m). None: the recording's own (``Recording.map_range``: a
+    simulated run's mS), else every return."""
     res = _check_resolution(resolution)
+    if map_range is not None and (isinstance(map_range, bool) or not isinstance(map_range, numbers.Real)
+                                  or not (math.isfinite(map_range) and map_range > 0)):
+        raise ValueError(f"map_range must be a number of metres > 0 or None, got {map_range!r}")
     if matcher not in MATCHERS:
         raise ValueError(f"matcher must be one of {list(MATCHERS)}, got {matcher!r}")
     sensor = sensor_preset(sensor) if isinstance(sensor, str) else sensor
@@ -123,6 +131,9 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     weights, inlier = np.zeros(k), np.zeros(k, dtype=np.bool_)
     cov = np.zeros((3, 3))
     max_px = rec.max_range / res
+    if map_range is None:
+        map_range = rec.map_range
+    map_px = max_px if map_range is None else min(max_px, map_range / res)
     # a log keeps its ranges to some precision (a CARMEN log written by us to 1e-6 m): an exact
     # range rounded down would give its hit to the free cell before the wall, so the fusion's
     # range sd is at least half the log's step
@@ -169,7 +180,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
                                          pose.prior_px, prior_rad)
         if not (0.0 <= x < w and 0.0 <= y < h):
             raise ValueError(f"{rec.source}: scan {i}: the belief left the map's canvas (the matcher lost the pose)")
-        fuse(grid, log_odds, d2, x, y, th, rel, readings, returned, max_px, sensor.guard_no_returns,
+        fuse(grid, log_odds, d2, x, y, th, rel, readings, returned, map_px, sensor.guard_no_returns,
              sensor.dropout > 0.0, wrap, range_sd, share, math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)),
              math.sqrt(max(cov[2, 2], 0.0) + jitter * jitter), end_x, end_y,
              beam_free, *offsets, tally, counts, blocks, block)
