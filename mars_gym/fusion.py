@@ -185,6 +185,10 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
             band = min(across * math.sqrt(1.0 - sin_i * sin_i) / sin_i, _MAX_POSE_BAND)
         sure_until = r - band if got else math.inf
         trusted = not got
+        if came_back and not got and readings[b] < max_range + 2.0 * range_error:
+            # just past the range: perhaps a wall at it that the noise pushed beyond, so it proposes
+            # no marker there
+            trusted = False
         if not came_back and guard and drops:  # a dropout beside returns: clear no further than they reach
             for j in (b - 1, b + 1):
                 if wrap:
