@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="readings at or beyond this are no-returns (default: the log's)")
     r.add_argument("--map-range", type=float, default=None, metavar="M",
                    help="returns are fused into the map out to this, and matched out to the maximum range "
-                   "(as gmapping's maxUrange; default: the log's own, a simulated run's mS, else all)")
+                   "(as gmapping's maxUrange; default: 10 m, docs/replay.md)")
     r.set_defaults(handler=slam_replay)
     args = parser.parse_args(argv)
     try:

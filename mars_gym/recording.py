@@ -31,13 +31,11 @@ import numpy as np
 
 from .files import write_atomic
 
-__all__ = ["Recording", "read_carmen", "write_carmen", "RunRecorder", "FLASER_MAX_RANGE", "MAP_RANGE_PARAM"]
+__all__ = ["Recording", "read_carmen", "write_carmen", "RunRecorder", "FLASER_MAX_RANGE"]
 
 #: FLASER's maximum range where the log has no PARAM for it: a SICK LMS's 80 m (its no-return
 #: readings are logged as 81.9 m)
 FLASER_MAX_RANGE = 80.0
-#: the PARAM our logs give ``Recording.map_range`` in (a name of ours: CARMEN has none for it)
-MAP_RANGE_PARAM = "mars_gym_map_range"
 
 
 @dataclass
@@ -51,9 +49,6 @@ class Recording:
     odometry: np.ndarray  # (n, 3) x, y, theta
     truth: np.ndarray | None = None  # (n, 3) where the log knows it
     source: str = "recording"
-    #: metres out to which the run that wrote it fused its returns (a simulated run: the robot's
-    #: mS, shorter than a sensor's datasheet range); None: every return (``replay.replay``)
-    map_range: float | None = None
 
     def __post_init__(self):
         n = self.ranges.shape[0]
@@ -141,15 +136,9 @@ def read_carmen(path: str | os.PathLike, max_range: float | None = None) -> Reco
     r = np.array(ranges, dtype=np.float64)
     r[~(r < max_range) | ~(r > 0)] = np.inf  # at or beyond the maximum (or no reading): no return
     known = [t for t in truth if t is not None]
-    map_range = params.get(MAP_RANGE_PARAM)
-    try:
-        map_range = None if map_range is None else float(map_range)
-    except ValueError:
-        raise ValueError(f"{path}: PARAM {MAP_RANGE_PARAM} must be a number of metres, got {map_range!r}") from None
     return Recording(np.array(times), r, np.asarray(angles, dtype=np.float64), float(max_range),
                      np.array(odometry, dtype=np.float64),
-                     np.array(truth, dtype=np.float64) if len(known) == len(truth) else None, str(path),
-                     map_range)
+                     np.array(truth, dtype=np.float64) if len(known) == len(truth) else None, str(path))
 
 
 def write_carmen(recording: Recording, path: str | os.PathLike, host: str = "mars_gym") -> Path:
@@ -162,8 +151,6 @@ def write_carmen(recording: Recording, path: str | os.PathLike, host: str = "mar
     lines = ["# CARMEN log written by mars_gym: ROBOTLASER1 (odometry pose) and TRUEPOS (the simulator's truth)",
              f"PARAM robot_front_laser_max {rec.max_range:.6f} nohost 0",
              f"PARAM robot_frontlaser_fov {math.degrees(fov):.6f} nohost 0"]
-    if rec.map_range is not None:
-        lines.append(f"PARAM {MAP_RANGE_PARAM} {rec.map_range:.6f} nohost 0")
     for i in range(rec.ranges.shape[0]):
         # a return just short of the range stays short of it in the text (6 decimals)
         r = np.where(np.isfinite(rec.ranges[i]), np.minimum(rec.ranges[i], rec.max_range - 1e-6), rec.max_range)
@@ -214,4 +201,4 @@ class RunRecorder:
             raise ValueError("no pose was recorded")
         return Recording(np.array(self.times), np.array(self.ranges), -ex.rel_angles[::-1].copy(),
                          float(ex.sense_range * ex.cell_size), np.array(self.odometry), np.array(self.truth),
-                         f"{ex.world.name} (simulated)", float(ex.config.max_range * ex.cell_size))
+                         f"{ex.world.name} (simulated)")

@@ -29,7 +29,7 @@ from .ros import write_ros_map
 from .scan_matching import match_scan
 from .sensor import SensorConfig, sensor_preset
 
-__all__ = ["replay", "ReplayResult", "MATCHERS", "MAX_CANVAS_CELLS", "range_step"]
+__all__ = ["replay", "ReplayResult", "MATCHERS", "MAX_CANVAS_CELLS", "MAP_RANGE", "range_step"]
 
 MATCHERS = ("matched", "none")
 #: a canvas larger than this many cells is refused (a log in the wrong unit, or a wild odometry)
@@ -61,6 +61,11 @@ class ReplayResult:
         return csv, pgm, yml
 
 
+#: how far a replay fuses its returns by default (m): on generated maps, replayed logs of three
+#: robots held the pose best with 10 m against the robot's own range or every return (docs/replay.md)
+MAP_RANGE = 10.0
+
+
 def range_step(ranges: np.ndarray, sample: int = 200_000) -> float:
     """The precision a log keeps its ranges to (m): the least gap between two distinct finite
     ranges (of up to ``sample`` of them), at most 1 cm; 0 for one range or none."""
@@ -86,12 +91,12 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     model and the matcher's settings (``odometry.PoseConfig``). ``map_range`` (m) is how far a
     return is fused into the map, as gmapping's ``maxUrange``: the matcher reads every return, and
     one beyond ``map_range`` frees its beam out to it (a far return fused at a heading off by
-    0.1 deg lands a pixel off at 30 m). None: the recording's own (``Recording.map_range``: a
-    simulated run's mS), else every return."""
+    0.1 deg lands a pixel off at 30 m). None: ``MAP_RANGE``, chosen on generated maps
+    (docs/replay.md); at most the log's maximum range."""
     res = _check_resolution(resolution)
     if map_range is not None and (isinstance(map_range, bool) or not isinstance(map_range, numbers.Real)
-                                  or not (math.isfinite(map_range) and map_range > 0)):
-        raise ValueError(f"map_range must be a number of metres > 0 or None, got {map_range!r}")
+                                  or not map_range > 0):
+        raise ValueError(f"map_range must be a number of metres > 0 (inf: every return) or None, got {map_range!r}")
     if matcher not in MATCHERS:
         raise ValueError(f"matcher must be one of {list(MATCHERS)}, got {matcher!r}")
     sensor = sensor_preset(sensor) if isinstance(sensor, str) else sensor
@@ -131,9 +136,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     weights, inlier = np.zeros(k), np.zeros(k, dtype=np.bool_)
     cov = np.zeros((3, 3))
     max_px = rec.max_range / res
-    if map_range is None:
-        map_range = rec.map_range
-    map_px = max_px if map_range is None else min(max_px, map_range / res)
+    map_px = min(max_px, (MAP_RANGE if map_range is None else map_range) / res)
     # a log keeps its ranges to some precision (a CARMEN log written by us to 1e-6 m): an exact
     # range rounded down would give its hit to the free cell before the wall, so the fusion's
     # range sd is at least half the log's step

@@ -102,20 +102,19 @@ def test_a_recording_keeps_the_returns_beyond_the_robots_range(tmp_path):
     assert far.sum() > 1000 and np.all(rec.ranges[np.isfinite(rec.ranges)] < 30.0)
 
 
-def test_a_replay_fuses_out_to_the_runs_own_range_and_matches_beyond(tmp_path):
-    # the log carries the map1 robot's 7.5 m (its mS) beside the sensor's 30 m; the replay fuses
-    # out to it by default, as the simulated run did, and every return is matched
-    ex, recorded, rec = _simulated(tmp_path, 600, pose="odometry_gyro", sensor="utm30lx")
-    assert recorded.map_range == rec.map_range == pytest.approx(7.5)
-    own = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro")
-    whole = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=30.0)
-    for result, reach in ((own, 7.5), (whole, 30.0)):
+def test_a_replay_fuses_out_to_its_map_range_and_matches_beyond(tmp_path):
+    # the UTM-30LX's log holds returns out to 30 m; the replay fuses them out to the map range
+    # (10 m by default, the map1 robot's 7.5 m here, or all) and matches every one
+    ex, _, rec = _simulated(tmp_path, 600, pose="odometry_gyro", sensor="utm30lx")
+    short = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=7.5)
+    whole = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=math.inf)
+    for result, reach in ((short, 7.5), (whole, 30.0)):
         rows, cols = np.nonzero(result.grid == OCCUPIED)
         cells = np.stack([result.origin[0] + (cols + 0.5) * 0.05,
                           result.origin[1] + (result.grid.shape[0] - rows - 0.5) * 0.05], axis=1)
         nearest = np.min(np.hypot(*(cells[:, None, :] - result.poses[None, ::10, :2]).transpose(2, 0, 1)), axis=1)
         assert nearest.max() < reach + 0.6  # a hit a cell deep, seen from a pose between the tenths
-    assert (whole.grid == OCCUPIED).sum() > 1.5 * (own.grid == OCCUPIED).sum()
+    assert (whole.grid == OCCUPIED).sum() > 1.5 * (short.grid == OCCUPIED).sum()
     with pytest.raises(ValueError, match="map_range"):
         replay(rec, resolution=0.05, map_range=-1.0)
 
@@ -142,7 +141,7 @@ def test_a_matched_run_is_refused_and_the_replay_command_writes_its_files(tmp_pa
 
 def test_a_gyro_log_replayed_with_its_own_noise_model_beats_dead_reckoning(tmp_path, capsys):
     # a Hokuyo on map1 with the heading from a gyro, 3,000 scans: the matched replay stays within
-    # a pixel of the truth where dead reckoning drifts (measured 0.08 px against 3.2 px)
+    # a pixel of the truth where dead reckoning drifts (measured 0.06 px against 8.3 px)
     ex, _, rec = _simulated(tmp_path, 3000, pose="odometry_gyro", sensor="utm30lx")
     errors = {}
     for matcher in ("none", "matched"):
