@@ -160,7 +160,7 @@ def test_a_return_beyond_the_robots_range_is_fused_as_out_of_range():
 
 def test_the_matcher_reads_the_sensors_whole_range():
     # the map2 robot's 3.5 m against the UTM-30LX's 30 m: the same sensor noise and gyro, the
-    # matcher given returns beyond the robot's range (1.37 px against 0.05 px RMS over 6,000 poses)
+    # matcher given returns beyond the robot's range (1.37 px against 0.04 px RMS over 6,000 poses)
     settings = dict(sensor="utm30lx", pose="matched_gyro")
     short = _msp_on_generated("cave", 101, 6000, sensor_settings={"max_range_m": 0.0}, **settings)
     whole = _msp_on_generated("cave", 101, 6000, **settings)
