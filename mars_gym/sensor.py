@@ -81,7 +81,8 @@ class SensorConfig:
                 raise ValueError(f"sensor {self.name!r}: {f.name} must be a finite number, got {value!r}")
             object.__setattr__(self, f.name, float(value))
             if value < 0:
-                raise ValueError(f"sensor {self.name!r}: {f.name} must be >= 0 (an sd or a chance), got {value!r}")
+                what = "metres; 0: the robot's range" if f.name == "max_range_m" else "an sd or a chance"
+                raise ValueError(f"sensor {self.name!r}: {f.name} must be >= 0 ({what}), got {value!r}")
         for f in ("dropout", "spurious"):
             if not getattr(self, f) < 1.0:
                 raise ValueError(f"sensor {self.name!r}: {f} must lie in [0, 1), got {getattr(self, f)!r}")

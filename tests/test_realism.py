@@ -336,6 +336,7 @@ def test_the_same_seed_gives_the_same_noisy_episode():
     ({"sensor": "lidar9000"}, "unknown sensor preset"),
     ({"sensor_settings": {"range_sd": -0.1}}, "range_sd must be >= 0"),
     ({"sensor_settings": {"dropout": 1.0}}, "dropout must lie in [0, 1)"),
+    ({"sensor_settings": {"max_range_m": -3.0}}, "max_range_m must be >= 0 (metres"),
     ({"sensor_settings": {"beams": 3}}, "unknown sensor parameter"),
     ({"pose": "gps"}, "unknown pose setting"),
     ({"pose_settings": {"match_every": 0}}, "match_every must be an integer >= 1"),
@@ -353,6 +354,9 @@ def test_presets_cite_their_hardware_and_ideal_is_exact():
         assert not sensor_preset(name).ideal
     assert sensor_preset("lds01", dropout=0.05).key() == "lds01(dropout=0.05)"
     assert sensor_preset("lds01").key() == "lds01"
+    # the datasheet ranges: 3.5 m, 12 m, 30 m, 80 m; the ideal sensor reaches the robot's mS
+    assert [sensor_preset(n).max_range_m for n in ("ideal", "lds01", "rplidar_a1", "utm30lx", "lms200")] == [
+        0.0, 3.5, 12.0, 30.0, 80.0]
     assert pose_preset("matched").mode == "matched"
     assert LOG_ODDS_HIT == pytest.approx(math.log(0.7 / 0.3))
 
