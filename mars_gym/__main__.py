@@ -15,7 +15,7 @@ a rosbag2 folder (the same, and the final map).
 
     python -m mars_gym slam replay LOG --resolution 0.05 --out DIR [--matcher matched|none]
                                    [--sensor PRESET] [--pose matched|matched_gyro] [--max-range M]
-                                   [--map-range M]
+                                   [--map-range M] [--loop-closure]
 
 Replays a CARMEN log (FLASER, ROBOTLASER1), a ROS 1 bag or a rosbag2 folder (``--scan-topic``,
 ``--odom-topic``) through the simulator's fusion and scan matcher and
@@ -160,10 +160,11 @@ def slam_replay(args: argparse.Namespace) -> None:
     else:
         recording = read_carmen(args.log, max_range=args.max_range)
     result = replay(recording, resolution=args.resolution, matcher=args.matcher, sensor=args.sensor,
-                    pose=args.pose, progress=True, map_range=args.map_range)
+                    pose=args.pose, progress=True, map_range=args.map_range, loop_closure=args.loop_closure)
     csv, pgm, yml = result.write(args.out, recording.times)
     print(f"{recording.source}: {result.scans} scans of {recording.angles.shape[0]} beams, "
-          f"{result.distance:.1f} m driven, replayed in {result.seconds:.2f} s ({args.matcher})")
+          f"{result.distance:.1f} m driven, replayed in {result.seconds:.2f} s ({args.matcher}"
+          + (f", {result.closures} loop closures)" if args.loop_closure else ")"))
     print(f"poses: {csv}\nmap: {pgm} + {yml}")
 
 
@@ -221,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--map-range", type=float, default=None, metavar="M",
                    help="returns are fused into the map out to this, and matched out to the maximum range "
                    "(as gmapping's maxUrange; default: 10 m, docs/replay.md)")
+    r.add_argument("--loop-closure", action="store_true",
+                   help="correct the matched poses by a pose graph where the log comes back to a place, and "
+                   "fuse the map again at them (mars_gym.pose_graph; docs/replay.md)")
     r.set_defaults(handler=slam_replay)
     args = parser.parse_args(argv)
     try:

@@ -23,13 +23,13 @@ import math
 import numpy as np
 
 from ._jit import njit
-from .knowledge import D2_FAR, FREE, OCCUPIED, UNKNOWN
+from .knowledge import D2_FAR, FREE, OCCUPIED, UNKNOWN, new_knowledge, unknown_block_counts
 from .lidar import dda_start
 from .movers import disc_range
-from .raster import paint_min
+from .raster import disk_offsets, paint_min
 
 __all__ = ["LOG_ODDS_HIT", "LOG_ODDS_MISS", "LOG_ODDS_MIN", "LOG_ODDS_MAX", "LOG_ODDS_SCALE", "fuse", "fuse_exact_scan",
-           "repair_clearance", "new_log_odds", "logit"]
+           "repair_clearance", "new_log_odds", "logit", "FusedMap"]
 
 
 def logit(p: float) -> float:
@@ -337,3 +337,33 @@ def fuse_exact_scan(truth, grid, log_odds, d2, x, y, theta, rel_angles, max_rang
             end_x[b] = last % w
             end_y[b] = last // w
     return new_obstacles, n_cleared
+
+
+class FusedMap:
+    """A map fused scan by scan outside the simulator (a replay, a submap of the pose graph): G, its
+    belief and the state ``fuse`` keeps beside them, with the sensor's settings."""
+
+    BLOCK = 64
+
+    def __init__(self, shape: tuple[int, int], beams: int, wrap: bool, max_range: float, guard: bool, drops: bool,
+                 range_sd: float, range_share: float):
+        self.grid, self.d2 = new_knowledge(shape)
+        self.log_odds = new_log_odds(shape)
+        ox, oy, od2 = disk_offsets(3.0)
+        order = np.argsort(od2, kind="stable")
+        self.offsets = (ox[order], oy[order], od2[order])
+        self.tally = np.zeros(shape, dtype=np.uint8)
+        self.counts = np.zeros(3, dtype=np.int64)
+        self.blocks = unknown_block_counts(shape, self.BLOCK)
+        self.end_x, self.end_y = np.zeros(beams, np.int64), np.zeros(beams, np.int64)
+        self.beam_free = np.zeros(beams, dtype=np.bool_)
+        self.settings = (max_range, guard, drops, wrap, range_sd, range_share)
+
+    def fuse(self, x: float, y: float, theta: float, rel_angles: np.ndarray, readings: np.ndarray,
+             returned: np.ndarray, pose_sd: float, angle_sd: float) -> None:
+        """Fuse one scan taken at (x, y, theta) (cells of this map), ``pose_sd`` and ``angle_sd``
+        the believed pose's sds (px, rad; ``fuse``)."""
+        max_range, guard, drops, wrap, range_sd, range_share = self.settings
+        fuse(self.grid, self.log_odds, self.d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops,
+             wrap, range_sd, range_share, pose_sd, angle_sd, self.end_x, self.end_y, self.beam_free, *self.offsets,
+             self.tally, self.counts, self.blocks, self.BLOCK)

@@ -4,8 +4,10 @@ Each scan of a ``recording.Recording`` moves the belief by the odometry's increm
 scan, is matched to the map fused so far (``scan_matching.match_scan``, with the odometry's
 covariance propagated as in the pose loop; ``matcher="none"``: dead reckoning), and is fused into
 the log-odds belief at the belief (``fusion.fuse``): the same kernels and settings as the
-simulator's ``pose="matched"`` robot. The map's cells are ``resolution`` metres; the canvas spans
-the odometry's path and the maximum range around it. docs/replay.md.
+simulator's ``pose="matched"`` robot. With ``loop_closure`` a pose graph (``pose_graph``) then
+corrects the matched poses where the log comes back to a place, and the map is fused again at
+them. The map's cells are ``resolution`` metres; the canvas spans the odometry's path and the
+maximum range around it. docs/replay.md.
 """
 
 from __future__ import annotations
@@ -20,10 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from .files import write_atomic
-from .fusion import fuse, new_log_odds
-from .knowledge import new_knowledge, unknown_block_counts
+from .fusion import FusedMap
 from .odometry import PoseConfig, pose_preset, propagate_covariance
-from .raster import disk_offsets
+from .pose_graph import LoopClosureConfig, close_loops, matcher_fit
 from .recording import Recording
 from .ros import write_ros_map
 from .scan_matching import match_scan
@@ -49,6 +50,8 @@ class ReplayResult:
     seconds: float
     scans: int
     distance: float
+    #: the loop closures the back end kept (``pose_graph``; 0 without it)
+    closures: int = 0
 
     def write(self, out: str | os.PathLike, times: np.ndarray) -> tuple[Path, Path, Path]:
         """``out/poses.csv`` (t, x, y, theta), ``out/map.pgm`` and ``out/map.yaml`` (map_server)."""
@@ -85,20 +88,29 @@ def _check_resolution(resolution) -> float:
 
 def replay(recording: Recording, resolution: float = 0.05, matcher: str = "matched",
            sensor: str | SensorConfig = "ideal", pose: str | PoseConfig = "matched",
-           progress: bool = False, map_range: float | None = None) -> ReplayResult:
+           progress: bool = False, map_range: float | None = None, loop_closure: bool = False,
+           loop_config: LoopClosureConfig | None = None) -> ReplayResult:
     """Replay ``recording`` (see the module's docstring). ``sensor`` gives the range noise the
     fusion allows for (a preset of ``sensor.SENSOR_PRESETS``); ``pose`` the odometry's noise
     model and the matcher's settings (``odometry.PoseConfig``). ``map_range`` (m) is how far a
     return is fused into the map, as gmapping's ``maxUrange``: the matcher reads every return, and
     one beyond ``map_range`` frees its beam out to it (a far return fused at a heading off by
     0.1 deg lands a pixel off at 30 m). None: ``MAP_RANGE``, chosen on generated maps
-    (docs/replay.md); at most the log's maximum range."""
+    (docs/replay.md); at most the log's maximum range. ``loop_closure`` adds the back end
+    (``pose_graph``, settings ``loop_config``): the matched poses corrected by a pose graph where
+    the log comes back to a place it mapped before, and the map fused again at them; off by
+    default (docs/replay.md: on generated logs it halves a drift of 20 px, and adds a tenth of a
+    pixel where the matcher held the pose)."""
     res = _check_resolution(resolution)
     if map_range is not None and (isinstance(map_range, bool) or not isinstance(map_range, numbers.Real)
                                   or not map_range > 0):
         raise ValueError(f"map_range must be a number of metres > 0 (inf: every return) or None, got {map_range!r}")
     if matcher not in MATCHERS:
         raise ValueError(f"matcher must be one of {list(MATCHERS)}, got {matcher!r}")
+    if not isinstance(loop_closure, (bool, np.bool_)):
+        raise ValueError(f"loop_closure must be True or False, got {loop_closure!r}")
+    if loop_closure and matcher != "matched":
+        raise ValueError(f"loop_closure needs matcher 'matched' (it corrects the matched poses), got {matcher!r}")
     sensor = sensor_preset(sensor) if isinstance(sensor, str) else sensor
     pose = pose_preset(pose) if isinstance(pose, str) else pose
     rec = recording
@@ -120,19 +132,8 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     def to_cells(x, y, th):  # the log's frame (y up) to the map's (row 0 at the top)
         return (x - x_min) / res, (y_max - y) / res, -th
 
-    grid, d2 = new_knowledge((h, w))
-    log_odds = new_log_odds((h, w))
-    ox, oy, od2 = disk_offsets(3.0)
-    order = np.argsort(od2, kind="stable")
-    offsets = (ox[order], oy[order], od2[order])
-    tally = np.zeros((h, w), dtype=np.uint8)
-    counts = np.zeros(3, dtype=np.int64)
-    block = 64
-    blocks = unknown_block_counts((h, w), block)
     rel = -rec.angles  # y down: angles turn round
     k = rel.shape[0]
-    end_x, end_y = np.zeros(k, np.int64), np.zeros(k, np.int64)
-    beam_free = np.zeros(k, dtype=np.bool_)
     weights, inlier = np.zeros(k), np.zeros(k, dtype=np.bool_)
     cov = np.zeros((3, 3))
     max_px = rec.max_range / res
@@ -148,7 +149,11 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     wrap = bool(abs(abs(rec.angles[-1] - rec.angles[0]) + abs(rec.angles[1] - rec.angles[0]) - 2 * math.pi) < 1e-6)
     window_rad, step_rad = math.radians(pose.window_deg), math.radians(pose.step_deg)
     prior_rad = math.radians(pose.prior_deg)
-    out = np.zeros((rec.ranges.shape[0], 3))
+    fusion = FusedMap((h, w), k, wrap, map_px, sensor.guard_no_returns, sensor.dropout > 0.0, range_sd,
+                      sensor.range_share)
+    cells = np.zeros((rec.ranges.shape[0], 3))  # the matched poses in the map's cells
+    sds = np.zeros((rec.ranges.shape[0], 2))  # the matched pose's sds: position (px) and heading (rad)
+    blur = np.zeros((rec.ranges.shape[0], 2))  # ... and the beams' jitter with it: what the fusion allows for
     x, y, th = to_cells(*odo[0])
     n = rec.ranges.shape[0]
     steps = range(n)
@@ -178,15 +183,32 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
             y += trans * math.sin(th + rot1)
             th = math.atan2(math.sin(th + rot1 + rot2), math.cos(th + rot1 + rot2))
             if matcher == "matched" and i % pose.match_every == 0:
-                x, y, th, _ = match_scan(grid, x, y, th, rel, readings, returned, weights, inlier, cov, pose.window_px,
-                                         window_rad, pose.step_px, step_rad, 3, pose.match_sigma_px, range_sd, share,
-                                         pose.prior_px, prior_rad)
+                x, y, th, _ = match_scan(fusion.grid, x, y, th, rel, readings, returned, weights, inlier, cov,
+                                         pose.window_px, window_rad, pose.step_px, step_rad, 3, pose.match_sigma_px,
+                                         range_sd, share, pose.prior_px, prior_rad)
         if not (0.0 <= x < w and 0.0 <= y < h):
             raise ValueError(f"{rec.source}: scan {i}: the belief left the map's canvas (the matcher lost the pose)")
-        fuse(grid, log_odds, d2, x, y, th, rel, readings, returned, map_px, sensor.guard_no_returns,
-             sensor.dropout > 0.0, wrap, range_sd, share, math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)),
-             math.sqrt(max(cov[2, 2], 0.0) + jitter * jitter), end_x, end_y,
-             beam_free, *offsets, tally, counts, blocks, block)
-        out[i] = (x_min + x * res, y_max - y * res, -th)
-    return ReplayResult(out, grid, (float(x_min), float(y_max - h * res)), res, time.perf_counter() - t0, n,
-                        rec.distance)
+        sds[i] = (math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)), math.sqrt(max(cov[2, 2], 0.0)))
+        blur[i] = (sds[i, 0], math.sqrt(sds[i, 1] ** 2 + jitter * jitter))
+        fusion.fuse(x, y, th, rel, readings, returned, *blur[i])
+        cells[i] = (x, y, th)
+    closures = 0
+    if matcher == "matched" and loop_closure:
+        # the back end (``pose_graph``): the matched poses corrected where the robot came back, and
+        # the map fused again at them
+        readings_px = np.where(np.isfinite(rec.ranges), rec.ranges / res, max_px)
+        got = np.isfinite(rec.ranges)
+
+        def make_map(shape):
+            return FusedMap(shape, k, wrap, map_px, sensor.guard_no_returns, sensor.dropout > 0.0, range_sd, share)
+
+        refine = matcher_fit(rel, pose, range_sd, share)
+        cells, kept = close_loops(cells, readings_px, got, rel, blur, sds, map_px, make_map, refine,
+                                  loop_config or LoopClosureConfig())
+        closures = kept.shape[0]
+        fusion = make_map((h, w))
+        for i in range(n):
+            fusion.fuse(*cells[i], rel, readings_px[i], got[i], *blur[i])
+    out = np.stack([x_min + cells[:, 0] * res, y_max - cells[:, 1] * res, -cells[:, 2]], axis=-1)
+    return ReplayResult(out, fusion.grid, (float(x_min), float(y_max - h * res)), res, time.perf_counter() - t0, n,
+                        rec.distance, closures)

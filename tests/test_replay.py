@@ -154,6 +154,25 @@ def test_a_gyro_log_replayed_with_its_own_noise_model_beats_dead_reckoning(tmp_p
     assert errors["matched"] < 0.1 * errors["none"]
 
 
+def test_loop_closure_finds_the_places_a_log_comes_back_to_and_keeps_a_held_pose(tmp_path, capsys):
+    # the same gyro log: the matcher holds the pose (0.06 px); the back end's closures, found where
+    # the robot comes back, must keep it within half a pixel (measured 0.42 px: its closures are
+    # noisier than the matcher's own increments, docs/replay.md)
+    ex, _, rec = _simulated(tmp_path, 3000, pose="odometry_gyro", sensor="utm30lx")
+    out = tmp_path / "closed"
+    assert main(["slam", "replay", str(tmp_path / "run.log"), "--out", str(out), "--sensor", "utm30lx",
+                 "--pose", "matched_gyro", "--loop-closure"]) == 0
+    assert "loop closures" in capsys.readouterr().out
+    poses = np.loadtxt(out / "poses.csv", delimiter=",", skiprows=1)[:, 1:]
+    error = np.sqrt(np.mean(np.sum((poses[:, :2] - rec.truth[:, :2]) ** 2, axis=1))) / ex.cell_size
+    result = replay(read_carmen(tmp_path / "run.log"), resolution=ex.cell_size, sensor="utm30lx", pose="matched_gyro",
+                    loop_closure=True)
+    assert result.closures > 10
+    assert error < 0.5
+    with pytest.raises(ValueError, match="loop_closure needs matcher 'matched'"):
+        replay(rec, matcher="none", loop_closure=True)
+
+
 def test_a_run_written_as_a_rosbag2_reads_back_with_rosbags(tmp_path):
     pytest.importorskip("rosbags")
     from rosbags.highlevel import AnyReader

@@ -1,0 +1,482 @@
+"""Loop closure for a replay: a pose graph over the scan matcher's keyframes (docs/replay.md).
+
+The scan matcher (``scan_matching``) holds the pose against the map fused so far, but a map that
+drifted with it stays drifted: where a robot comes back to a place it mapped long before, nothing
+pulls the two together. This back end does, as the graph SLAM of Karto and slam_toolbox and
+Cartographer's global optimisation do (Grisetti et al. 2010, "A tutorial on graph-based SLAM"):
+
+- **keyframes**: a scan each ``key_px`` driven or ``key_rad`` turned; each a node, at the matched pose;
+- **submaps**: ``submap_nodes`` consecutive keyframes, their scans' returns (out to the map range)
+  drawn at the matched poses, and the likelihood field around them (a return's score is
+  ``exp(-d^2 / 2)``, d its distance in pixels to the submap's nearest return);
+- **loop closures**: a keyframe's scan matched against each older submap whose keyframes passed
+  near it, by a correlative search over ``window_px`` and ``window_rad`` (Olson 2009: a coarse lattice on
+  the field max-pooled by 4, then finer, bilinear), kept where at least ``min_score`` of its returns
+  score, on average, as a return on the submap's walls does;
+- **optimisation**: the sequential edges (the matched relative poses) and the closures, by
+  Gauss-Newton on SE(2) with a Cauchy loss on the closures, so that a false closure weighs little;
+- every scan moves with the keyframe before it.
+
+The poses are in cells and radians (y down), as in ``replay``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+from scipy.spatial import cKDTree
+
+from ._jit import njit
+from .knowledge import OCCUPIED
+from .scan_matching import match_scan
+
+__all__ = ["LoopClosureConfig", "keyframes", "close_loops", "matcher_fit", "compose", "relative"]
+
+
+@dataclass(frozen=True)
+class LoopClosureConfig:
+    """The back end's settings (cells and radians)."""
+
+    key_px: float = 10.0
+    key_rad: float = math.radians(20.0)
+    submap_nodes: int = 15
+    #: a submap closes with a keyframe no sooner than this many keyframes after its last
+    gap_nodes: int = 30
+    #: a keyframe tries the submaps with a keyframe within this of it (px)
+    near_px: float = 60.0
+    #: at most this many submaps (the nearest) per keyframe
+    max_tries: int = 2
+    #: closures are tried from every try_every-th keyframe
+    try_every: int = 1
+    window_px: float = 32.0
+    window_rad: float = math.radians(4.0)
+    min_score: float = 0.55
+    #: a match is kept only where no pose ``unique_px`` or more from it scores ``ambiguity`` x as well
+    unique_px: float = 3.0
+    ambiguity: float = 0.9
+    #: the sequential edges' sds: a fixed part and a share of the distance between the keyframes
+    seq_px: float = 0.03
+    seq_share: float = 0.005
+    seq_rad: float = math.radians(0.02)
+    #: a closure's sd is its fit's (``scan_matching.match_scan``'s covariance) widened by these
+    loop_px: float = 0.05
+    loop_rad: float = math.radians(0.03)
+    cauchy: float = 3.0
+    #: a closure whose chi2 at the solution is above this is left out, and the graph solved again
+    gate: float = 11.3
+    rounds: int = 3
+    #: the graph is solved again after this many new closures, and the search goes on from its solution
+    solve_every: int = 50
+    iterations: int = 10
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            integral = f.type in (int, "int")
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral if integral else numbers.Real) \
+                    or not (math.isfinite(value) and value > 0):
+                kind = "an integer >= 1" if integral else "a number > 0"
+                raise ValueError(f"LoopClosureConfig.{f.name} must be {kind}, got {value!r}")
+        for name in ("min_score", "ambiguity"):
+            if getattr(self, name) > 1:
+                raise ValueError(f"LoopClosureConfig.{name} is a share of the best score, at most 1, "
+                                 f"got {getattr(self, name)!r}")
+
+
+def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a (+) b for poses (..., 3)."""
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    return np.stack([a[..., 0] + c * b[..., 0] - s * b[..., 1], a[..., 1] + s * b[..., 0] + c * b[..., 1],
+                     a[..., 2] + b[..., 2]], axis=-1)
+
+
+def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """b seen from a: inv(a) (+) b, the heading wrapped."""
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    dth = np.arctan2(np.sin(b[..., 2] - a[..., 2]), np.cos(b[..., 2] - a[..., 2]))
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, dth], axis=-1)
+
+
+def keyframes(poses: np.ndarray, key_px: float, key_rad: float) -> np.ndarray:
+    """Indices of the scans that are keyframes: the first, then each ``key_px`` driven or ``key_rad``
+    turned since the last one."""
+    keys = [0]
+    lx, ly, lth = poses[0]
+    for i in range(1, poses.shape[0]):
+        x, y, th = poses[i]
+        if math.hypot(x - lx, y - ly) >= key_px or abs(math.atan2(math.sin(th - lth), math.cos(th - lth))) >= key_rad:
+            keys.append(i)
+            lx, ly, lth = x, y, th
+    return np.asarray(keys, dtype=np.int64)
+
+
+@njit
+def _score(field, ox, oy, px, py, x, y, c, s, bilinear):
+    """The mean field value of the points (px, py) (robot frame) at pose (x, y, angle with cos c and
+    sin s), the field's cell (0, 0) at (ox, oy)."""
+    h, w = field.shape
+    total = 0.0
+    for i in range(px.shape[0]):
+        u = x + c * px[i] - s * py[i] - ox
+        v = y + s * px[i] + c * py[i] - oy
+        if bilinear:
+            u -= 0.5
+            v -= 0.5
+            iu = int(math.floor(u))
+            iv = int(math.floor(v))
+            if 0 <= iu < w - 1 and 0 <= iv < h - 1:
+                fu = u - iu
+                fv = v - iv
+                total += ((1 - fu) * (1 - fv) * field[iv, iu] + fu * (1 - fv) * field[iv, iu + 1]
+                          + (1 - fu) * fv * field[iv + 1, iu] + fu * fv * field[iv + 1, iu + 1])
+        else:
+            iu = int(math.floor(u))
+            iv = int(math.floor(v))
+            if 0 <= iu < w and 0 <= iv < h:
+                total += field[iv, iu]
+    return total / max(px.shape[0], 1)
+
+
+@njit
+def _search(field, ox, oy, px, py, x0, y0, th0, half_px, step_px, half_rad, step_rad, bilinear):
+    """The best pose of a lattice around (x0, y0, th0): (score, x, y, theta)."""
+    best = -1.0
+    bx, by, bth = x0, y0, th0
+    nxy = int(round(half_px / step_px))
+    nth = int(round(half_rad / step_rad))
+    for it in range(-nth, nth + 1):
+        th = th0 + it * step_rad
+        c = math.cos(th)
+        s = math.sin(th)
+        for iy in range(-nxy, nxy + 1):
+            for ix in range(-nxy, nxy + 1):
+                sc = _score(field, ox, oy, px, py, x0 + ix * step_px, y0 + iy * step_px, c, s, bilinear)
+                if sc > best:
+                    best = sc
+                    bx, by, bth = x0 + ix * step_px, y0 + iy * step_px, th
+    return best, bx, by, bth
+
+
+@njit
+def _bnb_search(field, bound, ox, oy, px, py, x0, y0, th0, half_px, k, half_rad, step_rad, ex, ey, exclude):
+    """The best pose at 1 px and ``step_rad`` within the window around (x0, y0, th0), by branch and
+    bound over blocks of k x k positions (Olson 2009): ``bound`` is the field's max over the k + 1
+    cells from each cell on, so a block's score at its corner bounds every position in it.
+    Positions within ``exclude`` of (ex, ey) are left out (the second best of an ambiguous scan)."""
+    nb = int(math.ceil((2.0 * half_px + 1.0) / k))
+    nth = int(round(half_rad / step_rad))
+    m = (2 * nth + 1) * nb * nb
+    ub = np.empty(m)
+    bi = np.empty(m, np.int64)
+    bj = np.empty(m, np.int64)
+    bt = np.empty(m, np.int64)
+    c = 0
+    for it in range(-nth, nth + 1):
+        th = th0 + it * step_rad
+        cs = math.cos(th)
+        sn = math.sin(th)
+        for j in range(nb):
+            for i in range(nb):
+                ub[c] = _score(bound, ox, oy, px, py, x0 - half_px + i * k, y0 - half_px + j * k, cs, sn, False)
+                bi[c] = i
+                bj[c] = j
+                bt[c] = it
+                c += 1
+    order = np.argsort(-ub)
+    best = -1.0
+    bx, by, bth = x0, y0, th0
+    for o in range(m):
+        q = order[o]
+        if ub[q] <= best:
+            break
+        th = th0 + bt[q] * step_rad
+        cs = math.cos(th)
+        sn = math.sin(th)
+        for dj in range(k):
+            for di in range(k):
+                x = x0 - half_px + bi[q] * k + di
+                y = y0 - half_px + bj[q] * k + dj
+                if abs(x - x0) > half_px or abs(y - y0) > half_px or math.hypot(x - ex, y - ey) < exclude:
+                    continue
+                sc = _score(field, ox, oy, px, py, x, y, cs, sn, False)
+                if sc > best:
+                    best = sc
+                    bx, by, bth = x, y, th
+    return best, bx, by, bth
+
+
+class _Submap:
+    """Some consecutive scans fused at their matched poses into a map of their own (``fusion.FusedMap``,
+    cells offset by (ox, oy)), and the likelihood field of its obstacles for the search."""
+
+    BLOCK = 4
+
+    def __init__(self, poses, readings, returned, rel_angles, blur, margin, make_map):
+        ends_x = poses[:, 0:1] + readings * np.cos(poses[:, 2:3] + rel_angles)
+        ends_y = poses[:, 1:2] + readings * np.sin(poses[:, 2:3] + rel_angles)
+        lo_x = math.floor(min(ends_x.min(), poses[:, 0].min()) - margin)
+        lo_y = math.floor(min(ends_y.min(), poses[:, 1].min()) - margin)
+        hi_x = math.ceil(max(ends_x.max(), poses[:, 0].max()) + margin)
+        hi_y = math.ceil(max(ends_y.max(), poses[:, 1].max()) + margin)
+        self.ox, self.oy = float(lo_x), float(lo_y)
+        fused = make_map((hi_y - lo_y + 1, hi_x - lo_x + 1))
+        for i in range(poses.shape[0]):
+            fused.fuse(poses[i, 0] - self.ox, poses[i, 1] - self.oy, poses[i, 2], rel_angles, readings[i], returned[i],
+                       *blur[i])
+        self.grid = fused.grid
+        walls = (self.grid != OCCUPIED).astype(np.uint8)
+        self.walls = int(walls.size - np.count_nonzero(walls))
+        d = cv2.distanceTransform(walls, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        self.field = np.exp(-0.5 * d * d).astype(np.float64)
+        k = self.BLOCK + 1  # the max over cells [u, u + k] of each cell u: a dilation anchored at its corner
+        self.bound = cv2.dilate(self.field, np.ones((k, k), np.uint8), anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                                borderValue=0.0)
+
+    def match(self, px, py, readings, returned, rel_angles, pose, cfg: LoopClosureConfig, refine):
+        """The best pose of the scan near ``pose`` and its score: branch and bound at 1 px and 0.5 deg
+        on the likelihood field, unless ambiguous, then the scan matcher's own fit on the submap's G
+        (``refine``: ``scan_matching.match_scan`` with its settings)."""
+        x0, y0, th0 = pose
+        sc, bx, by, bth = _bnb_search(self.field, self.bound, self.ox, self.oy, px, py, x0, y0, th0, cfg.window_px,
+                                      self.BLOCK, cfg.window_rad, math.radians(0.5), 0.0, 0.0, 0.0)
+        if sc < cfg.min_score:
+            return sc, None, None
+        # an ambiguous scan (a corridor, a row of shelves) scores as well somewhere else: no closure
+        other, _, _, _ = _bnb_search(self.field, self.bound, self.ox, self.oy, px, py, x0, y0, th0, cfg.window_px,
+                                     self.BLOCK, cfg.window_rad, math.radians(0.5), bx, by, cfg.unique_px)
+        if other >= cfg.ambiguity * sc:
+            return 0.0, None, None
+        fitted = refine(self.grid, bx - self.ox, by - self.oy, bth, readings, returned)
+        if fitted is None:
+            return 0.0, None, None
+        return sc, np.array([fitted[0] + self.ox, fitted[1] + self.oy, fitted[2]]), fitted[3]
+
+
+#: a return is scored this far beyond its range (px): an exact range ends on its wall's face, and
+#: half a cell on it lies in the wall's cell from whichever side the beam came
+_BEYOND_PX = 0.5
+
+
+def matcher_fit(rel_angles: np.ndarray, pose, range_sd: float, range_share: float):
+    """The scan matcher's own fit (``scan_matching.match_scan`` with the settings of ``pose``, an
+    ``odometry.PoseConfig``) as a closure's last step: ``fit(grid, x, y, theta, readings,
+    returned)`` gives the pose and the fit's covariance, or None where it found no fit. It starts
+    again from where it ended (its returns near a boundary are chosen at the start) until the pose
+    stays, at most three times."""
+    beams = rel_angles.shape[0]
+    weights, inlier = np.zeros(beams), np.zeros(beams, dtype=np.bool_)
+    window_rad, step_rad = math.radians(pose.window_deg), math.radians(pose.step_deg)
+
+    def fit(grid, x, y, th, readings, returned):
+        matched = False
+        fit_cov = np.eye(3)
+        for _ in range(3):
+            cov = np.diag([1.0, 1.0, math.radians(1.0) ** 2])  # the prior: a pixel and a degree
+            nx, ny, nth, ok = match_scan(grid, x, y, th, rel_angles, readings, returned, weights, inlier, cov,
+                                         pose.window_px, window_rad, pose.step_px, step_rad, 20, pose.match_sigma_px,
+                                         range_sd, range_share, 0.0, 0.0)
+            if not ok:
+                break
+            moved = math.hypot(nx - x, ny - y) + 50.0 * abs(nth - th)
+            x, y, th, matched, fit_cov = nx, ny, nth, True, cov.copy()
+            if moved < 0.01:
+                break
+        return (x, y, th, fit_cov) if matched else None
+
+    return fit
+
+
+def _points(readings, returned, rel_angles, max_px):
+    """The returns (out to ``max_px``) as points in the robot's frame, each ``_BEYOND_PX`` beyond its range."""
+    got = returned & (readings < max_px)
+    r, a = readings[got] + _BEYOND_PX, rel_angles[got]
+    return r * np.cos(a), r * np.sin(a)
+
+
+def _optimise(nodes: np.ndarray, edges_i, edges_j, z, info, robust, cfg: LoopClosureConfig) -> np.ndarray:
+    """Gauss-Newton over the nodes (the first held fixed) on the edges' relative poses ``z`` with
+    information ``info`` (m, 3, 3); ``robust`` marks the edges under the Cauchy loss."""
+    x = nodes.copy()
+    n = x.shape[0]
+    m = edges_i.shape[0]
+    zc, zs = np.cos(z[:, 2]), np.sin(z[:, 2])
+    rz_t = np.stack([np.stack([zc, zs], -1), np.stack([-zs, zc], -1)], -2)  # R_z^T (m, 2, 2)
+    for _ in range(cfg.iterations):
+        xi, xj = x[edges_i], x[edges_j]
+        ci, si = np.cos(xi[:, 2]), np.sin(xi[:, 2])
+        ri_t = np.stack([np.stack([ci, si], -1), np.stack([-si, ci], -1)], -2)
+        dri_t = np.stack([np.stack([-si, ci], -1), np.stack([-ci, -si], -1)], -2)
+        dt = (xj[:, :2] - xi[:, :2])[..., None]
+        e = np.empty((m, 3))
+        e[:, :2] = (rz_t @ (ri_t @ dt - z[:, :2, None]))[..., 0]
+        e[:, 2] = np.arctan2(np.sin(xj[:, 2] - xi[:, 2] - z[:, 2]), np.cos(xj[:, 2] - xi[:, 2] - z[:, 2]))
+        a = np.zeros((m, 3, 3))
+        b = np.zeros((m, 3, 3))
+        a[:, :2, :2] = -(rz_t @ ri_t)
+        a[:, :2, 2] = (rz_t @ (dri_t @ dt))[..., 0]
+        a[:, 2, 2] = -1.0
+        b[:, :2, :2] = rz_t @ ri_t
+        b[:, 2, 2] = 1.0
+        w = info.copy()
+        chi2 = np.einsum("mi,mij,mj->m", e, info, e)
+        w[robust] /= (1.0 + chi2[robust] / cfg.cauchy ** 2)[:, None, None]
+        blocks = {
+            "ii": np.einsum("mki,mkl,mlj->mij", a, w, a), "ij": np.einsum("mki,mkl,mlj->mij", a, w, b),
+            "jj": np.einsum("mki,mkl,mlj->mij", b, w, b)}
+        gi = np.einsum("mki,mkl,ml->mi", a, w, e)
+        gj = np.einsum("mki,mkl,ml->mi", b, w, e)
+        r3, c3 = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+        rows, cols, vals = [], [], []
+        for key, (p, q) in (("ii", (edges_i, edges_i)), ("ij", (edges_i, edges_j)), ("jj", (edges_j, edges_j))):
+            rr = (3 * p[:, None, None] + r3).ravel()
+            cc = (3 * q[:, None, None] + c3).ravel()
+            rows += [rr] + ([cc] if key == "ij" else [])
+            cols += [cc] + ([rr] if key == "ij" else [])
+            vals += [blocks[key].ravel()] + ([blocks[key].ravel()] if key == "ij" else [])
+        rows.append(np.arange(3))
+        cols.append(np.arange(3))
+        vals.append(np.full(3, 1e9))  # the first node holds the frame
+        h = scipy.sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                    shape=(3 * n, 3 * n)).tocsc()
+        g = np.zeros(3 * n)
+        np.add.at(g, (3 * edges_i[:, None] + np.arange(3)).ravel(), gi.ravel())
+        np.add.at(g, (3 * edges_j[:, None] + np.arange(3)).ravel(), gj.ravel())
+        dx = scipy.sparse.linalg.spsolve(h, -g).reshape(n, 3)
+        x += dx
+        if np.abs(dx).max() < 1e-3:
+            break
+    return x
+
+
+def close_loops(poses: np.ndarray, readings: np.ndarray, returned: np.ndarray, rel_angles: np.ndarray,
+                blur: np.ndarray, sds: np.ndarray, map_px: float, make_map, refine,
+                cfg: LoopClosureConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The matched poses (n, 3) corrected by loop closure, and the closures kept: one row each of
+    the submap's first keyframe's scan, the keyframe's scan, the relative pose measured (x, y,
+    theta) and its score. ``readings`` (n, beams) in px, ``returned`` where a beam returned,
+    ``blur`` each scan's pose and heading sds for the fusion, ``sds`` the front end's own (the
+    sequential edges' weights); ``make_map(shape)`` a
+    ``fusion.FusedMap`` with the sensor's settings, ``refine(grid, x, y, theta, readings, returned)``
+    the scan matcher's fit on a submap's G (None where it finds no fit)."""
+    cfg = LoopClosureConfig() if cfg is None else cfg
+    keys = keyframes(poses, cfg.key_px, cfg.key_rad)
+    nodes = poses[keys]
+    n = keys.shape[0]
+    scans = [_points(readings[k], returned[k], rel_angles, map_px) for k in keys]
+    # the submaps: the scans from one keyframe in submap_nodes to the next, in the matched frame
+    submaps, members = [], []
+    for first in range(0, n, cfg.submap_nodes):
+        idx = np.arange(first, min(first + cfg.submap_nodes, n))
+        a, b = keys[idx[0]], (keys[idx[-1] + 1] if idx[-1] + 1 < n else poses.shape[0])
+        clipped = np.minimum(readings[a:b], map_px)
+        sub = _Submap(poses[a:b], clipped, returned[a:b] & (readings[a:b] < map_px), rel_angles, blur[a:b],
+                      cfg.window_px + 4.0, make_map)
+        submaps.append(sub if sub.walls >= 20 else None)
+        members.append(idx)
+    seq_z = relative(nodes[:-1], nodes[1:])
+    seq_info = np.zeros((max(n - 1, 0), 3, 3))
+    for e, d in enumerate(seq_z):
+        # the front end's own sd at the later keyframe (its fit's, or the odometry's where it had none)
+        pose_sd, angle_sd = sds[keys[e + 1]]
+        sd = math.hypot(cfg.seq_px + cfg.seq_share * math.hypot(d[0], d[1]), pose_sd)
+        sd_rad = math.hypot(cfg.seq_rad, angle_sd)
+        seq_info[e] = np.diag([1 / sd ** 2, 1 / sd ** 2, 1 / sd_rad ** 2])
+    loop_i, loop_j, loop_z, loop_info, rows = [], [], [], [], []
+    # the graph's estimate as the search goes: the front end's increments from the last keyframe
+    # solved, so that once a closure has pulled the graph back, the next keyframes are looked for
+    # where they now are (a drift wider than the window closes step by step)
+    estimate = nodes.copy()
+    solved_at = 0
+    tree, tree_size = None, 0
+    for i in range(n):
+        if i > 0:
+            estimate[i] = compose(estimate[i - 1], seq_z[i - 1])
+        px, py = scans[i]
+        if px.shape[0] < 20 or i % cfg.try_every or i < cfg.gap_nodes:
+            continue
+        if tree is None or i - tree_size >= cfg.submap_nodes:
+            tree_size = i
+            tree = cKDTree(estimate[:i, :2])
+        # the older submaps with a keyframe near this one, nearest first, at most max_tries
+        near = {}
+        for j in tree.query_ball_point(estimate[i, :2], cfg.near_px):
+            s_idx = j // cfg.submap_nodes
+            if members[s_idx][-1] + cfg.gap_nodes <= i and submaps[s_idx] is not None:
+                d = math.hypot(estimate[j, 0] - estimate[i, 0], estimate[j, 1] - estimate[i, 1])
+                near[s_idx] = min(d, near.get(s_idx, math.inf))
+        for s_idx in sorted(near, key=near.get)[:cfg.max_tries]:
+            anchor = members[s_idx][0]
+            k = keys[i]
+            # where the estimate puts this keyframe, in the submap's own frame (the front end's then)
+            predicted = compose(nodes[anchor], relative(estimate[anchor], estimate[i]))
+            score, matched, fit_cov = submaps[s_idx].match(px, py, readings[k], returned[k], rel_angles, predicted,
+                                                           cfg, refine)
+            if matched is None:
+                continue
+            loop_i.append(anchor)
+            loop_j.append(i)
+            loop_z.append(relative(nodes[anchor], matched))
+            # the fit's own covariance (the scan matcher's, as the sequential edges' is), widened by the
+            # floor, turned from the map's frame into the anchor's
+            c = fit_cov + np.diag([cfg.loop_px ** 2, cfg.loop_px ** 2, cfg.loop_rad ** 2])
+            ca, sa = math.cos(nodes[anchor, 2]), math.sin(nodes[anchor, 2])
+            rot = np.array([[ca, sa, 0.0], [-sa, ca, 0.0], [0.0, 0.0, 1.0]])
+            loop_info.append(np.linalg.inv(rot @ c @ rot.T))
+            rows.append((keys[anchor], keys[i], *loop_z[-1], score))
+        if len(rows) - solved_at >= cfg.solve_every:
+            solved_at = len(rows)
+            m = i + 1
+            sel = np.asarray(loop_j) < m
+            solution, _ = _solve_gated(estimate[:m], seq_z[:m - 1], seq_info[:m - 1], np.asarray(loop_i)[sel],
+                                       np.asarray(loop_j)[sel], np.asarray(loop_z)[sel], np.asarray(loop_info)[sel],
+                                       cfg)
+            estimate[:m] = solution
+            tree = None
+    closures = np.asarray(rows, dtype=np.float64).reshape(-1, 6)
+    if closures.shape[0] == 0:
+        return poses.copy(), closures
+    optimised, keep = _solve_gated(estimate, seq_z, seq_info, np.asarray(loop_i), np.asarray(loop_j),
+                                   np.asarray(loop_z), np.asarray(loop_info), cfg)
+    if not keep.any():
+        return poses.copy(), closures[:0]
+    closures = closures[keep]
+    # every scan moves with the keyframe at or before it
+    owner = np.searchsorted(keys, np.arange(poses.shape[0]), side="right") - 1
+    out = compose(optimised[owner], relative(nodes[owner], poses))
+    out[:, 2] = np.arctan2(np.sin(out[:, 2]), np.cos(out[:, 2]))
+    return out, closures
+
+
+def _solve_gated(start, seq_z, seq_info, loop_i, loop_j, loop_z, loop_info, cfg: LoopClosureConfig):
+    """The graph of ``start``'s nodes (the sequential edges between neighbours, the closures) solved
+    from ``start``; then the closures the solution cannot explain (chi2 above the gate) are left
+    out and it is solved again, at most ``cfg.rounds`` times. Returns the nodes and which closures
+    were kept."""
+    n = start.shape[0]
+    seq_i, seq_j = np.arange(n - 1), np.arange(1, n)
+    keep = np.ones(loop_i.shape[0], dtype=bool)
+    solution = start
+    for _ in range(cfg.rounds):
+        if not keep.any():
+            return start.copy(), keep
+        ei = np.concatenate([seq_i, loop_i[keep]])
+        ej = np.concatenate([seq_j, loop_j[keep]])
+        z = np.concatenate([seq_z, loop_z[keep]])
+        info = np.concatenate([seq_info, loop_info[keep]])
+        robust = np.arange(ei.shape[0]) >= n - 1
+        solution = _optimise(start, ei, ej, z, info, robust, cfg)
+        e = relative(compose(solution[loop_i], loop_z), solution[loop_j])
+        chi2 = np.einsum("mi,mij,mj->m", e, loop_info, e)
+        fits = chi2 <= cfg.gate
+        if np.array_equal(fits & keep, keep):
+            break
+        keep &= fits
+    return solution, keep
