@@ -6,16 +6,24 @@ pulls the two together. This back end does, as the graph SLAM of Karto and slam_
 Cartographer's global optimisation do (Grisetti et al. 2010, "A tutorial on graph-based SLAM"):
 
 - **keyframes**: a scan each ``key_px`` driven or ``key_rad`` turned; each a node, at the matched pose;
-- **submaps**: ``submap_nodes`` consecutive keyframes, their scans' returns (out to the map range)
-  drawn at the matched poses, and the likelihood field around them (a return's score is
-  ``exp(-d^2 / 2)``, d its distance in pixels to the submap's nearest return);
-- **loop closures**: a keyframe's scan matched against each older submap whose keyframes passed
-  near it, by a correlative search over ``window_px`` and ``window_rad`` (Olson 2009: a coarse lattice on
-  the field max-pooled by 4, then finer, bilinear), kept where at least ``min_score`` of its returns
-  score, on average, as a return on the submap's walls does;
-- **optimisation**: the sequential edges (the matched relative poses) and the closures, by
-  Gauss-Newton on SE(2) with a Cauchy loss on the closures, so that a false closure weighs little;
+- **submaps**: the scans of ``submap_nodes`` consecutive keyframes fused at the matched poses into
+  a map of their own (``fusion.FusedMap``: the same kernel and settings as the replay's), and the
+  likelihood field of its obstacles (a return scores ``exp(-d^2 / 2)``, d its distance in pixels
+  to the nearest);
+- **loop closures**: a keyframe's scan matched against the older submaps that passed near it: a
+  branch-and-bound search (Olson 2009) over ``window_px`` and ``window_rad`` on the field, kept
+  where its returns score ``min_score`` on average and no pose ``unique_px`` away scores
+  ``ambiguity`` x as well, then the scan matcher's own fit on the submap's G (``matcher_fit``),
+  whose covariance weighs the closure;
+- **optimisation**: the sequential edges (the matched relative poses, weighted by the matcher's own
+  sds) and the closures, by Gauss-Newton on SE(2) with a Cauchy loss on the closures; a closure
+  the solution cannot explain (chi2 above ``gate``) is left out and the graph solved again. It is
+  solved every ``solve_every`` closures as the search goes, so that the next keyframes are looked
+  for where the graph puts them;
 - every scan moves with the keyframe before it.
+
+Opt-in (``replay(loop_closure=True)``): on generated logs it halves a drift of 20 px, and where the
+matcher held the pose it adds about a tenth of a pixel (docs/replay.md).
 
 The poses are in cells and radians (y down), as in ``replay``.
 """
