@@ -23,7 +23,7 @@ Cartographer's global optimisation do (Grisetti et al. 2010, "A tutorial on grap
 - every scan moves with the keyframe before it.
 
 Opt-in (``replay(loop_closure=True)``): on generated logs it halves a drift of 20 px, and where the
-matcher held the pose it adds 0.05-0.2 px (docs/replay.md).
+matcher held the pose it adds up to 0.3 px (docs/replay.md).
 
 The poses are in cells and radians (y down), as in ``replay``.
 """

@@ -99,7 +99,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     (docs/replay.md); at most the log's maximum range. ``loop_closure`` adds the back end
     (``pose_graph``, settings ``loop_config``): the matched poses corrected by a pose graph where
     the log comes back to a place it mapped before, and the map fused again at them; off by
-    default (docs/replay.md: on generated logs it halves a drift of 20 px, and adds 0.05-0.2 px
+    default (docs/replay.md: on generated logs it halves a drift of 20 px, and adds up to 0.3 px
     where the matcher held the pose)."""
     res = _check_resolution(resolution)
     if map_range is not None and (isinstance(map_range, bool) or not isinstance(map_range, numbers.Real)
