@@ -127,50 +127,17 @@ def keyframes(poses: np.ndarray, key_px: float, key_rad: float) -> np.ndarray:
 
 
 @njit
-def _score(field, ox, oy, px, py, x, y, c, s, bilinear):
+def _score(field, ox, oy, px, py, x, y, c, s):
     """The mean field value of the points (px, py) (robot frame) at pose (x, y, angle with cos c and
-    sin s), the field's cell (0, 0) at (ox, oy)."""
+    sin s), the field's cell (0, 0) at (ox, oy): each point reads the cell it lies in."""
     h, w = field.shape
     total = 0.0
     for i in range(px.shape[0]):
-        u = x + c * px[i] - s * py[i] - ox
-        v = y + s * px[i] + c * py[i] - oy
-        if bilinear:
-            u -= 0.5
-            v -= 0.5
-            iu = int(math.floor(u))
-            iv = int(math.floor(v))
-            if 0 <= iu < w - 1 and 0 <= iv < h - 1:
-                fu = u - iu
-                fv = v - iv
-                total += ((1 - fu) * (1 - fv) * field[iv, iu] + fu * (1 - fv) * field[iv, iu + 1]
-                          + (1 - fu) * fv * field[iv + 1, iu] + fu * fv * field[iv + 1, iu + 1])
-        else:
-            iu = int(math.floor(u))
-            iv = int(math.floor(v))
-            if 0 <= iu < w and 0 <= iv < h:
-                total += field[iv, iu]
+        iu = int(math.floor(x + c * px[i] - s * py[i] - ox))
+        iv = int(math.floor(y + s * px[i] + c * py[i] - oy))
+        if 0 <= iu < w and 0 <= iv < h:
+            total += field[iv, iu]
     return total / max(px.shape[0], 1)
-
-
-@njit
-def _search(field, ox, oy, px, py, x0, y0, th0, half_px, step_px, half_rad, step_rad, bilinear):
-    """The best pose of a lattice around (x0, y0, th0): (score, x, y, theta)."""
-    best = -1.0
-    bx, by, bth = x0, y0, th0
-    nxy = int(round(half_px / step_px))
-    nth = int(round(half_rad / step_rad))
-    for it in range(-nth, nth + 1):
-        th = th0 + it * step_rad
-        c = math.cos(th)
-        s = math.sin(th)
-        for iy in range(-nxy, nxy + 1):
-            for ix in range(-nxy, nxy + 1):
-                sc = _score(field, ox, oy, px, py, x0 + ix * step_px, y0 + iy * step_px, c, s, bilinear)
-                if sc > best:
-                    best = sc
-                    bx, by, bth = x0 + ix * step_px, y0 + iy * step_px, th
-    return best, bx, by, bth
 
 
 @njit
@@ -193,7 +160,7 @@ def _bnb_search(field, bound, ox, oy, px, py, x0, y0, th0, half_px, k, half_rad,
         sn = math.sin(th)
         for j in range(nb):
             for i in range(nb):
-                ub[c] = _score(bound, ox, oy, px, py, x0 - half_px + i * k, y0 - half_px + j * k, cs, sn, False)
+                ub[c] = _score(bound, ox, oy, px, py, x0 - half_px + i * k, y0 - half_px + j * k, cs, sn)
                 bi[c] = i
                 bj[c] = j
                 bt[c] = it
@@ -214,7 +181,7 @@ def _bnb_search(field, bound, ox, oy, px, py, x0, y0, th0, half_px, k, half_rad,
                 y = y0 - half_px + bj[q] * k + dj
                 if abs(x - x0) > half_px or abs(y - y0) > half_px or math.hypot(x - ex, y - ey) < exclude:
                     continue
-                sc = _score(field, ox, oy, px, py, x, y, cs, sn, False)
+                sc = _score(field, ox, oy, px, py, x, y, cs, sn)
                 if sc > best:
                     best = sc
                     bx, by, bth = x, y, th
@@ -317,6 +284,17 @@ def _optimise(nodes: np.ndarray, edges_i, edges_j, z, info, robust, cfg: LoopClo
     m = edges_i.shape[0]
     zc, zs = np.cos(z[:, 2]), np.sin(z[:, 2])
     rz_t = np.stack([np.stack([zc, zs], -1), np.stack([-zs, zc], -1)], -2)  # R_z^T (m, 2, 2)
+    # the Hessian's sparsity is the edges': its 3 x 3 blocks (i, i), (i, j), (j, i), (j, j) per edge,
+    # then the first node's prior, which holds the frame
+    r3, c3 = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+
+    def block_index(p, q):
+        return (3 * p[:, None, None] + r3).ravel(), (3 * q[:, None, None] + c3).ravel()
+
+    pairs = [block_index(edges_i, edges_i), block_index(edges_i, edges_j), block_index(edges_j, edges_i),
+             block_index(edges_j, edges_j)]
+    rows = np.concatenate([r for r, _ in pairs] + [np.arange(3)])
+    cols = np.concatenate([c for _, c in pairs] + [np.arange(3)])
     for _ in range(cfg.iterations):
         xi, xj = x[edges_i], x[edges_j]
         ci, si = np.cos(xi[:, 2]), np.sin(xi[:, 2])
@@ -336,24 +314,13 @@ def _optimise(nodes: np.ndarray, edges_i, edges_j, z, info, robust, cfg: LoopClo
         w = info.copy()
         chi2 = np.einsum("mi,mij,mj->m", e, info, e)
         w[robust] /= (1.0 + chi2[robust] / cfg.cauchy ** 2)[:, None, None]
-        blocks = {
-            "ii": np.einsum("mki,mkl,mlj->mij", a, w, a), "ij": np.einsum("mki,mkl,mlj->mij", a, w, b),
-            "jj": np.einsum("mki,mkl,mlj->mij", b, w, b)}
+        h_ij = np.einsum("mki,mkl,mlj->mij", a, w, b)
+        vals = np.concatenate([np.einsum("mki,mkl,mlj->mij", a, w, a).ravel(), h_ij.ravel(),
+                               h_ij.transpose(0, 2, 1).ravel(), np.einsum("mki,mkl,mlj->mij", b, w, b).ravel(),
+                               np.full(3, 1e9)])
         gi = np.einsum("mki,mkl,ml->mi", a, w, e)
         gj = np.einsum("mki,mkl,ml->mi", b, w, e)
-        r3, c3 = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
-        rows, cols, vals = [], [], []
-        for key, (p, q) in (("ii", (edges_i, edges_i)), ("ij", (edges_i, edges_j)), ("jj", (edges_j, edges_j))):
-            rr = (3 * p[:, None, None] + r3).ravel()
-            cc = (3 * q[:, None, None] + c3).ravel()
-            rows += [rr] + ([cc] if key == "ij" else [])
-            cols += [cc] + ([rr] if key == "ij" else [])
-            vals += [blocks[key].ravel()] + ([blocks[key].ravel()] if key == "ij" else [])
-        rows.append(np.arange(3))
-        cols.append(np.arange(3))
-        vals.append(np.full(3, 1e9))  # the first node holds the frame
-        h = scipy.sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                                    shape=(3 * n, 3 * n)).tocsc()
+        h = scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(3 * n, 3 * n)).tocsc()
         g = np.zeros(3 * n)
         np.add.at(g, (3 * edges_i[:, None] + np.arange(3)).ravel(), gi.ravel())
         np.add.at(g, (3 * edges_j[:, None] + np.arange(3)).ravel(), gj.ravel())

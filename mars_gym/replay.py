@@ -149,8 +149,11 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     wrap = bool(abs(abs(rec.angles[-1] - rec.angles[0]) + abs(rec.angles[1] - rec.angles[0]) - 2 * math.pi) < 1e-6)
     window_rad, step_rad = math.radians(pose.window_deg), math.radians(pose.step_deg)
     prior_rad = math.radians(pose.prior_deg)
-    fusion = FusedMap((h, w), k, wrap, map_px, sensor.guard_no_returns, sensor.dropout > 0.0, range_sd,
-                      sensor.range_share)
+
+    def make_map(shape):  # a map fused with the sensor's settings: the replay's, and the pose graph's submaps
+        return FusedMap(shape, k, wrap, map_px, sensor.guard_no_returns, sensor.dropout > 0.0, range_sd, share)
+
+    fusion = make_map((h, w))
     cells = np.zeros((rec.ranges.shape[0], 3))  # the matched poses in the map's cells
     sds = np.zeros((rec.ranges.shape[0], 2))  # the matched pose's sds: position (px) and heading (rad)
     blur = np.zeros((rec.ranges.shape[0], 2))  # ... and the beams' jitter with it: what the fusion allows for
@@ -193,15 +196,11 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
         fusion.fuse(x, y, th, rel, readings, returned, *blur[i])
         cells[i] = (x, y, th)
     closures = 0
-    if matcher == "matched" and loop_closure:
+    if loop_closure:  # (checked above: only with the matcher)
         # the back end (``pose_graph``): the matched poses corrected where the robot came back, and
         # the map fused again at them
-        readings_px = np.where(np.isfinite(rec.ranges), rec.ranges / res, max_px)
         got = np.isfinite(rec.ranges)
-
-        def make_map(shape):
-            return FusedMap(shape, k, wrap, map_px, sensor.guard_no_returns, sensor.dropout > 0.0, range_sd, share)
-
+        readings_px = np.where(got, rec.ranges / res, max_px)
         refine = matcher_fit(rel, pose, range_sd, share)
         cells, kept = close_loops(cells, readings_px, got, rel, blur, sds, map_px, make_map, refine,
                                   loop_config or LoopClosureConfig())
