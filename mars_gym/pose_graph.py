@@ -141,50 +141,96 @@ def _score(field, ox, oy, px, py, x, y, c, s):
 
 
 @njit
-def _bnb_search(field, bound, ox, oy, px, py, x0, y0, th0, half_px, k, half_rad, step_rad, ex, ey, exclude):
-    """The best pose at 1 px and ``step_rad`` within the window around (x0, y0, th0), by branch and
-    bound over blocks of k x k positions (Olson 2009): ``bound`` is the field's max over the k + 1
-    cells from each cell on, so a block's score at its corner bounds every position in it.
-    Positions within ``exclude`` of (ex, ey) are left out (the second best of an ambiguous scan)."""
-    nb = int(math.ceil((2.0 * half_px + 1.0) / k))
+def _bnb_search(field, bounds, ox, oy, px, py, x0, y0, th0, half_px, half_rad, step_rad, floor, first_only,
+                ex, ey, exclude):
+    """The best pose at 1 px and ``step_rad`` within the window around (x0, y0, th0) that scores
+    above ``floor``, by depth-first branch and bound (Olson 2009; Hess et al. 2016, as Cartographer's
+    loop closure): ``bounds[l - 1]`` is the field's max over the 2^l x 2^l cells from each cell on, so
+    a block of 2^l x 2^l positions scores at most its corner's score there (``bounds`` start 2^L
+    cells before the field on both axes, so that a corner outside the field still bounds). Positions within
+    ``exclude`` of (ex, ey) are left out; ``first_only`` stops at the first pose above ``floor``
+    (the ambiguity test asks only whether one exists). Returns the score (``floor`` where none is
+    above it) and the pose."""
+    top = bounds.shape[0]
+    size = 1 << top
+    bx0, by0 = ox - size, oy - size
+    span = int(2.0 * half_px)  # positions 0 .. span from the window's corner
+    nb = span // size + 1
     nth = int(round(half_rad / step_rad))
-    m = (2 * nth + 1) * nb * nb
+    nt = 2 * nth + 1
+    cs = np.empty(nt)
+    sn = np.empty(nt)
+    for t in range(nt):
+        th = th0 + (t - nth) * step_rad
+        cs[t] = math.cos(th)
+        sn[t] = math.sin(th)
+    cx, cy = x0 - half_px, y0 - half_px
+    m = nt * nb * nb
+    cap = m + 4 * top + 4
+    si = np.empty(cap, np.int64)
+    sj = np.empty(cap, np.int64)
+    st = np.empty(cap, np.int64)
+    sl = np.empty(cap, np.int64)
+    sb = np.empty(cap)
     ub = np.empty(m)
-    bi = np.empty(m, np.int64)
-    bj = np.empty(m, np.int64)
-    bt = np.empty(m, np.int64)
     c = 0
-    for it in range(-nth, nth + 1):
-        th = th0 + it * step_rad
-        cs = math.cos(th)
-        sn = math.sin(th)
+    for t in range(nt):
         for j in range(nb):
             for i in range(nb):
-                ub[c] = _score(bound, ox, oy, px, py, x0 - half_px + i * k, y0 - half_px + j * k, cs, sn)
-                bi[c] = i
-                bj[c] = j
-                bt[c] = it
+                ub[c] = _score(bounds[top - 1], bx0, by0, px, py, cx + i * size, cy + j * size, cs[t], sn[t])
                 c += 1
-    order = np.argsort(-ub)
-    best = -1.0
-    bx, by, bth = x0, y0, th0
+    order = np.argsort(ub)  # ascending: the best block is pushed last, popped first
+    n = 0
     for o in range(m):
         q = order[o]
-        if ub[q] <= best:
-            break
-        th = th0 + bt[q] * step_rad
-        cs = math.cos(th)
-        sn = math.sin(th)
-        for dj in range(k):
-            for di in range(k):
-                x = x0 - half_px + bi[q] * k + di
-                y = y0 - half_px + bj[q] * k + dj
-                if abs(x - x0) > half_px or abs(y - y0) > half_px or math.hypot(x - ex, y - ey) < exclude:
+        if ub[q] <= floor:
+            continue
+        t, rest = q // (nb * nb), q % (nb * nb)
+        si[n], sj[n], st[n], sl[n], sb[n] = (rest % nb) * size, (rest // nb) * size, t, top, ub[q]
+        n += 1
+    best = floor
+    bx, by, bth = x0, y0, th0
+    ci = np.empty(4, np.int64)
+    cj = np.empty(4, np.int64)
+    cb = np.empty(4)
+    while n > 0:
+        n -= 1
+        i, j, t, lev, b = si[n], sj[n], st[n], sl[n], sb[n]
+        if b <= best:
+            continue
+        if lev == 0:
+            x, y = cx + i, cy + j
+            if math.hypot(x - ex, y - ey) < exclude:
+                continue
+            best = b
+            bx, by, bth = x, y, th0 + (t - nth) * step_rad
+            if first_only:
+                break
+            continue
+        half = 1 << (lev - 1)
+        k = 0
+        for dj in range(2):
+            for di in range(2):
+                ii, jj = i + di * half, j + dj * half
+                if ii > span or jj > span:
                     continue
-                sc = _score(field, ox, oy, px, py, x, y, cs, sn)
-                if sc > best:
-                    best = sc
-                    bx, by, bth = x, y, th
+                if lev == 1:
+                    v = _score(field, ox, oy, px, py, cx + ii, cy + jj, cs[t], sn[t])
+                else:
+                    v = _score(bounds[lev - 2], bx0, by0, px, py, cx + ii, cy + jj, cs[t], sn[t])
+                if v > best:
+                    ci[k], cj[k], cb[k] = ii, jj, v
+                    k += 1
+        # the children in ascending order of their bound, so the best is popped next
+        for a in range(1, k):
+            for z in range(a, 0, -1):
+                if cb[z] < cb[z - 1]:
+                    ci[z], ci[z - 1] = ci[z - 1], ci[z]
+                    cj[z], cj[z - 1] = cj[z - 1], cj[z]
+                    cb[z], cb[z - 1] = cb[z - 1], cb[z]
+        for a in range(k):
+            si[n], sj[n], st[n], sl[n], sb[n] = ci[a], cj[a], t, lev - 1, cb[a]
+            n += 1
     return best, bx, by, bth
 
 
@@ -192,7 +238,8 @@ class _Submap:
     """Some consecutive scans fused at their matched poses into a map of their own (``fusion.FusedMap``,
     cells offset by (ox, oy)), and the likelihood field of its obstacles for the search."""
 
-    BLOCK = 4
+    #: the search starts from blocks of 2^LEVELS x 2^LEVELS positions
+    LEVELS = 4
 
     def __init__(self, poses, readings, returned, rel_angles, blur, margin, make_map):
         ends_x = poses[:, 0:1] + readings * np.cos(poses[:, 2:3] + rel_angles)
@@ -211,23 +258,35 @@ class _Submap:
         self.walls = int(walls.size - np.count_nonzero(walls))
         d = cv2.distanceTransform(walls, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         self.field = np.exp(-0.5 * d * d).astype(np.float64)
-        k = self.BLOCK + 1  # the max over cells [u, u + k] of each cell u: a dilation anchored at its corner
-        self.bound = cv2.dilate(self.field, np.ones((k, k), np.uint8), anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
-                                borderValue=0.0)
+        # the bounds for blocks of 2, 4, ... 2^LEVELS positions: the max over the block's cells from
+        # each cell on (a dilation anchored at its corner), rounded up to float32 (half the memory)
+        pad = 1 << self.LEVELS
+        padded = np.zeros((self.field.shape[0] + pad, self.field.shape[1] + pad))
+        padded[pad:, pad:] = self.field
+        self.bounds = np.empty((self.LEVELS,) + padded.shape, np.float32)
+        for lev in range(1, self.LEVELS + 1):
+            k = 1 << lev
+            b = cv2.dilate(padded, np.ones((k, k), np.uint8), anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                           borderValue=0.0)
+            b32 = b.astype(np.float32)
+            self.bounds[lev - 1] = np.where(b32 < b, np.nextafter(b32, np.float32(np.inf)), b32)
 
     def match(self, px, py, readings, returned, rel_angles, pose, cfg: LoopClosureConfig, refine):
         """The best pose of the scan near ``pose`` and its score: branch and bound at 1 px and 0.5 deg
         on the likelihood field, unless ambiguous, then the scan matcher's own fit on the submap's G
         (``refine``: ``scan_matching.match_scan`` with its settings)."""
         x0, y0, th0 = pose
-        sc, bx, by, bth = _bnb_search(self.field, self.bound, self.ox, self.oy, px, py, x0, y0, th0, cfg.window_px,
-                                      self.BLOCK, cfg.window_rad, math.radians(0.5), 0.0, 0.0, 0.0)
+        step = math.radians(0.5)
+        floor = np.nextafter(cfg.min_score, -np.inf)
+        sc, bx, by, bth = _bnb_search(self.field, self.bounds, self.ox, self.oy, px, py, x0, y0, th0, cfg.window_px,
+                                      cfg.window_rad, step, floor, False, 0.0, 0.0, 0.0)
         if sc < cfg.min_score:
             return sc, None, None
         # an ambiguous scan (a corridor, a row of shelves) scores as well somewhere else: no closure
-        other, _, _, _ = _bnb_search(self.field, self.bound, self.ox, self.oy, px, py, x0, y0, th0, cfg.window_px,
-                                     self.BLOCK, cfg.window_rad, math.radians(0.5), bx, by, cfg.unique_px)
-        if other >= cfg.ambiguity * sc:
+        floor = np.nextafter(cfg.ambiguity * sc, -np.inf)
+        other, _, _, _ = _bnb_search(self.field, self.bounds, self.ox, self.oy, px, py, x0, y0, th0, cfg.window_px,
+                                     cfg.window_rad, step, floor, True, bx, by, cfg.unique_px)
+        if other > floor:
             return 0.0, None, None
         fitted = refine(self.grid, bx - self.ox, by - self.oy, bth, readings, returned)
         if fitted is None:

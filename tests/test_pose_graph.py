@@ -16,8 +16,10 @@ from mars_gym.fusion import FusedMap
 from mars_gym.odometry import pose_preset
 from mars_gym.pose_graph import (
     LoopClosureConfig,
+    _bnb_search,
     _optimise,
     _points,
+    _score,
     _Submap,
     compose,
     keyframes,
@@ -128,3 +130,37 @@ def test_a_submap_finds_a_scan_moved_off_its_pose():
     assert math.hypot(found[0] - poses[i, 0], found[1] - poses[i, 1]) < 0.05
     assert abs(found[2] - poses[i, 2]) < math.radians(0.02)
     assert 0 < cov[0, 0] < 0.01  # the fit's covariance: a scan of a hundred returns pins it
+
+
+def test_branch_and_bound_finds_what_an_exhaustive_search_finds():
+    # a field whose walls reach the submap's edge, so that some blocks' corners lie outside it
+    world = World.from_image(mapgen.generate("office", 120, 130, seed=5, style="map3"), name="office5")
+    ex = Explorer(world, dataclasses.replace(preset("map3"), max_range=60.0))
+    ex.reset(np.random.default_rng(1))
+    ex.advance(40)
+    rel, max_range = ex.rel_angles, ex.config.max_range
+    returned = ex.readings < max_range
+    sub = _Submap(np.array(ex.pose)[None], ex.readings[None], returned[None], rel, np.zeros((1, 2)), 4.0,
+                  lambda shape: FusedMap(shape, rel.shape[0], False, max_range, True, False, 0.05, 0.0))
+    px, py = _points(ex.readings, returned, rel, max_range)
+    cfg = LoopClosureConfig()
+    half, step = 20.0, math.radians(0.5)
+    nth = int(round(cfg.window_rad / step))
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        x0, y0, th0 = np.array(ex.pose) + rng.uniform([-12, -12, -0.05], [12, 12, 0.05])
+        lattice = [(_score(sub.field, sub.ox, sub.oy, px, py, x0 - half + i, y0 - half + j, math.cos(th), math.sin(th)),
+                    x0 - half + i, y0 - half + j)
+                   for th in th0 + np.arange(-nth, nth + 1) * step for j in range(41) for i in range(41)]
+        best, bx, by, _ = _bnb_search(sub.field, sub.bounds, sub.ox, sub.oy, px, py, x0, y0, th0, half, cfg.window_rad,
+                                      step, -1.0, False, 0.0, 0.0, 0.0)
+        assert best == pytest.approx(max(v for v, _, _ in lattice), abs=1e-12)
+        # the best pose 3 px or more from the first, and whether one above a floor exists at all
+        second = max(v for v, x, y in lattice if math.hypot(x - bx, y - by) >= 3.0)
+        other = _bnb_search(sub.field, sub.bounds, sub.ox, sub.oy, px, py, x0, y0, th0, half, cfg.window_rad, step,
+                            -1.0, False, bx, by, 3.0)[0]
+        assert other == pytest.approx(second, abs=1e-12)
+        assert _bnb_search(sub.field, sub.bounds, sub.ox, sub.oy, px, py, x0, y0, th0, half, cfg.window_rad, step,
+                           second - 1e-9, True, bx, by, 3.0)[0] > second - 1e-9
+        assert _bnb_search(sub.field, sub.bounds, sub.ox, sub.oy, px, py, x0, y0, th0, half, cfg.window_rad, step,
+                           second, True, bx, by, 3.0)[0] == second
