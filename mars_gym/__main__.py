@@ -15,7 +15,7 @@ a rosbag2 folder (the same, and the final map).
 
     python -m mars_gym slam replay LOG --resolution 0.05 --out DIR [--matcher matched|none]
                                    [--sensor PRESET] [--pose matched|matched_gyro] [--max-range M]
-                                   [--map-range M] [--loop-closure]
+                                   [--map-range M] [--map-share S] [--loop-closure]
 
 Replays a CARMEN log (FLASER, ROBOTLASER1), a ROS 1 bag or a rosbag2 folder (``--scan-topic``,
 ``--odom-topic``) through the simulator's fusion and scan matcher and
@@ -33,7 +33,7 @@ from .config import default_preset_name, parse_overrides
 from .files import check_writable
 from .movers import mover_names
 from .odometry import pose_names, pose_preset
-from .replay import MATCHERS
+from .replay import MAP_SHARE, MATCHERS
 from .ros import DEFAULT_RESOLUTION
 from .sensor import DEFAULT_CELL_SIZE, sensor_names
 from .trajectory import LOG_SUFFIXES
@@ -160,7 +160,8 @@ def slam_replay(args: argparse.Namespace) -> None:
     else:
         recording = read_carmen(args.log, max_range=args.max_range)
     result = replay(recording, resolution=args.resolution, matcher=args.matcher, sensor=args.sensor,
-                    pose=args.pose, progress=True, map_range=args.map_range, loop_closure=args.loop_closure)
+                    pose=args.pose, progress=True, map_range=args.map_range, map_share=args.map_share,
+                    loop_closure=args.loop_closure)
     csv, pgm, yml = result.write(args.out, recording.times)
     print(f"{recording.source}: {result.scans} scans of {recording.angles.shape[0]} beams, "
           f"{result.distance:.1f} m driven, replayed in {result.seconds:.2f} s ({args.matcher}"
@@ -222,6 +223,10 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--map-range", type=float, default=None, metavar="M",
                    help="returns are fused into the map out to this, and matched out to the maximum range "
                    "(as gmapping's maxUrange; default: 10 m, docs/replay.md)")
+    r.add_argument("--map-share", type=float, default=MAP_SHARE, metavar="S",
+                   help="a scan with fewer than this share of its beams returning within the map range (a hall) "
+                   f"is fused out to the return that makes up the share (0.5 helped on generated maps); 0: never "
+                   f"(default: {MAP_SHARE:g}, docs/replay.md)")
     r.add_argument("--loop-closure", action="store_true",
                    help="correct the matched poses by a pose graph where the log comes back to a place, and "
                    "fuse the map again at them (mars_gym.pose_graph; docs/replay.md)")

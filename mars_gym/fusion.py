@@ -360,10 +360,12 @@ class FusedMap:
         self.settings = (max_range, guard, drops, wrap, range_sd, range_share)
 
     def fuse(self, x: float, y: float, theta: float, rel_angles: np.ndarray, readings: np.ndarray,
-             returned: np.ndarray, pose_sd: float, angle_sd: float) -> None:
+             returned: np.ndarray, pose_sd: float, angle_sd: float, max_range: float | None = None) -> None:
         """Fuse one scan taken at (x, y, theta) (cells of this map), ``pose_sd`` and ``angle_sd``
-        the believed pose's sds (px, rad; ``fuse``)."""
-        max_range, guard, drops, wrap, range_sd, range_share = self.settings
+        the believed pose's sds (px, rad; ``fuse``), its returns out to ``max_range`` (px; None: the
+        map's own)."""
+        own, guard, drops, wrap, range_sd, range_share = self.settings
+        max_range = own if max_range is None else max_range
         fuse(self.grid, self.log_odds, self.d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops,
              wrap, range_sd, range_share, pose_sd, angle_sd, self.end_x, self.end_y, self.beam_free, *self.offsets,
              self.tally, self.counts, self.blocks, self.BLOCK)

@@ -80,8 +80,10 @@ class LoopClosureConfig:
     #: a closure whose chi2 at the solution is above this is left out, and the graph solved again
     gate: float = 11.3
     rounds: int = 3
-    #: the graph is solved again after this many new closures, and the search goes on from its solution
+    #: after this many new closures the graph is solved again, and the search goes on from its
+    #: solution, if more than ``solve_share`` of them disagree with the estimate (chi2 above the gate)
     solve_every: int = 50
+    solve_share: float = 0.1
     iterations: int = 10
 
     def __post_init__(self):
@@ -92,10 +94,10 @@ class LoopClosureConfig:
                     or not (math.isfinite(value) and value > 0):
                 kind = "an integer >= 1" if integral else "a number > 0"
                 raise ValueError(f"LoopClosureConfig.{f.name} must be {kind}, got {value!r}")
-        for name in ("min_score", "ambiguity"):
+        for name, what in (("min_score", "a score"), ("ambiguity", "a share of the best score"),
+                           ("solve_share", "a share of the new closures")):
             if getattr(self, name) > 1:
-                raise ValueError(f"LoopClosureConfig.{name} is a share of the best score, at most 1, "
-                                 f"got {getattr(self, name)!r}")
+                raise ValueError(f"LoopClosureConfig.{name} is {what}, at most 1, got {getattr(self, name)!r}")
 
 
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -419,6 +421,8 @@ def close_loops(poses: np.ndarray, readings: np.ndarray, returned: np.ndarray, r
                       cfg.window_px + 4.0, make_map)
         submaps.append(sub if sub.walls >= 20 else None)
         members.append(idx)
+    last_member = np.array([idx[-1] for idx in members], dtype=np.int64)
+    usable = np.array([sub is not None for sub in submaps], dtype=bool)
     seq_z = relative(nodes[:-1], nodes[1:])
     seq_info = np.zeros((max(n - 1, 0), 3, 3))
     for e, d in enumerate(seq_z):
@@ -444,13 +448,16 @@ def close_loops(poses: np.ndarray, readings: np.ndarray, returned: np.ndarray, r
             tree_size = i
             tree = cKDTree(estimate[:i, :2])
         # the older submaps with a keyframe near this one, nearest first, at most max_tries
-        near = {}
-        for j in tree.query_ball_point(estimate[i, :2], cfg.near_px):
-            s_idx = j // cfg.submap_nodes
-            if members[s_idx][-1] + cfg.gap_nodes <= i and submaps[s_idx] is not None:
-                d = math.hypot(estimate[j, 0] - estimate[i, 0], estimate[j, 1] - estimate[i, 1])
-                near[s_idx] = min(d, near.get(s_idx, math.inf))
-        for s_idx in sorted(near, key=near.get)[:cfg.max_tries]:
+        js = np.asarray(tree.query_ball_point(estimate[i, :2], cfg.near_px), dtype=np.int64)
+        their_submap = js // cfg.submap_nodes
+        ok = (last_member[their_submap] + cfg.gap_nodes <= i) & usable[their_submap]
+        js, their_submap = js[ok], their_submap[ok]
+        d = np.hypot(estimate[js, 0] - estimate[i, 0], estimate[js, 1] - estimate[i, 1])
+        by_submap = np.lexsort((d, their_submap))  # each submap's nearest keyframe first
+        first = np.ones(by_submap.shape[0], dtype=bool)
+        first[1:] = their_submap[by_submap][1:] != their_submap[by_submap][:-1]
+        nearest = by_submap[first]
+        for s_idx in their_submap[nearest][np.argsort(d[nearest], kind="stable")][:cfg.max_tries]:
             anchor = members[s_idx][0]
             k = keys[i]
             # where the estimate puts this keyframe, in the submap's own frame (the front end's then)
@@ -470,7 +477,13 @@ def close_loops(poses: np.ndarray, readings: np.ndarray, returned: np.ndarray, r
             loop_info.append(np.linalg.inv(rot @ c @ rot.T))
             rows.append((keys[anchor], keys[i], *loop_z[-1], score))
         if len(rows) - solved_at >= cfg.solve_every:
+            new = slice(solved_at, len(rows))
             solved_at = len(rows)
+            li, lj = np.asarray(loop_i[new]), np.asarray(loop_j[new])
+            e = relative(compose(estimate[li], np.asarray(loop_z[new])), estimate[lj])
+            chi2 = np.einsum("mi,mij,mj->m", e, np.asarray(loop_info[new]), e)
+            if np.mean(chi2 > cfg.gate) <= cfg.solve_share:
+                continue  # the estimate already explains them: a solve would hardly move it
             m = i + 1
             sel = np.asarray(loop_j) < m
             solution, _ = _solve_gated(estimate[:m], seq_z[:m - 1], seq_info[:m - 1], np.asarray(loop_i)[sel],

@@ -30,7 +30,7 @@ from .ros import write_ros_map
 from .scan_matching import match_scan
 from .sensor import SensorConfig, sensor_preset
 
-__all__ = ["replay", "ReplayResult", "MATCHERS", "MAX_CANVAS_CELLS", "MAP_RANGE", "range_step"]
+__all__ = ["replay", "ReplayResult", "MATCHERS", "MAX_CANVAS_CELLS", "MAP_RANGE", "MAP_SHARE", "range_step"]
 
 MATCHERS = ("matched", "none")
 #: a canvas larger than this many cells is refused (a log in the wrong unit, or a wild odometry)
@@ -69,6 +69,24 @@ class ReplayResult:
 MAP_RANGE = 10.0
 
 
+#: a scan with fewer than this share of its beams returning within the map range is fused out to
+#: the return that makes up the share; 0, off, by default: on generated maps 0.5 took a drift of
+#: 8 px mean to 2 px, on map1 it took a held 0.06 px to 1.3 px (docs/replay.md)
+MAP_SHARE = 0.0
+
+
+def _reach(readings: np.ndarray, returned: np.ndarray, map_px: float, max_px: float, share_beams: int) -> float:
+    """How far (px) a scan is fused: ``map_px``, or, where fewer than ``share_beams`` of its returns
+    lie within it (a hall wider than the map range), just past its ``share_beams``-th shortest return."""
+    if share_beams <= 0:
+        return map_px
+    got = readings[returned]
+    if got.shape[0] < share_beams:
+        return map_px
+    kth = np.partition(got, share_beams - 1)[share_beams - 1]
+    return min(max_px, float(kth) + 1.0) if kth >= map_px else map_px
+
+
 def range_step(ranges: np.ndarray, sample: int = 200_000) -> float:
     """The precision a log keeps its ranges to (m): the least gap between two distinct finite
     ranges (of up to ``sample`` of them), at most 1 cm; 0 for one range or none."""
@@ -89,14 +107,16 @@ def _check_resolution(resolution) -> float:
 def replay(recording: Recording, resolution: float = 0.05, matcher: str = "matched",
            sensor: str | SensorConfig = "ideal", pose: str | PoseConfig = "matched",
            progress: bool = False, map_range: float | None = None, loop_closure: bool = False,
-           loop_config: LoopClosureConfig | None = None) -> ReplayResult:
+           loop_config: LoopClosureConfig | None = None, map_share: float = MAP_SHARE) -> ReplayResult:
     """Replay ``recording`` (see the module's docstring). ``sensor`` gives the range noise the
     fusion allows for (a preset of ``sensor.SENSOR_PRESETS``); ``pose`` the odometry's noise
     model and the matcher's settings (``odometry.PoseConfig``). ``map_range`` (m) is how far a
     return is fused into the map, as gmapping's ``maxUrange``: the matcher reads every return, and
     one beyond ``map_range`` frees its beam out to it (a far return fused at a heading off by
     0.1 deg lands a pixel off at 30 m). None: ``MAP_RANGE``, chosen on generated maps
-    (docs/replay.md); at most the log's maximum range. ``loop_closure`` adds the back end
+    (docs/replay.md); at most the log's maximum range. A scan of a hall, with fewer than
+    ``map_share`` of its beams returning within the map range, is fused out to its return that
+    makes up the share (0: never), so that the next scans have walls to match to. ``loop_closure`` adds the back end
     (``pose_graph``, settings ``loop_config``): the matched poses corrected by a pose graph where
     the log comes back to a place it mapped before, and the map fused again at them; off by
     default (docs/replay.md: on generated logs it halves a drift of 20 px, and adds up to 0.3 px
@@ -105,6 +125,8 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     if map_range is not None and (isinstance(map_range, bool) or not isinstance(map_range, numbers.Real)
                                   or not map_range > 0):
         raise ValueError(f"map_range must be a number of metres > 0 (inf: every return) or None, got {map_range!r}")
+    if isinstance(map_share, bool) or not isinstance(map_share, numbers.Real) or not 0.0 <= map_share <= 1.0:
+        raise ValueError(f"map_share must be a share of a scan's beams in [0, 1] (0: never), got {map_share!r}")
     if matcher not in MATCHERS:
         raise ValueError(f"matcher must be one of {list(MATCHERS)}, got {matcher!r}")
     if not isinstance(loop_closure, (bool, np.bool_)):
@@ -154,6 +176,9 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
         return FusedMap(shape, k, wrap, map_px, sensor.guard_no_returns, sensor.dropout > 0.0, range_sd, share)
 
     fusion = make_map((h, w))
+    # each scan's map range: ``map_px``, or out to a hall scan's return that makes up the share
+    reach = np.zeros(rec.ranges.shape[0])
+    share_beams = math.ceil(map_share * k)
     cells = np.zeros((rec.ranges.shape[0], 3))  # the matched poses in the map's cells
     sds = np.zeros((rec.ranges.shape[0], 2))  # the matched pose's sds: position (px) and heading (rad)
     blur = np.zeros((rec.ranges.shape[0], 2))  # ... and the beams' jitter with it: what the fusion allows for
@@ -193,7 +218,8 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
             raise ValueError(f"{rec.source}: scan {i}: the belief left the map's canvas (the matcher lost the pose)")
         sds[i] = (math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)), math.sqrt(max(cov[2, 2], 0.0)))
         blur[i] = (sds[i, 0], math.sqrt(sds[i, 1] ** 2 + jitter * jitter))
-        fusion.fuse(x, y, th, rel, readings, returned, *blur[i])
+        reach[i] = _reach(readings, returned, map_px, max_px, share_beams)
+        fusion.fuse(x, y, th, rel, readings, returned, *blur[i], reach[i])
         cells[i] = (x, y, th)
     closures = 0
     if loop_closure:  # (checked above: only with the matcher)
@@ -207,7 +233,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
         closures = kept.shape[0]
         fusion = make_map((h, w))
         for i in range(n):
-            fusion.fuse(*cells[i], rel, readings_px[i], got[i], *blur[i])
+            fusion.fuse(*cells[i], rel, readings_px[i], got[i], *blur[i], reach[i])
     out = np.stack([x_min + cells[:, 0] * res, y_max - cells[:, 1] * res, -cells[:, 2]], axis=-1)
     return ReplayResult(out, fusion.grid, (float(x_min), float(y_max - h * res)), res, time.perf_counter() - t0, n,
                         rec.distance, closures)

@@ -108,15 +108,29 @@ def test_a_replay_fuses_out_to_its_map_range_and_matches_beyond(tmp_path):
     ex, _, rec = _simulated(tmp_path, 600, pose="odometry_gyro", sensor="utm30lx")
     short = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=7.5)
     whole = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=math.inf)
-    for result, reach in ((short, 7.5), (whole, 30.0)):
+
+    def farthest_hit(result):  # how far the map's obstacle cells lie from the poses (every tenth)
         rows, cols = np.nonzero(result.grid == OCCUPIED)
         cells = np.stack([result.origin[0] + (cols + 0.5) * 0.05,
                           result.origin[1] + (result.grid.shape[0] - rows - 0.5) * 0.05], axis=1)
-        nearest = np.min(np.hypot(*(cells[:, None, :] - result.poses[None, ::10, :2]).transpose(2, 0, 1)), axis=1)
-        assert nearest.max() < reach + 0.6  # a hit a cell deep, seen from a pose between the tenths
+        return np.min(np.hypot(*(cells[:, None, :] - result.poses[None, ::10, :2]).transpose(2, 0, 1)), axis=1)
+
+    for result, reach in ((short, 7.5), (whole, 30.0)):
+        assert farthest_hit(result).max() < reach + 0.6  # a hit a cell deep, seen from a pose between the tenths
     assert (whole.grid == OCCUPIED).sum() > 1.5 * (short.grid == OCCUPIED).sum()
+    # with map_share 0.5, a hall's scan (fewer than half its 181 beams return within 7.5 m) is
+    # fused out to its 91st shortest return, and only such a scan
+    within = (rec.ranges < 7.5).sum(axis=1)
+    halls = (within < 91) & (np.isfinite(rec.ranges).sum(axis=1) >= 91)
+    assert 20 < halls.sum() < rec.ranges.shape[0] - 20
+    hall = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=7.5, map_share=0.5)
+    reach = np.sort(np.where(np.isfinite(rec.ranges), rec.ranges, np.inf), axis=1)[halls, 90].max()
+    assert 7.5 + 0.6 < farthest_hit(hall).max() < reach + 0.6
+    assert (short.grid == OCCUPIED).sum() < (hall.grid == OCCUPIED).sum() < (whole.grid == OCCUPIED).sum()
     with pytest.raises(ValueError, match="map_range"):
         replay(rec, resolution=0.05, map_range=-1.0)
+    with pytest.raises(ValueError, match=r"map_share must be a share of a scan's beams in \[0, 1\].*1\.5"):
+        replay(rec, resolution=0.05, map_share=1.5)
 
 
 def test_a_matched_run_is_refused_and_the_replay_command_writes_its_files(tmp_path, capsys):
