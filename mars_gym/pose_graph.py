@@ -386,7 +386,7 @@ def _optimise(nodes: np.ndarray, edges_i, edges_j, z, info, robust, cfg: LoopClo
         np.add.at(g, (3 * edges_i[:, None] + np.arange(3)).ravel(), gi.ravel())
         np.add.at(g, (3 * edges_j[:, None] + np.arange(3)).ravel(), gj.ravel())
         # H is symmetric positive definite: a symmetric ordering without pivoting keeps its factor
-        # sparse (a graph of 1,200 keyframes with 4,000 closures: 0.02 s against SuperLU's default 0.36 s)
+        # sparse (a long log's graph of 1,239 keyframes: 0.02 s against SuperLU's default 0.36 s)
         lu = scipy.sparse.linalg.splu(h, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                                       options={"SymmetricMode": True})
         dx = lu.solve(-g).reshape(n, 3)
