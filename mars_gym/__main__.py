@@ -225,8 +225,8 @@ def main(argv: list[str] | None = None) -> int:
                    "(as gmapping's maxUrange; default: 10 m, docs/replay.md)")
     r.add_argument("--map-share", type=float, default=MAP_SHARE, metavar="S",
                    help="a scan with fewer than this share of its beams returning within the map range (a hall) "
-                   f"is fused out to the return that makes up the share (0.5 helped on generated maps); 0: never "
-                   f"(default: {MAP_SHARE:g}, docs/replay.md)")
+                   "is fused out to the return that makes up the share, its walls drawn between neighbouring "
+                   f"returns; 0: never (default: {MAP_SHARE:g}, docs/replay.md)")
     r.add_argument("--loop-closure", action="store_true",
                    help="correct the matched poses by a pose graph where the log comes back to a place, and "
                    "fuse the map again at them (mars_gym.pose_graph; docs/replay.md)")

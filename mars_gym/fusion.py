@@ -364,6 +364,8 @@ class FusedMap:
         """Fuse one scan taken at (x, y, theta) (cells of this map), ``pose_sd`` and ``angle_sd``
         the believed pose's sds (px, rad; ``fuse``), its returns out to ``max_range`` (px; None: the
         map's own)."""
+        if rel_angles.shape[0] > self.end_x.shape[0]:
+            raise ValueError(f"a scan of {rel_angles.shape[0]} beams into a FusedMap made for {self.end_x.shape[0]}")
         own, guard, drops, wrap, range_sd, range_share = self.settings
         max_range = own if max_range is None else max_range
         fuse(self.grid, self.log_odds, self.d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops,

@@ -69,10 +69,18 @@ class ReplayResult:
 MAP_RANGE = 10.0
 
 
-#: a scan with fewer than this share of its beams returning within the map range is fused out to
-#: the return that makes up the share; 0, off, by default: on generated maps 0.5 took a drift of
-#: 8 px mean to 2 px, on map1 it took a held 0.06 px to 1.3 px (docs/replay.md)
-MAP_SHARE = 0.0
+#: a scan with fewer than this share of its beams returning within the map range (a hall) is fused
+#: out to the return that makes up the share, its walls drawn between neighbouring returns
+#: (``hall_scan``); chosen on generated maps (docs/replay.md); 0: never
+MAP_SHARE = 0.5
+
+
+def _as_fused(rel_angles, readings, returned, reach, map_px, max_px):
+    """The scan as it is fused: a hall's (``reach`` beyond ``map_px``) with its walls drawn
+    (``hall_scan``), any other as it is."""
+    if reach > map_px:
+        return hall_scan(rel_angles, readings, returned, max_px)
+    return rel_angles, readings, returned
 
 
 def _reach(readings: np.ndarray, returned: np.ndarray, map_px: float, max_px: float, share_beams: int) -> float:
@@ -85,6 +93,37 @@ def _reach(readings: np.ndarray, returned: np.ndarray, map_px: float, max_px: fl
         return map_px
     kth = np.partition(got, share_beams - 1)[share_beams - 1]
     return min(max_px, float(kth) + 1.0) if kth >= map_px else map_px
+
+
+#: a hall's far wall is drawn between neighbouring returns with this many beams per gap (the
+#: returns of 1-degree beams lie 7 px apart at 20 m; dotted walls pull the matched pose along them)
+HALL_BEAMS = 4
+#: ... where the two returns differ by less than this share of the nearer one (one wall)
+HALL_SMOOTH = 0.1
+
+
+def hall_scan(rel_angles: np.ndarray, readings: np.ndarray, returned: np.ndarray, max_px: float):
+    """A hall's scan as fused: between two neighbouring returns of one wall (ranges within
+    ``HALL_SMOOTH`` of each other, both short of ``max_px``), ``HALL_BEAMS - 1`` beams of the
+    segment joining their ends, in angle order. Returns (angles, readings, returned)."""
+    n = rel_angles.shape[0]
+    r0, r1 = readings[:-1], readings[1:]
+    joined = (returned[:-1] & returned[1:] & (r0 < max_px) & (r1 < max_px)
+              & (np.abs(r0 - r1) < HALL_SMOOTH * np.minimum(r0, r1)))
+    b = np.flatnonzero(joined)
+    f = np.arange(1, HALL_BEAMS) / HALL_BEAMS
+    a = rel_angles[b, None] + f * (rel_angles[b + 1] - rel_angles[b])[:, None]
+    x0, y0 = r0[b] * np.cos(rel_angles[b]), r0[b] * np.sin(rel_angles[b])
+    dx, dy = r1[b] * np.cos(rel_angles[b + 1]) - x0, r1[b] * np.sin(rel_angles[b + 1]) - y0
+    # where the beam at angle a meets the segment from (x0, y0) along (dx, dy)
+    r = (x0 * dy - y0 * dx)[:, None] / (np.cos(a) * dy[:, None] - np.sin(a) * dx[:, None])
+    angles = np.zeros((n, HALL_BEAMS))
+    ranges = np.zeros((n, HALL_BEAMS))
+    got = np.zeros((n, HALL_BEAMS), dtype=bool)
+    used = np.zeros((n, HALL_BEAMS), dtype=bool)
+    angles[:, 0], ranges[:, 0], got[:, 0], used[:, 0] = rel_angles, readings, returned, True
+    angles[b, 1:], ranges[b, 1:], got[b, 1:], used[b, 1:] = a, r, True, True
+    return angles[used], ranges[used], got[used]
 
 
 def range_step(ranges: np.ndarray, sample: int = 200_000) -> float:
@@ -116,7 +155,8 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     0.1 deg lands a pixel off at 30 m). None: ``MAP_RANGE``, chosen on generated maps
     (docs/replay.md); at most the log's maximum range. A scan of a hall, with fewer than
     ``map_share`` of its beams returning within the map range, is fused out to its return that
-    makes up the share (0: never), so that the next scans have walls to match to. ``loop_closure`` adds the back end
+    makes up the share, its walls drawn between neighbouring returns (``hall_scan``; 0: never), so
+    that the next scans have walls to match to. ``loop_closure`` adds the back end
     (``pose_graph``, settings ``loop_config``): the matched poses corrected by a pose graph where
     the log comes back to a place it mapped before, and the map fused again at them; off by
     default (docs/replay.md: on generated logs it halves a drift of 20 px, and adds up to 0.3 px
@@ -173,7 +213,8 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     prior_rad = math.radians(pose.prior_deg)
 
     def make_map(shape):  # a map fused with the sensor's settings: the replay's, and the pose graph's submaps
-        return FusedMap(shape, k, wrap, map_px, sensor.guard_no_returns, sensor.dropout > 0.0, range_sd, share)
+        return FusedMap(shape, k * HALL_BEAMS, wrap, map_px, sensor.guard_no_returns, sensor.dropout > 0.0, range_sd,
+                        share)
 
     fusion = make_map((h, w))
     # each scan's map range: ``map_px``, or out to a hall scan's return that makes up the share
@@ -219,7 +260,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
         sds[i] = (math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)), math.sqrt(max(cov[2, 2], 0.0)))
         blur[i] = (sds[i, 0], math.sqrt(sds[i, 1] ** 2 + jitter * jitter))
         reach[i] = _reach(readings, returned, map_px, max_px, share_beams)
-        fusion.fuse(x, y, th, rel, readings, returned, *blur[i], reach[i])
+        fusion.fuse(x, y, th, *_as_fused(rel, readings, returned, reach[i], map_px, max_px), *blur[i], reach[i])
         cells[i] = (x, y, th)
     closures = 0
     if loop_closure:  # (checked above: only with the matcher)
@@ -233,7 +274,8 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
         closures = kept.shape[0]
         fusion = make_map((h, w))
         for i in range(n):
-            fusion.fuse(*cells[i], rel, readings_px[i], got[i], *blur[i], reach[i])
+            fusion.fuse(*cells[i], *_as_fused(rel, readings_px[i], got[i], reach[i], map_px, max_px), *blur[i],
+                        reach[i])
     out = np.stack([x_min + cells[:, 0] * res, y_max - cells[:, 1] * res, -cells[:, 2]], axis=-1)
     return ReplayResult(out, fusion.grid, (float(x_min), float(y_max - h * res)), res, time.perf_counter() - t0, n,
                         rec.distance, closures)

@@ -13,7 +13,7 @@ from mars_gym.__main__ import main
 from mars_gym.explorer import Explorer
 from mars_gym.knowledge import OCCUPIED
 from mars_gym.recording import RunRecorder, read_carmen, write_carmen
-from mars_gym.replay import replay
+from mars_gym.replay import HALL_BEAMS, hall_scan, replay
 
 _FLASER = ("FLASER 4 1.0 2.0 85.0 3.5 0.1 0.2 0.3 1.0 2.0 0.5 1000.25 host 1000.26\n"
            "FLASER 4 1.1 2.1 3.1 4.1 0.2 0.2 0.3 1.5 2.0 0.6 1000.50 host 1000.51\n")
@@ -106,7 +106,7 @@ def test_a_replay_fuses_out_to_its_map_range_and_matches_beyond(tmp_path):
     # the UTM-30LX's log holds returns out to 30 m; the replay fuses them out to the map range
     # (10 m by default, the map1 robot's 7.5 m here, or all) and matches every one
     ex, _, rec = _simulated(tmp_path, 600, pose="odometry_gyro", sensor="utm30lx")
-    short = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=7.5)
+    short = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=7.5, map_share=0.0)
     whole = replay(rec, resolution=0.05, sensor="utm30lx", pose="matched_gyro", map_range=math.inf)
 
     def farthest_hit(result):  # how far the map's obstacle cells lie from the poses (every tenth)
@@ -118,8 +118,8 @@ def test_a_replay_fuses_out_to_its_map_range_and_matches_beyond(tmp_path):
     for result, reach in ((short, 7.5), (whole, 30.0)):
         assert farthest_hit(result).max() < reach + 0.6  # a hit a cell deep, seen from a pose between the tenths
     assert (whole.grid == OCCUPIED).sum() > 1.5 * (short.grid == OCCUPIED).sum()
-    # with map_share 0.5, a hall's scan (fewer than half its 181 beams return within 7.5 m) is
-    # fused out to its 91st shortest return, and only such a scan
+    # with map_share 0.5 (the default), a hall's scan (fewer than half its 181 beams return within
+    # 7.5 m) is fused out to its 91st shortest return, and only such a scan
     within = (rec.ranges < 7.5).sum(axis=1)
     halls = (within < 91) & (np.isfinite(rec.ranges).sum(axis=1) >= 91)
     assert 20 < halls.sum() < rec.ranges.shape[0] - 20
@@ -249,3 +249,24 @@ def test_the_range_step_of_a_log_is_its_precision():
     assert range_step(ranges) == 0.01  # at most a centimetre
     assert range_step(np.round(np.linspace(1.0, 1.1, 50), 4)[None]) == pytest.approx(0.002, abs=1e-9)
     assert range_step(np.array([[np.inf, 3.0]])) == 0.0
+
+
+def test_a_halls_far_wall_is_drawn_between_its_returns():
+    # a wall 400 px ahead (the line x = 400) seen by 1-degree beams, and a post nearer, at 100 px
+    rel = np.radians(np.arange(-30.0, 31.0))
+    readings = 400.0 / np.cos(rel)
+    readings[40:43] = 100.0
+    returned = np.ones(rel.shape[0], dtype=bool)
+    returned[10] = False  # a dropout: no segment across it
+    readings[10] = 600.0
+    angles, ranges, got = hall_scan(rel, readings, returned, 600.0)
+    assert np.all(np.diff(angles) > 0)  # in angle order, the measured beams among them
+    assert set(np.round(np.degrees(rel), 6)) <= set(np.round(np.degrees(angles), 6))
+    virtual = ~np.isin(np.round(angles, 9), np.round(rel, 9))
+    # the joined gaps: neighbours on the wall, not across the dropout or the post's edges
+    joined = [b for b in range(60) if b not in (9, 10, 39, 42)]
+    assert virtual.sum() == (HALL_BEAMS - 1) * len(joined)
+    on_wall = virtual & ((angles < rel[39]) | (angles > rel[42]))
+    np.testing.assert_allclose(ranges[on_wall] * np.cos(angles[on_wall]), 400.0, atol=1e-6)
+    np.testing.assert_allclose(ranges[virtual & ~on_wall], 100.0, rtol=0.01)  # the post's face, a chord
+    assert got[virtual].all() and not got[~virtual & (np.abs(angles - rel[10]) < 1e-12)].any()
