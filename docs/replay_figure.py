@@ -53,7 +53,7 @@ for name, matcher in (("truth", None), ("dead reckoning", "none"), ("matched", "
         img = cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
         path = to_px(r.poses)
         e = np.hypot(*(r.poses[:, :2] - rec.truth[:, :2]).T) / cs
-        name += f": {np.sqrt(np.mean(e ** 2)):.1f} px RMS"
+        name += f": {np.sqrt(np.mean(e ** 2)):.2f} px RMS"
     cv2.polylines(img, [to_px(rec.truth).astype(np.int32)], False, (0, 160, 0), 2)
     if path is not None:
         cv2.polylines(img, [path.astype(np.int32)], False, (200, 60, 0), 2)
