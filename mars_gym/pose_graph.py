@@ -17,9 +17,10 @@ Cartographer's global optimisation do (Grisetti et al. 2010, "A tutorial on grap
   whose covariance weighs the closure;
 - **optimisation**: the sequential edges (the matched relative poses, weighted by the matcher's own
   sds) and the closures, by Gauss-Newton on SE(2) with a Cauchy loss on the closures; a closure
-  the solution cannot explain (chi2 above ``gate``) is left out and the graph solved again. It is
-  solved every ``solve_every`` closures as the search goes, so that the next keyframes are looked
-  for where the graph puts them;
+  the solution cannot explain (chi2 above ``gate``) is left out and the graph solved again. After
+  every ``solve_every`` closures it is solved as the search goes, where more than ``solve_share``
+  of them disagree with the estimate, so that the next keyframes are looked for where the graph
+  puts them;
 - every scan moves with the keyframe before it.
 
 Opt-in (``replay(loop_closure=True)``): on generated logs it halves a drift of 20 px, and where the

@@ -105,7 +105,7 @@ HALL_SMOOTH = 0.1
 def hall_scan(rel_angles: np.ndarray, readings: np.ndarray, returned: np.ndarray, max_px: float):
     """A hall's scan as fused: between two neighbouring returns of one wall (ranges within
     ``HALL_SMOOTH`` of each other, both short of ``max_px``), ``HALL_BEAMS - 1`` beams of the
-    segment joining their ends, in angle order. Returns (angles, readings, returned)."""
+    segment joining their ends, each after the beam it follows. Returns (angles, readings, returned)."""
     n = rel_angles.shape[0]
     r0, r1 = readings[:-1], readings[1:]
     joined = (returned[:-1] & returned[1:] & (r0 < max_px) & (r1 < max_px)
