@@ -21,7 +21,7 @@ from . import state
 from ._jit import njit
 from .config import RobotConfig, preset
 from .controller import Path, choose_wheel_speeds, evade_direction, no_path
-from .fusion import fuse, fuse_exact_scan, new_log_odds
+from .fusion import HALL_BEAMS, fuse, fuse_exact_scan, hall_beams, hall_reach, new_log_odds
 from .knowledge import (
     FREE,
     OCCUPIED,
@@ -158,6 +158,13 @@ Offsets = namedtuple("Offsets", "obstacle_x obstacle_y obstacle_d2 gamma_x gamma
 #: (the believed ones are ``PoseLog``), the noise drawn ahead, which beams returned, and the scan
 #: matcher's scratch (a weight and an inlier flag per beam), and the belief's covariance (x, y, theta)
 RealRobot = namedtuple("RealRobot", "log_odds qx qy qth normals uniforms returned match_weights match_inlier pose_cov")
+#: the halls' map, which only the scan matcher reads (``fusion.hall_reach``): the scans of a hall
+#: wider than the robot's range fused out to the return that makes up ``hall_beams``, their far
+#: walls drawn (``fusion.hall_beams``, into the scratch ``angles`` / ``readings`` / ``returned``), so
+#: that the next scans have walls to match to where G has none; its ``grid`` is G itself when off.
+#: It keeps no clearance raster: ``d2`` is one cell, and ``off_x`` ... are empty, so none is painted
+Halls = namedtuple("Halls", "grid log_odds d2 off_x off_y off_d2 tally counts blocks angles readings returned end_x "
+                            "end_y beam_free")
 #: noise slots (of ``sensor.NORMALS_PER_BEAM`` normals) one pose's odometry reads
 _ODOMETRY_SLOTS = 2
 _MATCHED = POSE_MODES.index("matched")
@@ -167,7 +174,8 @@ Coverage = namedtuple("Coverage", "tally counts unknown_blocks block_size")
 
 
 @njit
-def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offsets, coverage, real, crowd, max_poses):
+def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offsets, coverage, real, halls, crowd,
+              max_poses):
     """Simulate up to ``max_poses`` poses; returns (event, path).
 
     ``states`` and ``configs`` hold the episode's state and the robot's settings, one record each
@@ -177,7 +185,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
     ``cfg.realism`` the noisy sensor (``sensor.sense``), the odometry, the scan matcher and the
     fused map (``fusion.fuse``) replace the paper's exact scan (``lidar.scan``). ``crowd`` holds
     the movers (``movers.Crowd``; none in the paper's static world): each pose they walk first,
-    then the robot moves (blocked by them) and its LiDAR sees them.
+    then the robot moves (blocked by them) and its LiDAR sees them. ``halls`` is the map of the
+    halls the matcher reads beside G (``Halls``).
     """
     st = states[0]
     cfg = configs[0]
@@ -274,7 +283,7 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                                   st.noise_slot, readings, returned, cfg.exact_walk != 0, crowd.x, crowd.y,
                                   crowd.radius)
             if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0:
-                nx, ny, ntheta, matched = match_scan(grid, nx, ny, ntheta, rel_angles, readings, returned,
+                nx, ny, ntheta, matched = match_scan(grid, halls.grid, nx, ny, ntheta, rel_angles, readings, returned,
                                                      match_weights, match_inlier, pose_cov, cfg.window_px,
                                                      cfg.window_rad, cfg.step_px, cfg.step_rad, cfg.match_min_returns,
                                                      cfg.match_sigma_px, cfg.range_sd, cfg.range_share,
@@ -295,6 +304,18 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                 offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally, counts, unknown_blocks,
                 block_size)
             st.cleared += n_cleared
+            if cfg.hall_beams > 0:
+                reach = hall_reach(readings, returned, cfg.max_range, cfg.sense_range, cfg.hall_beams)
+                if reach > cfg.max_range:  # a hall: fused further for the matcher, its far walls drawn
+                    m = hall_beams(rel_angles, readings, returned, cfg.sense_range, halls.angles, halls.readings,
+                                   halls.returned)
+                    fuse(halls.grid, halls.log_odds, halls.d2, nx, ny, ntheta, halls.angles[:m], halls.readings[:m],
+                         halls.returned[:m], reach, cfg.guard_no_returns != 0, cfg.dropout > 0.0,
+                         cfg.wrap_beams != 0, cfg.range_sd, cfg.range_share,
+                         math.sqrt(max(pose_cov[0, 0] + pose_cov[1, 1], 0.0)),
+                         math.sqrt(max(pose_cov[2, 2], 0.0) + cfg.angle_sd * cfg.angle_sd), halls.end_x, halls.end_y,
+                         halls.beam_free, halls.off_x, halls.off_y, halls.off_d2, halls.tally, halls.counts,
+                         halls.blocks, block_size)
         else:
             new_obstacles = scan(truth, grid, d2, nx, ny, ntheta, rel_angles, cfg.max_range, readings, end_x,
                                  end_y, beam_free, offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally,
@@ -592,6 +613,9 @@ class Explorer:
         cfg.prior_rad = math.radians(pose.prior_deg)
         cfg.match_sigma_px = pose.match_sigma_px
         n = self.rel_angles.shape[0]
+        # the halls' map only where the matcher runs and the sensor reaches beyond the robot's range
+        far = pose.mode == "matched" and cfg.sense_range > cfg.max_range
+        cfg.hall_beams = int(math.ceil(pose.hall_share * n)) if far else 0
         self._match_weights = np.zeros(n)
         self._match_inlier = np.zeros(n, dtype=np.bool_)
 
@@ -662,6 +686,7 @@ class Explorer:
         else:
             self._noise_rng = None
             self.log_odds = new_log_odds((1, 1))  # unused by the paper's kernel
+        self._halls = self._new_halls()
         n_slots = (cfg.n_beams + _ODOMETRY_SLOTS) * NOISE_POSES_AHEAD if self.realism else 0
         self._normals = np.zeros(NORMALS_PER_BEAM * n_slots)
         self._uniforms = np.zeros(UNIFORMS_PER_BEAM * n_slots)
@@ -703,6 +728,20 @@ class Explorer:
         self.last_event = self.advance(10 * int(math.ceil(2 * math.pi / cfg.turn_rate)) + 10)
         if self._st.rotating:
             raise RuntimeError("the initial rotation did not complete")  # cannot happen: no budget left
+
+    def _new_halls(self) -> Halls:
+        """The halls' map (``Halls``), all unknown; where it is off (``hall_beams`` 0), G itself
+        stands in and the arrays are of one cell."""
+        on = state.fields_of(self._loop_config).hall_beams > 0
+        shape = self.world.shape if on else (1, 1)
+        beams = self.rel_angles.shape[0] * HALL_BEAMS if on else 1
+        grid = new_knowledge(shape)[0] if on else self.grid
+        no = np.zeros(0, dtype=np.int32)
+        return Halls(grid, new_log_odds(shape), np.zeros((1, 1), dtype=np.int32), no, no, no,
+                     np.zeros(shape, dtype=np.uint8), np.zeros(3, dtype=np.int64),
+                     unknown_block_counts(shape, self.block_size), np.zeros(beams), np.zeros(beams),
+                     np.zeros(beams, dtype=np.bool_), np.zeros(beams, dtype=np.int64), np.zeros(beams, dtype=np.int64),
+                     np.zeros(beams, dtype=np.bool_))
 
     # --- the loop -------------------------------------------------------------------------------
     def _alias_true_poses(self) -> None:
@@ -760,7 +799,8 @@ class Explorer:
                 self.path, self.offsets,
                 Coverage(self._tally, self.counts, self.unknown_blocks, self.block_size),
                 RealRobot(self.log_odds, self.qx, self.qy, self.qth, self._normals, self._uniforms, self.returned,
-                          self._match_weights, self._match_inlier, self.pose_covariance), self.crowd, chunk)
+                          self._match_weights, self._match_inlier, self.pose_covariance), self._halls, self.crowd,
+                chunk)
             remaining -= self.poses - k0
             if self.pose_hook is not None and self.poses != k0 and self.poses % self.pose_hook[0] == 0:
                 self.pose_hook[1](self)

@@ -29,7 +29,8 @@ from .movers import disc_range
 from .raster import disk_offsets, paint_min
 
 __all__ = ["LOG_ODDS_HIT", "LOG_ODDS_MISS", "LOG_ODDS_MIN", "LOG_ODDS_MAX", "LOG_ODDS_SCALE", "fuse", "fuse_exact_scan",
-           "repair_clearance", "new_log_odds", "logit", "FusedMap"]
+           "repair_clearance", "new_log_odds", "logit", "FusedMap", "HALL_BEAMS", "HALL_SMOOTH", "hall_reach",
+           "hall_beams", "hall_scan"]
 
 
 def logit(p: float) -> float:
@@ -337,6 +338,85 @@ def fuse_exact_scan(truth, grid, log_odds, d2, x, y, theta, rel_angles, max_rang
             end_x[b] = last % w
             end_y[b] = last // w
     return new_obstacles, n_cleared
+
+
+#: a hall's far wall is drawn between neighbouring returns with this many beams per gap (the
+#: returns of 1-degree beams lie 7 px apart at 20 m; dotted walls pull the matched pose along them)
+HALL_BEAMS = 4
+#: ... where the two returns differ by less than this share of the nearer one (one wall)
+HALL_SMOOTH = 0.1
+
+
+@njit
+def hall_reach(readings, returned, map_px, max_px, share_beams):
+    """How far (px) a scan is fused: ``map_px``, or, where fewer than ``share_beams`` of its returns
+    lie within it (a hall wider than the map's range), just past its ``share_beams``-th shortest
+    return, at most ``max_px``. A SLAM front end needs walls to match the next scans to: in a hall
+    a map fused to the robot's range has none (docs/replay.md, "Halls")."""
+    if share_beams <= 0:
+        return map_px
+    n = readings.shape[0]
+    got = 0
+    near = 0
+    for b in range(n):
+        if returned[b]:
+            got += 1
+            if readings[b] < map_px:
+                near += 1
+    if got < share_beams or near >= share_beams:
+        return map_px
+    values = np.empty(got)
+    i = 0
+    for b in range(n):
+        if returned[b]:
+            values[i] = readings[b]
+            i += 1
+    kth = np.partition(values, share_beams - 1)[share_beams - 1]
+    return min(max_px, kth + 1.0)
+
+
+@njit
+def hall_beams(rel_angles, readings, returned, max_px, out_angles, out_readings, out_returned):
+    """A hall's scan as fused: each beam, and after it, where it and the next beam return from one
+    wall (ranges within ``HALL_SMOOTH`` of each other, both short of ``max_px``), ``HALL_BEAMS - 1``
+    beams that end on the segment joining their ends. Written into the ``out_`` arrays (at least
+    ``HALL_BEAMS`` x the beams long); returns how many beams they hold."""
+    n = rel_angles.shape[0]
+    m = 0
+    for b in range(n):
+        out_angles[m] = rel_angles[b]
+        out_readings[m] = readings[b]
+        out_returned[m] = returned[b]
+        m += 1
+        if b + 1 >= n:
+            break
+        r0 = readings[b]
+        r1 = readings[b + 1]
+        if not (returned[b] and returned[b + 1] and r0 < max_px and r1 < max_px
+                and abs(r0 - r1) < HALL_SMOOTH * min(r0, r1)):
+            continue
+        a0 = rel_angles[b]
+        a1 = rel_angles[b + 1]
+        x0 = r0 * math.cos(a0)
+        y0 = r0 * math.sin(a0)
+        dx = r1 * math.cos(a1) - x0
+        dy = r1 * math.sin(a1) - y0
+        for j in range(1, HALL_BEAMS):
+            a = a0 + (j / HALL_BEAMS) * (a1 - a0)
+            # where the beam at angle a meets the segment from (x0, y0) along (dx, dy)
+            out_angles[m] = a
+            out_readings[m] = (x0 * dy - y0 * dx) / (math.cos(a) * dy - math.sin(a) * dx)
+            out_returned[m] = True
+            m += 1
+    return m
+
+
+def hall_scan(rel_angles: np.ndarray, readings: np.ndarray, returned: np.ndarray, max_px: float):
+    """``hall_beams`` into new arrays: (angles, readings, returned) of the scan as fused."""
+    n = rel_angles.shape[0] * HALL_BEAMS
+    angles, ranges, got = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.bool_)
+    m = hall_beams(rel_angles, readings, returned, max_px, angles, ranges, got)
+    return angles[:m], ranges[:m], got[:m]
 
 
 class FusedMap:

@@ -44,7 +44,9 @@ class PoseConfig:
     returns' distances to G's boundary, each of sd ``match_sigma_px`` (the map's own, a cell's
     quantisation) on top of the sensor's; the prior is the odometry's covariance widened by
     ``prior_px`` / ``prior_deg``; a poor fit falls back to a lattice over +-``window_px`` and
-    +-``window_deg`` at ``step_px`` / ``step_deg``."""
+    +-``window_deg`` at ``step_px`` / ``step_deg``. A scan with fewer than ``hall_share`` of its
+    beams returning within the robot's range (a hall) is also fused, for the matcher alone, out to
+    the return that makes up the share, its far walls drawn (``fusion.hall_reach``; 0: never)."""
 
     name: str
     mode: str = "exact"
@@ -61,6 +63,7 @@ class PoseConfig:
     match_sigma_px: float = 0.3
     prior_px: float = 0.01
     prior_deg: float = 0.03  # chosen on generated maps (docs/realism.md, fourth pass)
+    hall_share: float = 0.5  # chosen on generated maps (docs/realism.md, fifth pass)
 
     def __post_init__(self):
         if self.mode not in POSE_MODES:
@@ -77,6 +80,9 @@ class PoseConfig:
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"pose {self.name!r}: {f.name} must be a number >= 0, got {value!r}")
             object.__setattr__(self, f.name, float(value))
+        if self.hall_share > 1.0:
+            raise ValueError(f"pose {self.name!r}: hall_share must be a share of a scan's beams in [0, 1] (0: never), "
+                             f"got {self.hall_share!r}")
         for f in ("step_px", "step_deg", "match_sigma_px", "prior_px", "prior_deg"):
             if getattr(self, f) <= 0:
                 raise ValueError(f"pose {self.name!r}: {f} must be > 0, got {getattr(self, f)!r}")

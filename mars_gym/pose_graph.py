@@ -317,7 +317,7 @@ def matcher_fit(rel_angles: np.ndarray, pose, range_sd: float, range_share: floa
         fit_cov = np.eye(3)
         for _ in range(3):
             cov = np.diag([1.0, 1.0, math.radians(1.0) ** 2])  # the prior: a pixel and a degree
-            nx, ny, nth, ok = match_scan(grid, x, y, th, rel_angles, readings, returned, weights, inlier, cov,
+            nx, ny, nth, ok = match_scan(grid, grid, x, y, th, rel_angles, readings, returned, weights, inlier, cov,
                                          pose.window_px, window_rad, pose.step_px, step_rad, 20, pose.match_sigma_px,
                                          range_sd, range_share, 0.0, 0.0)
             if not ok:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .files import write_atomic
-from .fusion import FusedMap
+from .fusion import HALL_BEAMS, FusedMap, hall_reach, hall_scan
 from .odometry import PoseConfig, pose_preset, propagate_covariance
 from .pose_graph import LoopClosureConfig, close_loops, matcher_fit
 from .recording import Recording
@@ -71,59 +71,16 @@ MAP_RANGE = 10.0
 
 #: a scan with fewer than this share of its beams returning within the map range (a hall) is fused
 #: out to the return that makes up the share, its walls drawn between neighbouring returns
-#: (``hall_scan``); chosen on generated maps (docs/replay.md); 0: never
+#: (``fusion.hall_scan``); chosen on generated maps (docs/replay.md); 0: never
 MAP_SHARE = 0.5
 
 
 def _as_fused(rel_angles, readings, returned, reach, map_px, max_px):
     """The scan as it is fused: a hall's (``reach`` beyond ``map_px``) with its walls drawn
-    (``hall_scan``), any other as it is."""
+    (``fusion.hall_scan``), any other as it is."""
     if reach > map_px:
         return hall_scan(rel_angles, readings, returned, max_px)
     return rel_angles, readings, returned
-
-
-def _reach(readings: np.ndarray, returned: np.ndarray, map_px: float, max_px: float, share_beams: int) -> float:
-    """How far (px) a scan is fused: ``map_px``, or, where fewer than ``share_beams`` of its returns
-    lie within it (a hall wider than the map range), just past its ``share_beams``-th shortest return."""
-    if share_beams <= 0:
-        return map_px
-    got = readings[returned]
-    if got.shape[0] < share_beams:
-        return map_px
-    kth = np.partition(got, share_beams - 1)[share_beams - 1]
-    return min(max_px, float(kth) + 1.0) if kth >= map_px else map_px
-
-
-#: a hall's far wall is drawn between neighbouring returns with this many beams per gap (the
-#: returns of 1-degree beams lie 7 px apart at 20 m; dotted walls pull the matched pose along them)
-HALL_BEAMS = 4
-#: ... where the two returns differ by less than this share of the nearer one (one wall)
-HALL_SMOOTH = 0.1
-
-
-def hall_scan(rel_angles: np.ndarray, readings: np.ndarray, returned: np.ndarray, max_px: float):
-    """A hall's scan as fused: between two neighbouring returns of one wall (ranges within
-    ``HALL_SMOOTH`` of each other, both short of ``max_px``), ``HALL_BEAMS - 1`` beams of the
-    segment joining their ends, each after the beam it follows. Returns (angles, readings, returned)."""
-    n = rel_angles.shape[0]
-    r0, r1 = readings[:-1], readings[1:]
-    joined = (returned[:-1] & returned[1:] & (r0 < max_px) & (r1 < max_px)
-              & (np.abs(r0 - r1) < HALL_SMOOTH * np.minimum(r0, r1)))
-    b = np.flatnonzero(joined)
-    f = np.arange(1, HALL_BEAMS) / HALL_BEAMS
-    a = rel_angles[b, None] + f * (rel_angles[b + 1] - rel_angles[b])[:, None]
-    x0, y0 = r0[b] * np.cos(rel_angles[b]), r0[b] * np.sin(rel_angles[b])
-    dx, dy = r1[b] * np.cos(rel_angles[b + 1]) - x0, r1[b] * np.sin(rel_angles[b + 1]) - y0
-    # where the beam at angle a meets the segment from (x0, y0) along (dx, dy)
-    r = (x0 * dy - y0 * dx)[:, None] / (np.cos(a) * dy[:, None] - np.sin(a) * dx[:, None])
-    angles = np.zeros((n, HALL_BEAMS))
-    ranges = np.zeros((n, HALL_BEAMS))
-    got = np.zeros((n, HALL_BEAMS), dtype=bool)
-    used = np.zeros((n, HALL_BEAMS), dtype=bool)
-    angles[:, 0], ranges[:, 0], got[:, 0], used[:, 0] = rel_angles, readings, returned, True
-    angles[b, 1:], ranges[b, 1:], got[b, 1:], used[b, 1:] = a, r, True, True
-    return angles[used], ranges[used], got[used]
 
 
 def range_step(ranges: np.ndarray, sample: int = 200_000) -> float:
@@ -155,7 +112,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     0.1 deg lands a pixel off at 30 m). None: ``MAP_RANGE``, chosen on generated maps
     (docs/replay.md); at most the log's maximum range. A scan of a hall, with fewer than
     ``map_share`` of its beams returning within the map range, is fused out to its return that
-    makes up the share, its walls drawn between neighbouring returns (``hall_scan``; 0: never), so
+    makes up the share, its walls drawn between neighbouring returns (``fusion.hall_scan``; 0: never), so
     that the next scans have walls to match to. ``loop_closure`` adds the back end
     (``pose_graph``, settings ``loop_config``): the matched poses corrected by a pose graph where
     the log comes back to a place it mapped before, and the map fused again at them; off by
@@ -252,14 +209,14 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
             y += trans * math.sin(th + rot1)
             th = math.atan2(math.sin(th + rot1 + rot2), math.cos(th + rot1 + rot2))
             if matcher == "matched" and i % pose.match_every == 0:
-                x, y, th, _ = match_scan(fusion.grid, x, y, th, rel, readings, returned, weights, inlier, cov,
-                                         pose.window_px, window_rad, pose.step_px, step_rad, 3, pose.match_sigma_px,
-                                         range_sd, share, pose.prior_px, prior_rad)
+                x, y, th, _ = match_scan(fusion.grid, fusion.grid, x, y, th, rel, readings, returned, weights, inlier,
+                                         cov, pose.window_px, window_rad, pose.step_px, step_rad, 3,
+                                         pose.match_sigma_px, range_sd, share, pose.prior_px, prior_rad)
         if not (0.0 <= x < w and 0.0 <= y < h):
             raise ValueError(f"{rec.source}: scan {i}: the belief left the map's canvas (the matcher lost the pose)")
         sds[i] = (math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)), math.sqrt(max(cov[2, 2], 0.0)))
         blur[i] = (sds[i, 0], math.sqrt(sds[i, 1] ** 2 + jitter * jitter))
-        reach[i] = _reach(readings, returned, map_px, max_px, share_beams)
+        reach[i] = hall_reach(readings, returned, map_px, max_px, share_beams)
         fusion.fuse(x, y, th, *_as_fused(rel, readings, returned, reach[i], map_px, max_px), *blur[i], reach[i])
         cells[i] = (x, y, th)
     closures = 0

@@ -69,19 +69,23 @@ def _square_distance2(px, py, qx, qy):
 
 
 @njit
-def boundary_residual(grid, px, py):
+def boundary_residual(grid, halls, px, py):
     """The signed distance (px) of the point (px, py) to the boundary of G's free space and its
-    gradient: (s, gx, gy, ok, walls). In a free cell s >= 0 is the distance to the nearest cell
-    that is not free (the free space must end where the return does); in an obstacle cell s <= 0
-    is less the distance to the nearest free cell. ok is False in an unknown cell (no beam has
-    said anything there: a wall's cells no beam hit yet, ground beyond the last range) and where
-    the other side lies beyond ``REACH`` cells; walls says whether an obstacle of G is that near."""
+    gradient: (s, gx, gy, ok, walls). A cell G leaves unknown is read from ``halls`` (of G's shape:
+    the halls' map, which only the matcher reads; G itself where there is none). In a free cell
+    s >= 0 is the distance to the nearest cell that is not free (the free space must end where the
+    return does); in an obstacle cell s <= 0 is less the distance to the nearest free cell. ok is
+    False in an unknown cell (no beam has said anything there: a wall's cells no beam hit yet,
+    ground beyond the last range) and where the other side lies beyond ``REACH`` cells; walls says
+    whether an obstacle is that near."""
     h, w = grid.shape
     cx = int(math.floor(px))
     cy = int(math.floor(py))
     if not (0 <= cx < w and 0 <= cy < h):
         return 0.0, 0.0, 0.0, False, False
     inside = grid[cy, cx]
+    if inside == UNKNOWN:
+        inside = halls[cy, cx]
     far = (REACH + 1.0) * (REACH + 1.0)
     best = far
     vx = 0.0
@@ -90,6 +94,8 @@ def boundary_residual(grid, px, py):
     for qy in range(max(cy - REACH, 0), min(cy + REACH + 1, h)):
         for qx in range(max(cx - REACH, 0), min(cx + REACH + 1, w)):
             v = grid[qy, qx]
+            if v == UNKNOWN:
+                v = halls[qy, qx]
             walls = walls or v == OCCUPIED
             if (v == FREE) == (inside == FREE):
                 continue
@@ -136,7 +142,7 @@ def _store3(m, a00, a01, a02, a11, a12, a22):
 
 
 @njit
-def scan_cost(grid, x, y, theta, rel_angles, readings, inlier, weights, x0, y0, th0, prior, cap):
+def scan_cost(grid, halls, x, y, theta, rel_angles, readings, inlier, weights, x0, y0, th0, prior, cap):
     """The fit's cost at (x, y, theta): the weighted squared residuals of the ``inlier`` returns,
     each capped at ``cap`` (px; a return with no boundary near counts as capped), plus the prior
     (information matrix ``prior`` around (x0, y0, th0))."""
@@ -150,7 +156,7 @@ def scan_cost(grid, x, y, theta, rel_angles, readings, inlier, weights, x0, y0, 
             continue
         a = theta + rel_angles[b]
         r = readings[b] + _BEYOND
-        s, _, _, ok, _ = boundary_residual(grid, x + r * math.cos(a), y + r * math.sin(a))
+        s, _, _, ok, _ = boundary_residual(grid, halls, x + r * math.cos(a), y + r * math.sin(a))
         if not ok or abs(s) > cap:
             s = cap
         total += weights[b] * s * s
@@ -158,7 +164,7 @@ def scan_cost(grid, x, y, theta, rel_angles, readings, inlier, weights, x0, y0, 
 
 
 @njit
-def _gauss_newton(grid, x, y, theta, rel_angles, readings, inlier, weights, x0, y0, th0, prior, cap, cov):
+def _gauss_newton(grid, halls, x, y, theta, rel_angles, readings, inlier, weights, x0, y0, th0, prior, cap, cov):
     """Gauss-Newton from (x, y, theta) on the residuals within ``cap`` and the prior; returns the
     pose and how many returns end within ``GOOD_FIT_PX`` of the boundary there, and writes the
     fit's covariance (the inverse of its Hessian) into ``cov``."""
@@ -185,7 +191,7 @@ def _gauss_newton(grid, x, y, theta, rel_angles, readings, inlier, weights, x0, 
             r = readings[b] + _BEYOND
             ex = r * math.cos(a)
             ey = r * math.sin(a)
-            s, gx, gy, ok, _ = boundary_residual(grid, x + ex, y + ey)
+            s, gx, gy, ok, _ = boundary_residual(grid, halls, x + ex, y + ey)
             if not ok or abs(s) > cap:
                 continue
             if abs(s) <= GOOD_FIT_PX:
@@ -224,12 +230,13 @@ def _gauss_newton(grid, x, y, theta, rel_angles, readings, inlier, weights, x0, 
 
 
 @njit
-def match_scan(grid, x, y, theta, rel_angles, readings, returned, weights, inlier, cov, window_px, window_rad,
+def match_scan(grid, halls, x, y, theta, rel_angles, readings, returned, weights, inlier, cov, window_px, window_rad,
                step_px, step_rad, min_returns, sigma_px, range_sd, range_share, floor_px, floor_rad):
     """The pose near the odometry's prediction (x, y, theta) at which the scan fits G best, and
     whether it was matched: (x, y, theta, matched); the prediction itself when fewer than
     ``min_returns`` returns end at a boundary G knows (nothing to match against yet).
-    ``weights`` and ``inlier`` are scratch arrays of one per beam.
+    ``weights`` and ``inlier`` are scratch arrays of one per beam. Where G is unknown the
+    boundary is read from ``halls`` (``boundary_residual``): pass G itself for none.
 
     The prior is the prediction's covariance ``cov`` (``odometry.propagate_covariance``) widened
     by ``floor_px`` and ``floor_rad`` (what the odometry model leaves out); the fit's covariance
@@ -244,7 +251,7 @@ def match_scan(grid, x, y, theta, rel_angles, readings, returned, weights, inlie
             continue
         a = theta + rel_angles[b]
         r = readings[b] + _BEYOND
-        s, _, _, ok, walls = boundary_residual(grid, x + r * math.cos(a), y + r * math.sin(a))
+        s, _, _, ok, walls = boundary_residual(grid, halls, x + r * math.cos(a), y + r * math.sin(a))
         if not (ok and walls):
             continue  # no boundary, or none with an obstacle G has seen, near its end: new ground
         sd = range_sd + range_share * readings[b]
@@ -258,8 +265,8 @@ def match_scan(grid, x, y, theta, rel_angles, readings, returned, weights, inlie
                                                  cov[2, 2] + floor_rad * floor_rad)
     prior = np.empty((3, 3))
     _store3(prior, i00, i01, i02, i11, i12, i22)
-    mx, my, mth, good = _gauss_newton(grid, x, y, theta, rel_angles, readings, inlier, weights, x, y, theta, prior,
-                                      cap, cov)
+    mx, my, mth, good = _gauss_newton(grid, halls, x, y, theta, rel_angles, readings, inlier, weights, x, y, theta,
+                                      prior, cap, cov)
     if 2 * good < used:  # a poor fit: search the window, then refine from its best pose
         best = math.inf
         bx = x
@@ -273,8 +280,8 @@ def match_scan(grid, x, y, theta, rel_angles, readings, returned, weights, inlie
                     cxx = x + ix * step_px
                     cyy = y + iy * step_px
                     cth = theta + it * step_rad
-                    cost = scan_cost(grid, cxx, cyy, cth, rel_angles, readings, inlier, weights, x, y, theta, prior,
-                                     cap)
+                    cost = scan_cost(grid, halls, cxx, cyy, cth, rel_angles, readings, inlier, weights, x, y, theta,
+                                     prior, cap)
                     # a tie (a scan that cannot tell the candidates apart) goes to the one nearest the prediction
                     cost += _TIE * (ix * ix + iy * iy + it * it)
                     if cost < best:
@@ -282,6 +289,6 @@ def match_scan(grid, x, y, theta, rel_angles, readings, returned, weights, inlie
                         bx = cxx
                         by = cyy
                         bth = cth
-        mx, my, mth, good = _gauss_newton(grid, bx, by, bth, rel_angles, readings, inlier, weights, x, y, theta,
+        mx, my, mth, good = _gauss_newton(grid, halls, bx, by, bth, rel_angles, readings, inlier, weights, x, y, theta,
                                           prior, cap, cov)
     return mx, my, math.atan2(math.sin(mth), math.cos(mth)), True

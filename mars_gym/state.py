@@ -130,6 +130,7 @@ LOOP_CONFIG = np.dtype([
     ("match_sigma_px", _F),
     ("prior_px", _F),
     ("prior_rad", _F),
+    ("hall_beams", _I),  # a scan with fewer returns than this within max_range is fused into the halls' map (0: none)
 ], align=True)
 
 

@@ -12,7 +12,7 @@ import mars_gym  # noqa: F401  (registers the env)
 from mars_gym import World, mapgen
 from mars_gym.envs import MarsExploreEnv
 from mars_gym.explorer import Explorer
-from mars_gym.fusion import LOG_ODDS_HIT, LOG_ODDS_MAX, LOG_ODDS_SCALE, fuse, new_log_odds, repair_clearance
+from mars_gym.fusion import LOG_ODDS_HIT, LOG_ODDS_MAX, LOG_ODDS_SCALE, fuse, hall_reach, new_log_odds, repair_clearance
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
 from mars_gym.odometry import odometry_step, pose_preset
 from mars_gym.raster import clearance, disk_offsets, paint_min
@@ -165,6 +165,44 @@ def test_the_matcher_reads_the_sensors_whole_range():
     short = _msp_on_generated("cave", 101, 6000, sensor_settings={"max_range_m": 0.0}, **settings)
     whole = _msp_on_generated("cave", 101, 6000, **settings)
     assert whole["pose_error_rms_px"] < 0.3 and short["pose_error_rms_px"] > 1.0
+
+
+def test_a_halls_scan_is_fused_out_to_the_return_that_makes_up_the_share():
+    # 10 beams, a map range of 100 px: a scan with fewer than 5 returns within it is a hall, fused
+    # just past its 5th shortest return (at most the sensor's 600 px); any other keeps 100 px
+    returned = np.ones(10, dtype=bool)
+    hall = np.array([50.0, 60, 70, 150, 160, 170, 180, 190, 200, 700])
+    assert hall_reach(hall, returned, 100.0, 600.0, 5) == pytest.approx(161.0)
+    assert hall_reach(hall, returned, 100.0, 150.0, 5) == pytest.approx(150.0)
+    room = np.array([50.0, 60, 70, 80, 90, 170, 180, 190, 200, 700])
+    assert hall_reach(room, returned, 100.0, 600.0, 5) == 100.0
+    assert hall_reach(hall, returned, 100.0, 600.0, 0) == 100.0  # the rule off
+    few = returned.copy()
+    few[4:] = False  # 4 returns only: too few to tell a hall
+    assert hall_reach(hall, few, 100.0, 600.0, 5) == 100.0
+
+
+def test_the_matcher_maps_a_halls_far_walls_that_g_leaves_unknown():
+    # a square hall 520 px wide, the map1 robot (mS 150 px) in its middle with a UTM-30LX (600 px):
+    # after the first look round G has no wall (all lie 258 px away or more), the halls' map has
+    # the middle of all four (out to the median return), and with hall_share 0 there is none (G
+    # stands in)
+    gray = np.zeros((520, 520), dtype=np.uint8)
+    gray[2:-2, 2:-2] = 255
+    world = World.from_image(gray, name="hall")
+    start = (260.5, 260.5, 0.0)
+    ex = Explorer(world, "map1", sensor="utm30lx", pose="matched_gyro")
+    ex.reset(np.random.default_rng(0), start=start)
+    halls = ex._halls.grid
+    assert halls is not ex.grid and not (ex.grid == OCCUPIED).any()
+    walls = (halls == OCCUPIED) & ~world.free
+    assert (halls == OCCUPIED).sum() > 1000 and walls.sum() >= 0.95 * (halls == OCCUPIED).sum()
+    for side in (walls[:, :10].any(axis=1), walls[:, -10:].any(axis=1), walls[:10].any(axis=0),
+                 walls[-10:].any(axis=0)):
+        assert side[200:320].all()
+    off = Explorer(world, "map1", sensor="utm30lx", pose=pose_preset("matched_gyro", hall_share=0.0))
+    off.reset(np.random.default_rng(0), start=start)
+    assert off._halls.grid is off.grid
 
 
 def test_noisy_ranges_leave_the_wall_where_it_is():
@@ -340,6 +378,7 @@ def test_the_same_seed_gives_the_same_noisy_episode():
     ({"sensor_settings": {"beams": 3}}, "unknown sensor parameter"),
     ({"pose": "gps"}, "unknown pose setting"),
     ({"pose_settings": {"match_every": 0}}, "match_every must be an integer >= 1"),
+    ({"pose_settings": {"hall_share": 1.5}}, "hall_share must be a share of a scan's beams in [0, 1]"),
     ({"cell_size": 0.0}, "cell_size must be a number of metres per pixel > 0"),
     ({"cell_size": -1}, "cell_size"),
 ])
@@ -396,9 +435,9 @@ def test_the_scan_matcher_corrects_an_offset_prediction_against_an_exact_map():
     returned = ex.readings < ex.config.max_range
     for dx, dy, dth in [(0.4, -0.3, 0.0), (-0.2, 0.2, 0.01), (0.0, 0.0, -0.015)]:
         cov = np.diag([1.0, 1.0, 0.03 ** 2])  # a loose prior: the scan must do the work
-        mx, my, mth, matched = match_scan(ex.grid, x + dx, y + dy, th + dth, ex.rel_angles, ex.readings, returned,
-                                          weights, inlier, cov, 1.0, math.radians(1), 0.5, math.radians(0.25), 3,
-                                          0.3, 0.0, 0.0, 0.1, math.radians(0.1))
+        mx, my, mth, matched = match_scan(ex.grid, ex.grid, x + dx, y + dy, th + dth, ex.rel_angles, ex.readings,
+                                          returned, weights, inlier, cov, 1.0, math.radians(1), 0.5,
+                                          math.radians(0.25), 3, 0.3, 0.0, 0.0, 0.1, math.radians(0.1))
         assert matched and inlier.sum() > 20
         assert math.hypot(mx - x, my - y) < 0.05 and abs(mth - th) < 2e-3
         assert cov[0, 0] < 0.25 and cov[1, 1] < 0.25  # tighter than the loose prior (1 px^2) it replaced

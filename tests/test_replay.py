@@ -11,9 +11,10 @@ import yaml
 
 from mars_gym.__main__ import main
 from mars_gym.explorer import Explorer
+from mars_gym.fusion import HALL_BEAMS, hall_scan
 from mars_gym.knowledge import OCCUPIED
 from mars_gym.recording import RunRecorder, read_carmen, write_carmen
-from mars_gym.replay import HALL_BEAMS, hall_scan, replay
+from mars_gym.replay import replay
 
 _FLASER = ("FLASER 4 1.0 2.0 85.0 3.5 0.1 0.2 0.3 1.0 2.0 0.5 1000.25 host 1000.26\n"
            "FLASER 4 1.1 2.1 3.1 4.1 0.2 0.2 0.3 1.5 2.0 0.6 1000.50 host 1000.51\n")
