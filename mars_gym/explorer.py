@@ -160,11 +160,19 @@ Offsets = namedtuple("Offsets", "obstacle_x obstacle_y obstacle_d2 gamma_x gamma
 RealRobot = namedtuple("RealRobot", "log_odds qx qy qth normals uniforms returned match_weights match_inlier pose_cov")
 #: the halls' map, which only the scan matcher reads (``fusion.hall_reach``): the scans of a hall
 #: wider than the robot's range fused out to the return that makes up ``hall_beams``, their far
-#: walls drawn (``fusion.hall_beams``, into the scratch ``angles`` / ``readings`` / ``returned``), so
+#: walls drawn (``fusion.hall_beams``, into the scratch ``angles`` ... ``starts``), so
 #: that the next scans have walls to match to where G has none; its ``grid`` is G itself when off.
 #: It keeps no clearance raster: ``d2`` is one cell, and ``off_x`` ... are empty, so none is painted
-Halls = namedtuple("Halls", "grid log_odds d2 off_x off_y off_d2 tally counts blocks angles readings returned end_x "
-                            "end_y beam_free")
+Halls = namedtuple("Halls", "grid log_odds d2 off_x off_y off_d2 tally counts blocks angles readings returned starts "
+                            "end_x end_y beam_free")
+#: a hall's scan is fused into the halls' map where the believed pose has moved or turned this much since the
+#: last one (the robot moves a fraction of a pixel per pose, and the far walls change little)
+HALL_STEP_PX = 1.0
+HALL_STEP_RAD = math.radians(5.0)
+#: its beams are walked over their last cells only (px; ``fusion.hall_beams``), and not before this
+#: far short of mS: the matcher reads a wall's boundary, and G holds the cells before mS
+HALL_TAIL_PX = 6.0
+HALL_OVERLAP_PX = 3.0
 #: noise slots (of ``sensor.NORMALS_PER_BEAM`` normals) one pose's odometry reads
 _ODOMETRY_SLOTS = 2
 _MATCHED = POSE_MODES.index("matched")
@@ -297,20 +305,27 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                 st.poses = k
                 return EV_LOST, path
             new_obstacles, n_cleared = fuse(
-                grid, log_odds, d2, nx, ny, ntheta, rel_angles, readings, returned, cfg.max_range,
+                grid, log_odds, d2, nx, ny, ntheta, rel_angles, readings, returned, halls.starts[:0], cfg.max_range,
                 cfg.guard_no_returns != 0, cfg.dropout > 0.0, cfg.wrap_beams != 0, cfg.range_sd, cfg.range_share,
                 math.sqrt(max(pose_cov[0, 0] + pose_cov[1, 1], 0.0)),
                 math.sqrt(max(pose_cov[2, 2], 0.0) + cfg.angle_sd * cfg.angle_sd), end_x, end_y, beam_free,
                 offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally, counts, unknown_blocks,
                 block_size)
             st.cleared += n_cleared
-            if cfg.hall_beams > 0:
+            if cfg.hall_beams > 0 and (st.hall_scans == 0 or math.hypot(nx - st.hall_x, ny - st.hall_y) >= HALL_STEP_PX
+                                       or abs(math.atan2(math.sin(ntheta - st.hall_theta),
+                                                         math.cos(ntheta - st.hall_theta))) >= HALL_STEP_RAD):
                 reach = hall_reach(readings, returned, cfg.max_range, cfg.sense_range, cfg.hall_beams)
                 if reach > cfg.max_range:  # a hall: fused further for the matcher, its far walls drawn
-                    m = hall_beams(rel_angles, readings, returned, cfg.sense_range, halls.angles, halls.readings,
-                                   halls.returned)
+                    st.hall_scans += 1
+                    st.hall_x = nx
+                    st.hall_y = ny
+                    st.hall_theta = ntheta
+                    # its beams walked over their last cells only, beyond G's
+                    m = hall_beams(rel_angles, readings, returned, cfg.sense_range, cfg.max_range - HALL_OVERLAP_PX,
+                                   HALL_TAIL_PX, halls.angles, halls.readings, halls.returned, halls.starts)
                     fuse(halls.grid, halls.log_odds, halls.d2, nx, ny, ntheta, halls.angles[:m], halls.readings[:m],
-                         halls.returned[:m], reach, cfg.guard_no_returns != 0, cfg.dropout > 0.0,
+                         halls.returned[:m], halls.starts[:m], reach, cfg.guard_no_returns != 0, cfg.dropout > 0.0,
                          cfg.wrap_beams != 0, cfg.range_sd, cfg.range_share,
                          math.sqrt(max(pose_cov[0, 0] + pose_cov[1, 1], 0.0)),
                          math.sqrt(max(pose_cov[2, 2], 0.0) + cfg.angle_sd * cfg.angle_sd), halls.end_x, halls.end_y,
@@ -740,8 +755,8 @@ class Explorer:
         return Halls(grid, new_log_odds(shape), np.zeros((1, 1), dtype=np.int32), no, no, no,
                      np.zeros(shape, dtype=np.uint8), np.zeros(3, dtype=np.int64),
                      unknown_block_counts(shape, self.block_size), np.zeros(beams), np.zeros(beams),
-                     np.zeros(beams, dtype=np.bool_), np.zeros(beams, dtype=np.int64), np.zeros(beams, dtype=np.int64),
-                     np.zeros(beams, dtype=np.bool_))
+                     np.zeros(beams, dtype=np.bool_), np.zeros(beams), np.zeros(beams, dtype=np.int64),
+                     np.zeros(beams, dtype=np.int64), np.zeros(beams, dtype=np.bool_))
 
     # --- the loop -------------------------------------------------------------------------------
     def _alias_true_poses(self) -> None:

@@ -144,10 +144,12 @@ def _sin_incidence(readings, returned, rel_angles, b, n, wrap):
 
 
 @njit
-def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops, wrap,
+def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts, max_range, guard, drops, wrap,
          range_sd, range_share, pose_sd, angle_sd, end_x, end_y, beam_free, off_x, off_y, off_d2, tally, counts,
          unknown_blocks, block_size):
-    """Fuse one scan, taken at the believed pose (x, y, theta), into the belief and G.
+    """Fuse one scan, taken at the believed pose (x, y, theta), into the belief and G. Beam ``b``
+    is walked from ``starts[b]`` px along it (at most its range; the halls' map, whose near cells
+    are G's: ``hall_beams``), every beam from the pose where ``starts`` is empty.
 
     Fills ``end_x`` / ``end_y`` / ``beam_free`` for A2 (``beam_free``: a no-return beam trusted
     as out of range, which may propose its end cell as a marker). Returns (obstacle cells new in
@@ -198,12 +200,23 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, max_ra
                     limit = readings[j]
                     trusted = False
         angle = theta + rel_angles[b]
-        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(x, y, angle)
+        start = min(starts[b], r) if starts.shape[0] > 0 else 0.0
+        # the walk's distances from where it starts
+        sure_until -= start
+        limit -= start
+        if start > 0.0 and limit <= 0.0:  # it may end before it starts: nothing to fuse
+            beam_free[b] = False
+            end_x[b] = -1
+            end_y[b] = -1
+            continue
+        bx = x + start * math.cos(angle)
+        by = y + start * math.sin(angle)
+        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(bx, by, angle)
         # a beam whose whole walk lies inside the map skips the bounds test (as lidar.scan does)
-        reach = min(limit, r + hit_depth) + 1.5
-        inside = (0.0 <= x + reach * math.cos(angle) < w - 1 and 0.0 <= y + reach * math.sin(angle) < h - 1
+        reach = min(limit, r - start + hit_depth) + 1.5
+        inside = (0.0 <= bx + reach * math.cos(angle) < w - 1 and 0.0 <= by + reach * math.sin(angle) < h - 1
                   and 0 <= cx < w and 0 <= cy < h)
-        hit_at = r + hit_depth if got else math.inf
+        hit_at = r - start + hit_depth if got else math.inf
         guarded = guard and not came_back
         idx = cy * w + cx
         step_row = step_y * w
@@ -376,17 +389,22 @@ def hall_reach(readings, returned, map_px, max_px, share_beams):
 
 
 @njit
-def hall_beams(rel_angles, readings, returned, max_px, out_angles, out_readings, out_returned):
+def hall_beams(rel_angles, readings, returned, max_px, from_px, tail_px, out_angles, out_readings, out_returned,
+               out_starts):
     """A hall's scan as fused: each beam, and after it, where it and the next beam return from one
     wall (ranges within ``HALL_SMOOTH`` of each other, both short of ``max_px``), ``HALL_BEAMS - 1``
     beams that end on the segment joining their ends. Written into the ``out_`` arrays (at least
-    ``HALL_BEAMS`` x the beams long); returns how many beams they hold."""
+    ``HALL_BEAMS`` x the beams long); returns how many beams they hold. Each is walked (``fuse``'s
+    ``starts``) over its last ``tail_px``, and not before ``from_px``: the matcher reads a boundary
+    within ``scan_matching.REACH`` of a wall, so the cells nearer the robot need no second walk
+    (a no-return beam, its range ``max_px``, none at all)."""
     n = rel_angles.shape[0]
     m = 0
     for b in range(n):
         out_angles[m] = rel_angles[b]
         out_readings[m] = readings[b]
         out_returned[m] = returned[b]
+        out_starts[m] = max(from_px, readings[b] - tail_px)
         m += 1
         if b + 1 >= n:
             break
@@ -404,19 +422,25 @@ def hall_beams(rel_angles, readings, returned, max_px, out_angles, out_readings,
         for j in range(1, HALL_BEAMS):
             a = a0 + (j / HALL_BEAMS) * (a1 - a0)
             # where the beam at angle a meets the segment from (x0, y0) along (dx, dy)
+            r = (x0 * dy - y0 * dx) / (math.cos(a) * dy - math.sin(a) * dx)
             out_angles[m] = a
-            out_readings[m] = (x0 * dy - y0 * dx) / (math.cos(a) * dy - math.sin(a) * dx)
+            out_readings[m] = r
             out_returned[m] = True
+            out_starts[m] = max(from_px, r - tail_px)
             m += 1
     return m
 
 
 def hall_scan(rel_angles: np.ndarray, readings: np.ndarray, returned: np.ndarray, max_px: float):
-    """``hall_beams`` into new arrays: (angles, readings, returned) of the scan as fused."""
+    """``hall_beams`` into new arrays, every beam walked from the pose: (angles, readings, returned)."""
     n = rel_angles.shape[0] * HALL_BEAMS
-    angles, ranges, got = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.bool_)
-    m = hall_beams(rel_angles, readings, returned, max_px, angles, ranges, got)
+    angles, ranges, got, starts = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros(n)
+    m = hall_beams(rel_angles, readings, returned, max_px, 0.0, math.inf, angles, ranges, got, starts)
     return angles[:m], ranges[:m], got[:m]
+
+
+#: ``fuse``'s ``starts`` for a scan whose every beam is walked from the pose
+_FROM_THE_POSE = np.zeros(0)
 
 
 class FusedMap:
@@ -448,6 +472,6 @@ class FusedMap:
             raise ValueError(f"a scan of {rel_angles.shape[0]} beams into a FusedMap made for {self.end_x.shape[0]}")
         own, guard, drops, wrap, range_sd, range_share = self.settings
         max_range = own if max_range is None else max_range
-        fuse(self.grid, self.log_odds, self.d2, x, y, theta, rel_angles, readings, returned, max_range, guard, drops,
-             wrap, range_sd, range_share, pose_sd, angle_sd, self.end_x, self.end_y, self.beam_free, *self.offsets,
-             self.tally, self.counts, self.blocks, self.BLOCK)
+        fuse(self.grid, self.log_odds, self.d2, x, y, theta, rel_angles, readings, returned, _FROM_THE_POSE, max_range,
+             guard, drops, wrap, range_sd, range_share, pose_sd, angle_sd, self.end_x, self.end_y, self.beam_free,
+             *self.offsets, self.tally, self.counts, self.blocks, self.BLOCK)

@@ -79,6 +79,10 @@ LOOP_STATE = np.dtype([
     ("noise_slot", _I),  # the next unread slot of the noise drawn ahead
     ("scans_matched", _I),  # scans the matcher corrected the pose with
     ("cleared", _I),  # obstacle cells of G that later beams cleared
+    ("hall_scans", _I),  # scans fused into the halls' map (``explorer.Halls``)
+    ("hall_x", _F),  # the believed pose the last of them was fused at
+    ("hall_y", _F),
+    ("hall_theta", _F),
 ], align=True)
 
 #: the robot's settings in px and poses, with the explorer's options that the loop reads

@@ -120,13 +120,13 @@ def _one_beam_world(width=30):
 
 
 def _fuse(world, readings, returned, angles, guard=True, drops=True, max_range=20.0, pose_sd=0.0, range_sd=0.0,
-          angle_sd=0.0):
+          angle_sd=0.0, starts=()):
     grid, d2, log_odds, tally, counts, blocks, (ox, oy, od2) = world
     n = len(angles)
     end_x, end_y, beam_free = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, bool)
     fuse(grid, log_odds, d2, 0.5, 2.5, 0.0, np.asarray(angles, float), np.asarray(readings, float),
-         np.asarray(returned, bool), max_range, guard, drops, False, range_sd, 0.0, pose_sd, angle_sd, end_x, end_y,
-         beam_free, ox, oy, od2, tally, counts, blocks, 100)
+         np.asarray(returned, bool), np.asarray(starts, float), max_range, guard, drops, False, range_sd, 0.0,
+         pose_sd, angle_sd, end_x, end_y, beam_free, ox, oy, od2, tally, counts, blocks, 100)
     return beam_free, end_x
 
 
@@ -165,6 +165,21 @@ def test_the_matcher_reads_the_sensors_whole_range():
     short = _msp_on_generated("cave", 101, 6000, sensor_settings={"max_range_m": 0.0}, **settings)
     whole = _msp_on_generated("cave", 101, 6000, **settings)
     assert whole["pose_error_rms_px"] < 0.3 and short["pose_error_rms_px"] > 1.0
+
+
+def test_a_beam_walked_from_its_start_leaves_the_cells_before_it_alone():
+    # the halls' map walks a beam over its last cells only: a return at 12.2 px walked from 6 px
+    # frees cells 6-11 and hits 12, as the whole walk does there; a dropout whose neighbours return
+    # before its start fuses nothing
+    world = _one_beam_world()
+    _fuse(world, [12.2], [True], [0.0], starts=[6.0])
+    whole = _one_beam_world()
+    _fuse(whole, [12.2], [True], [0.0])
+    assert np.all(world[0][2, :6] == UNKNOWN) and np.array_equal(world[0][2, 6:], whole[0][2, 6:])
+    assert world[0][2, 12] == OCCUPIED and np.all(world[0][2, 6:12] == FREE)
+    world = _one_beam_world()
+    beam_free, end_x = _fuse(world, [4.0, 20.0, 4.0], [True, False, True], [-0.01, 0.0, 0.01], starts=[8.0] * 3)
+    assert not beam_free[1] and end_x[1] == -1 and world[2][2].max() > 0  # only the returns' hits
 
 
 def test_a_halls_scan_is_fused_out_to_the_return_that_makes_up_the_share():
