@@ -21,10 +21,13 @@ best one.
 Status (docs/realism.md): it holds the pose with exact odometry increments (0.09 px RMS over
 20,000 poses on map2, ideal sensor), and with a gyro's heading and a LiDAR of a few centimetres'
 error (``matched_gyro``) to a twentieth of a pixel (median) on small generated maps, reading
-every return out to the sensor's datasheet range (``sensor.SensorConfig.max_range_m``); on maps
-whose halls are wider than the sensor's range it can still drift after a stretch with no mapped
-wall in reach (nothing here relocalises or closes a loop), and under the LDS-01's noise and 3.5 m
-it is lost: one scan pins the pose to only a quarter of a pixel and the map carries each error on.
+every return out to the sensor's datasheet range (``sensor.SensorConfig.max_range_m``). Where G,
+fused only to the robot's range, has no wall near a hall's returns, the halls' map
+(``explorer.Halls``: a hall's scans fused further, their far walls drawn) stands in for G's
+unknown cells. On maps whose halls are wider than the sensor's range it still drifts a few pixels
+after a stretch with no wall in reach (nothing here relocalises or closes a loop), and under the
+LDS-01's noise and 3.5 m it is lost: one scan pins the pose to only a quarter of a pixel and the
+map carries each error on.
 """
 
 from __future__ import annotations
