@@ -160,13 +160,14 @@ Offsets = namedtuple("Offsets", "obstacle_x obstacle_y obstacle_d2 gamma_x gamma
 RealRobot = namedtuple("RealRobot", "log_odds qx qy qth normals uniforms returned match_weights match_inlier pose_cov")
 #: the halls' map, which only the scan matcher reads (``fusion.hall_reach``): the scans of a hall
 #: wider than the robot's range fused out to the return that makes up ``hall_beams``, their far
-#: walls drawn (``fusion.hall_beams``, into the scratch ``angles`` ... ``starts``), so
-#: that the next scans have walls to match to where G has none; its ``grid`` is G itself when off.
-#: It keeps no clearance raster: ``d2`` is one cell, and ``off_x`` ... are empty, so none is painted
+#: walls drawn (``fusion.hall_beams``, into the scratch ``angles`` ... ``starts``), so that the
+#: next scans have walls to match to where G has none (docs/realism.md, fifth pass); its ``grid``
+#: is G itself when off. It keeps no clearance raster: ``d2`` is one cell and ``off_x`` ... are
+#: empty, so none is painted
 Halls = namedtuple("Halls", "grid log_odds d2 off_x off_y off_d2 tally counts blocks angles readings returned starts "
                             "end_x end_y beam_free")
-#: a hall's scan is fused into the halls' map where the believed pose has moved or turned this much since the
-#: last one (the robot moves a fraction of a pixel per pose, and the far walls change little)
+#: a hall's scan is fused into the halls' map where the believed pose has moved or turned this much
+#: since the last one (the robot moves a fraction of a pixel per pose; the far walls change little)
 HALL_STEP_PX = 1.0
 HALL_STEP_RAD = math.radians(5.0)
 #: its beams are walked over their last cells only (px; ``fusion.hall_beams``), and not before this
