@@ -24,7 +24,7 @@ import numpy as np
 
 from ._jit import njit
 from .knowledge import D2_FAR, FREE, OCCUPIED, UNKNOWN, new_knowledge, unknown_block_counts
-from .lidar import dda_start
+from .lidar import dda_start, dda_start_dir
 from .movers import disc_range
 from .raster import disk_offsets, paint_min
 
@@ -119,9 +119,10 @@ _MAX_POSE_BAND = 2.0
 
 
 @njit(inline="always")
-def _sin_incidence(readings, returned, rel_angles, b, n, wrap):
+def _sin_incidence(readings, returned, cos_rel, sin_rel, b, n, wrap):
     """The sine of the angle at which beam ``b`` meets its wall, from the line through its
-    neighbours' returns (1 where they are missing: no evidence of a graze)."""
+    neighbours' returns (1 where they are missing: no evidence of a graze). ``cos_rel`` and
+    ``sin_rel`` are the beams' relative angles' cosines and sines."""
     i = b - 1
     j = b + 1
     if wrap:
@@ -129,17 +130,17 @@ def _sin_incidence(readings, returned, rel_angles, b, n, wrap):
         j %= n
     if not (0 <= i < n and 0 <= j < n and returned[i] and returned[j]):
         return 1.0
-    ax = readings[i] * math.cos(rel_angles[i])
-    ay = readings[i] * math.sin(rel_angles[i])
-    bx = readings[j] * math.cos(rel_angles[j])
-    by = readings[j] * math.sin(rel_angles[j])
+    ax = readings[i] * cos_rel[i]
+    ay = readings[i] * sin_rel[i]
+    bx = readings[j] * cos_rel[j]
+    by = readings[j] * sin_rel[j]
     wx = bx - ax
     wy = by - ay
     length = math.hypot(wx, wy)
     if length == 0.0:
         return 1.0
     # |sin| of the angle between the wall (a -> b) and the beam's direction
-    value = abs(wx * math.sin(rel_angles[b]) - wy * math.cos(rel_angles[b])) / length
+    value = abs(wx * sin_rel[b] - wy * cos_rel[b]) / length
     return max(value, _MIN_SIN_INCIDENCE)
 
 
@@ -171,6 +172,13 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts
     n = rel_angles.shape[0]
     new_obstacles = 0
     n_cleared = 0
+    # the incidence (``_sin_incidence``) is read only where an error across the beam is possible
+    n_trig = n if pose_sd > 0.0 or angle_sd > 0.0 else 0
+    cos_rel = np.empty(n_trig)
+    sin_rel = np.empty(n_trig)
+    for b in range(n_trig):
+        cos_rel[b] = math.cos(rel_angles[b])
+        sin_rel[b] = math.sin(rel_angles[b])
     for b in range(n):
         # a return beyond the robot's range (a sensor that reaches further: ``sensor.SensorConfig``)
         # is fused as the ideal sensor's out-of-range beam: free out to max_range, no hit, a marker
@@ -184,7 +192,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts
         hit_depth = min(HIT_DEPTH, _ON_BOUNDARY + 2.0 * math.sqrt(across * across + range_error * range_error))
         band = 0.0
         if got and across > 0.0:  # an error across the beam moves its end along it by cot(incidence)
-            sin_i = _sin_incidence(readings, returned, rel_angles, b, n, wrap)
+            sin_i = _sin_incidence(readings, returned, cos_rel, sin_rel, b, n, wrap)
             band = min(across * math.sqrt(1.0 - sin_i * sin_i) / sin_i, _MAX_POSE_BAND)
         sure_until = r - band if got else math.inf
         trusted = not got
@@ -209,48 +217,83 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts
             end_x[b] = -1
             end_y[b] = -1
             continue
-        bx = x + start * math.cos(angle)
-        by = y + start * math.sin(angle)
-        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(bx, by, angle)
+        dir_x = math.cos(angle)
+        dir_y = math.sin(angle)
+        bx = x + start * dir_x
+        by = y + start * dir_y
+        cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start_dir(bx, by, dir_x, dir_y)
         # a beam whose whole walk lies inside the map skips the bounds test (as lidar.scan does)
         reach = min(limit, r - start + hit_depth) + 1.5
-        inside = (0.0 <= bx + reach * math.cos(angle) < w - 1 and 0.0 <= by + reach * math.sin(angle) < h - 1
+        inside = (0.0 <= bx + reach * dir_x < w - 1 and 0.0 <= by + reach * dir_y < h - 1
                   and 0 <= cx < w and 0 <= cy < h)
-        hit_at = r - start + hit_depth if got else math.inf
-        guarded = guard and not came_back
         idx = cy * w + cx
         step_row = step_y * w
         last = -1
         reached = False
-        while inside or (0 <= cx < w and 0 <= cy < h):
-            t_next = t_max_x if t_max_x < t_max_y else t_max_y
-            if t_next > hit_at:  # the return lies in this cell
-                if _belief(lo_flat, idx, _HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
-                    n_cleared = _turn(grid_flat, idx, OCCUPIED, w, d2, off_x, off_y, off_d2, tally_flat, counts,
-                                      unknown_blocks, block_size, grid, n_cleared)
-                    new_obstacles += 1
-                break
-            if guarded and grid_flat[idx] == OCCUPIED:  # no real beam passes a wall
-                trusted = False
-                break
-            # within the return's noise (or its last half cell): neither free nor hit; a cell already
-            # as free as the clamp allows stays so without a write (most of a long beam's walk)
-            if t_next <= sure_until and lo_flat[idx] > _MIN:
-                if _belief(lo_flat, idx, _MISS) <= _FREE_AT and grid_flat[idx] != FREE:
+        if got:  # a return: missed up to sure_until, neither after it, hit in the cell it ends in
+            hit_at = r - start + hit_depth
+            while inside or (0 <= cx < w and 0 <= cy < h):
+                t_next = t_max_x if t_max_x < t_max_y else t_max_y
+                if t_next > sure_until:
+                    reached = True
+                    break
+                # a cell already as free as the clamp allows stays so without a write (most of a
+                # long beam's walk)
+                if lo_flat[idx] > _MIN and _belief(lo_flat, idx, _MISS) <= _FREE_AT and grid_flat[idx] != FREE:
                     n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                       unknown_blocks, block_size, grid, n_cleared)
-            last = idx
-            if t_next > limit:
-                reached = True
-                break
-            if t_max_x < t_max_y:
-                t_max_x += t_delta_x
-                cx += step_x
-                idx += step_x
-            else:
-                t_max_y += t_delta_y
-                cy += step_y
-                idx += step_row
+                last = idx
+                if t_max_x < t_max_y:
+                    t_max_x += t_delta_x
+                    cx += step_x
+                    idx += step_x
+                else:
+                    t_max_y += t_delta_y
+                    cy += step_y
+                    idx += step_row
+            # within the return's noise (or its last half cell): neither free nor hit
+            while reached and (inside or (0 <= cx < w and 0 <= cy < h)):
+                t_next = t_max_x if t_max_x < t_max_y else t_max_y
+                if t_next > hit_at:  # the return lies in this cell
+                    if _belief(lo_flat, idx, _HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
+                        n_cleared = _turn(grid_flat, idx, OCCUPIED, w, d2, off_x, off_y, off_d2, tally_flat,
+                                          counts, unknown_blocks, block_size, grid, n_cleared)
+                        new_obstacles += 1
+                    break
+                last = idx
+                if t_max_x < t_max_y:
+                    t_max_x += t_delta_x
+                    cx += step_x
+                    idx += step_x
+                else:
+                    t_max_y += t_delta_y
+                    cy += step_y
+                    idx += step_row
+            reached = False
+        else:  # nothing came back within range: missed out to ``limit``
+            guarded = guard and not came_back
+            while inside or (0 <= cx < w and 0 <= cy < h):
+                if guarded and grid_flat[idx] == OCCUPIED:  # no real beam passes a wall
+                    trusted = False
+                    break
+                if lo_flat[idx] > _MIN and _belief(lo_flat, idx, _MISS) <= _FREE_AT and grid_flat[idx] != FREE:
+                    n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
+                                      unknown_blocks, block_size, grid, n_cleared)
+                last = idx
+                if t_max_x < t_max_y:
+                    if t_max_x > limit:
+                        reached = True
+                        break
+                    t_max_x += t_delta_x
+                    cx += step_x
+                    idx += step_x
+                else:
+                    if t_max_y > limit:
+                        reached = True
+                        break
+                    t_max_y += t_delta_y
+                    cy += step_y
+                    idx += step_row
         beam_free[b] = trusted and reached
         end_x[b] = last % w if last >= 0 else -1
         end_y[b] = last // w if last >= 0 else -1

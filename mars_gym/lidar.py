@@ -16,7 +16,7 @@ from ._jit import njit
 from .knowledge import FREE, OCCUPIED
 from .raster import paint_min
 
-__all__ = ["beam_angles", "scan", "cast_ray", "dda_start", "dda_next"]
+__all__ = ["beam_angles", "scan", "cast_ray", "dda_start", "dda_start_dir", "dda_next"]
 
 _INF = 1e30
 
@@ -36,8 +36,12 @@ def beam_angles(n_beams: int, scan_deg: float) -> np.ndarray:
 @njit
 def dda_start(x, y, angle):
     """Amanatides-Woo set-up of a ray from (x, y): start cell, steps, first crossings, deltas."""
-    dx = math.cos(angle)
-    dy = math.sin(angle)
+    return dda_start_dir(x, y, math.cos(angle), math.sin(angle))
+
+
+@njit
+def dda_start_dir(x, y, dx, dy):
+    """``dda_start`` for the ray whose direction's cosine and sine (dx, dy) the caller has."""
     cx = int(math.floor(x))
     cy = int(math.floor(y))
     step_x = 1 if dx > 0 else -1

@@ -21,7 +21,7 @@ import numpy as np
 
 from ._jit import njit
 from .config import named_preset, preset_key, replace_known
-from .lidar import cast_ray, dda_next, dda_start
+from .lidar import cast_ray, dda_next, dda_start_dir
 from .movers import disc_range
 
 __all__ = ["SensorConfig", "SENSOR_PRESETS", "sensor_preset", "sensor_names", "DEFAULT_CELL_SIZE",
@@ -172,7 +172,7 @@ def cast_on_truth(truth, edt, x, y, angle, max_range):
             return max_range, False
     sx = x + t * dx
     sy = y + t * dy
-    cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start(sx, sy, angle)
+    cx, cy, step_x, step_y, t_max_x, t_max_y, t_delta_x, t_delta_y = dda_start_dir(sx, sy, dx, dy)
     travelled = 0.0
     while True:
         if cx < 0 or cy < 0 or cx >= w or cy >= h or truth[cy, cx] == 0:

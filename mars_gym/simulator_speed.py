@@ -36,7 +36,7 @@ from .odometry import pose_names
 from .selection import select
 from .sensor import sensor_names
 
-__all__ = ["measure", "measure_decisions", "ReferenceSimulator", "main"]
+__all__ = ["measure", "measure_robots", "measure_decisions", "ReferenceSimulator", "main"]
 
 
 @njit
@@ -182,21 +182,27 @@ def robot_name(sensor: str, pose: str, movers: str = "static") -> str:
     return f"{sensor}+{pose}" + ("" if movers == "static" else f"@{movers}")
 
 
-def measure_robot(preset_name: str, sensor: str, pose: str, max_poses: int = 20000, seed: int = 0,
-                  repeats: int = 3, movers: str = "static") -> dict:
-    """Poses per second of the whole loop of an MSP run with this sensor, pose and movers, on the
-    built-in map ``preset_name``; best of ``repeats``."""
-    ex = Explorer(preset_name, preset_name, sensor=sensor, pose=pose, movers=movers)
-    ex.reset(np.random.default_rng(seed))
-    ex.run(_msp(seed), max_poses=ex.poses + 200)  # compile
-    loop_s = math.inf
-    for _ in range(repeats):
+def measure_robots(preset_name: str, robots: list[tuple[str, str, str]], max_poses: int = 20000, seed: int = 0,
+                   repeats: int = 3) -> list[dict]:
+    """Poses per second of the whole loop of an MSP run for each robot (sensor, pose, movers) on
+    the built-in map ``preset_name``; best of ``repeats``. The robots take turns, one run each per
+    round, so that a drift in the machine's speed (tens of seconds on a shared virtual machine,
+    up to 30 %) falls on all of them alike and their ratios hold."""
+    explorers = []
+    for sensor, pose, movers in robots:
+        ex = Explorer(preset_name, preset_name, sensor=sensor, pose=pose, movers=movers)
         ex.reset(np.random.default_rng(seed))
-        t0 = time.process_time()
-        ex.run(_msp(seed), max_poses=max_poses)
-        loop_s = min(loop_s, time.process_time() - t0)
-    return {"poses": int(ex.poses), "poses_per_s": ex.poses / loop_s,
-            "pose_error_rms_px": ex.metrics()["pose_error_rms_px"]}
+        ex.run(_msp(seed), max_poses=ex.poses + 200)  # compile
+        explorers.append(ex)
+    loop_s = [math.inf] * len(robots)
+    for _ in range(repeats):
+        for i, ex in enumerate(explorers):
+            ex.reset(np.random.default_rng(seed))
+            t0 = time.process_time()
+            ex.run(_msp(seed), max_poses=max_poses)
+            loop_s[i] = min(loop_s[i], time.process_time() - t0)
+    return [{"poses": int(ex.poses), "poses_per_s": ex.poses / seconds,
+             "pose_error_rms_px": ex.metrics()["pose_error_rms_px"]} for ex, seconds in zip(explorers, loop_s)]
 
 
 def measure_decisions(preset_name: str, decisions: int = 300, seed: int = 0) -> dict:
@@ -248,8 +254,8 @@ def main(argv: list[str] | None = None) -> None:
         for name in args.presets:
             rows = {}
             ideal = ("ideal", "exact", "static")
-            for sensor, pose, movers in [ideal] + [r for r in robots if r != ideal]:
-                r = measure_robot(name, sensor, pose, args.poses, movers=movers)
+            timed = [ideal] + [r for r in robots if r != ideal]
+            for (sensor, pose, movers), r in zip(timed, measure_robots(name, timed, args.poses)):
                 r["of_ideal"] = r["poses_per_s"] / rows["ideal+exact"]["poses_per_s"] if rows else 1.0
                 label = robot_name(sensor, pose, movers)
                 rows[label] = r
