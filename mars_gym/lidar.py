@@ -39,9 +39,10 @@ def dda_start(x, y, angle):
     return dda_start_dir(x, y, math.cos(angle), math.sin(angle))
 
 
-@njit
+@njit(inline="always")
 def dda_start_dir(x, y, dx, dy):
-    """``dda_start`` for the ray whose direction's cosine and sine (dx, dy) the caller has."""
+    """``dda_start`` for the ray whose direction's cosine and sine (dx, dy) the caller has (inlined,
+    so that the paper's scan compiles as it did: the same time per beam, measured in one process)."""
     cx = int(math.floor(x))
     cy = int(math.floor(y))
     step_x = 1 if dx > 0 else -1
