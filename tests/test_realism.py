@@ -535,3 +535,25 @@ def test_a_lost_robot_ends_its_episode_even_with_the_completion_check():
     assert ex.lost and ex.done and ex.metrics()["lost"]
     assert ex.poses == k + 1  # it ended at the first pose after its belief left the map
     assert ex.trajectory[-1, 0] < 0 and (ex.trajectory[:k, 0] >= 0).all()
+
+
+def test_the_speed_benchmark_times_the_robots_in_turns(monkeypatch):
+    """``simulator_speed.measure_robots``: one row per robot in order, each robot's timed runs
+    interleaved with the others' (a drift of the machine's speed falls on all alike)."""
+    from mars_gym import simulator_speed
+
+    order = []
+    run = Explorer.run
+
+    def logged(self, choose, max_poses=1_000_000):
+        order.append((self.sensor.name, self.pose_config.name, max_poses))
+        return run(self, choose, max_poses=max_poses)
+
+    monkeypatch.setattr(Explorer, "run", logged)
+    robots = [("ideal", "exact", "static"), ("lds01", "odometry", "static")]
+    rows = simulator_speed.measure_robots("map3", robots, max_poses=300, repeats=2)
+    timed = [(s, p) for s, p, n in order if n == 300]
+    assert timed == [("ideal", "exact"), ("lds01", "odometry")] * 2
+    assert [r["poses"] for r in rows] == [300, 300]
+    assert all(r["poses_per_s"] > 0 for r in rows)
+    assert rows[0]["pose_error_rms_px"] == 0.0 < rows[1]["pose_error_rms_px"]
