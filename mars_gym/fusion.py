@@ -141,7 +141,9 @@ def _sin_incidence(readings, returned, cos_rel, sin_rel, b, n, wrap):
         return 1.0
     # |sin| of the angle between the wall (a -> b) and the beam's direction
     value = abs(wx * sin_rel[b] - wy * cos_rel[b]) / length
-    return max(value, _MIN_SIN_INCIDENCE)
+    # at most 1: rounding can put a head-on return's value a hair above it, and its cotangent,
+    # sqrt(1 - sin^2) / sin, would be NaN
+    return min(max(value, _MIN_SIN_INCIDENCE), 1.0)
 
 
 @njit
@@ -234,7 +236,7 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts
             hit_at = r - start + hit_depth
             while inside or (0 <= cx < w and 0 <= cy < h):
                 t_next = t_max_x if t_max_x < t_max_y else t_max_y
-                if t_next > sure_until:
+                if not t_next <= sure_until:  # (a NaN band misses no cell, as before: the walk still ends)
                     reached = True
                     break
                 # a cell already as free as the clamp allows stays so without a write (most of a

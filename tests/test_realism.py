@@ -557,3 +557,31 @@ def test_the_speed_benchmark_times_the_robots_in_turns(monkeypatch):
     assert [r["poses"] for r in rows] == [300, 300]
     assert all(r["poses_per_s"] > 0 for r in rows)
     assert rows[0]["pose_error_rms_px"] == 0.0 < rows[1]["pose_error_rms_px"]
+
+
+def test_a_head_on_return_whose_incidence_rounds_above_one_still_misses_its_cells():
+    # two neighbours at the same range make a wall square to the middle beam: its incidence's sine is
+    # 1, which rounding can put a hair above (then sqrt(1 - sin^2) is NaN, and the beam missed no cell)
+    delta, r = 0.5, 10.0
+
+    def raw_sine(phi):
+        a = (r * math.cos(phi - delta), r * math.sin(phi - delta))
+        b = (r * math.cos(phi + delta), r * math.sin(phi + delta))
+        wx, wy = b[0] - a[0], b[1] - a[1]
+        return abs(wx * math.sin(phi) - wy * math.cos(phi)) / math.hypot(wx, wy)
+
+    phi = next(p for p in np.linspace(0.1, 1.4, 400) if raw_sine(p) > 1.0)
+    size = 41
+    grid, d2 = new_knowledge((size, size))
+    log_odds = new_log_odds((size, size))
+    ox, oy, od2 = disk_offsets(3.0)
+    order = np.argsort(od2, kind="stable")
+    end_x, end_y, beam_free = np.zeros(3, np.int64), np.zeros(3, np.int64), np.zeros(3, bool)
+    x = y = 20.5
+    fuse(grid, log_odds, d2, x, y, 0.0, np.array([phi - delta, phi, phi + delta]), np.full(3, r),
+         np.ones(3, bool), np.zeros(0), 20.0, True, True, False, 0.0, 0.0, 0.3, 0.0, end_x, end_y, beam_free,
+         ox[order], oy[order], od2[order], np.full((size, size), 3, np.uint8), np.zeros(3, np.int64),
+         np.full((1, 1), size * size, np.int32), 64)
+    along = [grid[int(y + t * math.sin(phi)), int(x + t * math.cos(phi))] for t in np.arange(0.5, r - 1.0, 0.25)]
+    assert all(v == FREE for v in along)
+    assert grid[int(y + (r + 0.25) * math.sin(phi)), int(x + (r + 0.25) * math.cos(phi))] == OCCUPIED
