@@ -111,6 +111,14 @@ def _turn(grid_flat, idx, new, w, d2, off_x, off_y, off_d2, tally_flat, counts, 
     return n_cleared
 
 
+@njit(inline="always")
+def _step(cx, cy, idx, t_max_x, t_max_y, step_x, step_y, step_row, t_delta_x, t_delta_y):
+    """One step of the walk on flat indices (``lidar.dda_next`` with the cell's index kept)."""
+    if t_max_x < t_max_y:
+        return cx + step_x, cy, idx + step_x, t_max_x + t_delta_x, t_max_y
+    return cx, cy + step_y, idx + step_row, t_max_x, t_max_y + t_delta_y
+
+
 #: the incidence's sine is read no lower than this (a band of at most 20 x the pose's sd) ...
 _MIN_SIN_INCIDENCE = 0.05
 #: ... and the band no longer than this (px): a dead-reckoned pose's sd grows without bound, and a
@@ -234,10 +242,11 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts
         reached = False
         if got:  # a return: missed up to sure_until, neither after it, hit in the cell it ends in
             hit_at = r - start + hit_depth
+            in_noise = False
             while inside or (0 <= cx < w and 0 <= cy < h):
                 t_next = t_max_x if t_max_x < t_max_y else t_max_y
                 if not t_next <= sure_until:  # (a NaN band misses no cell, as before: the walk still ends)
-                    reached = True
+                    in_noise = True
                     break
                 # a cell already as free as the clamp allows stays so without a write (most of a
                 # long beam's walk)
@@ -245,16 +254,10 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts
                     n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                       unknown_blocks, block_size, grid, n_cleared)
                 last = idx
-                if t_max_x < t_max_y:
-                    t_max_x += t_delta_x
-                    cx += step_x
-                    idx += step_x
-                else:
-                    t_max_y += t_delta_y
-                    cy += step_y
-                    idx += step_row
+                cx, cy, idx, t_max_x, t_max_y = _step(cx, cy, idx, t_max_x, t_max_y, step_x, step_y, step_row,
+                                                      t_delta_x, t_delta_y)
             # within the return's noise (or its last half cell): neither free nor hit
-            while reached and (inside or (0 <= cx < w and 0 <= cy < h)):
+            while in_noise and (inside or (0 <= cx < w and 0 <= cy < h)):
                 t_next = t_max_x if t_max_x < t_max_y else t_max_y
                 if t_next > hit_at:  # the return lies in this cell
                     if _belief(lo_flat, idx, _HIT) >= _OCCUPIED_AT and grid_flat[idx] != OCCUPIED:
@@ -263,15 +266,8 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts
                         new_obstacles += 1
                     break
                 last = idx
-                if t_max_x < t_max_y:
-                    t_max_x += t_delta_x
-                    cx += step_x
-                    idx += step_x
-                else:
-                    t_max_y += t_delta_y
-                    cy += step_y
-                    idx += step_row
-            reached = False
+                cx, cy, idx, t_max_x, t_max_y = _step(cx, cy, idx, t_max_x, t_max_y, step_x, step_y, step_row,
+                                                      t_delta_x, t_delta_y)
         else:  # nothing came back within range: missed out to ``limit``
             guarded = guard and not came_back
             while inside or (0 <= cx < w and 0 <= cy < h):
@@ -282,20 +278,11 @@ def fuse(grid, log_odds, d2, x, y, theta, rel_angles, readings, returned, starts
                     n_cleared = _turn(grid_flat, idx, FREE, w, d2, off_x, off_y, off_d2, tally_flat, counts,
                                       unknown_blocks, block_size, grid, n_cleared)
                 last = idx
-                if t_max_x < t_max_y:
-                    if t_max_x > limit:
-                        reached = True
-                        break
-                    t_max_x += t_delta_x
-                    cx += step_x
-                    idx += step_x
-                else:
-                    if t_max_y > limit:
-                        reached = True
-                        break
-                    t_max_y += t_delta_y
-                    cy += step_y
-                    idx += step_row
+                if (t_max_x if t_max_x < t_max_y else t_max_y) > limit:
+                    reached = True
+                    break
+                cx, cy, idx, t_max_x, t_max_y = _step(cx, cy, idx, t_max_x, t_max_y, step_x, step_y, step_row,
+                                                      t_delta_x, t_delta_y)
         beam_free[b] = trusted and reached
         end_x[b] = last % w if last >= 0 else -1
         end_y[b] = last // w if last >= 0 else -1
