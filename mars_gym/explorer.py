@@ -291,7 +291,11 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                                   cfg.range_share, cfg.angle_sd, cfg.dropout, cfg.spurious, normals, uniforms,
                                   st.noise_slot, readings, returned, cfg.exact_walk != 0, crowd.x, crowd.y,
                                   crowd.radius)
-            if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0:
+            if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0 and (
+                    cfg.match_px <= 0.0 or st.match_tried == 0
+                    or math.hypot(nx - st.match_x, ny - st.match_y) >= cfg.match_px
+                    or abs(math.atan2(math.sin(ntheta - st.match_theta),
+                                      math.cos(ntheta - st.match_theta))) >= cfg.match_rad):
                 nx, ny, ntheta, matched = match_scan(grid, halls.grid, nx, ny, ntheta, rel_angles, readings, returned,
                                                      match_weights, match_inlier, pose_cov, cfg.window_px,
                                                      cfg.window_rad, cfg.step_px, cfg.step_rad, cfg.match_min_returns,
@@ -299,6 +303,10 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                                                      cfg.prior_px, cfg.prior_rad)
                 if matched:
                     st.scans_matched += 1
+                st.match_tried += 1
+                st.match_x = nx
+                st.match_y = ny
+                st.match_theta = ntheta
             if not (0.0 <= nx < truth.shape[1] and 0.0 <= ny < truth.shape[0]):
                 px[k] = nx  # the robot believes it has left its map: it is lost
                 py[k] = ny
@@ -324,7 +332,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                     st.hall_theta = ntheta
                     # its beams walked over their last cells only, beyond G's
                     m = hall_beams(rel_angles, readings, returned, cfg.sense_range, cfg.max_range - HALL_OVERLAP_PX,
-                                   HALL_TAIL_PX, halls.angles, halls.readings, halls.returned, halls.starts)
+                                   HALL_TAIL_PX, cfg.hall_speckle != 0, halls.angles, halls.readings, halls.returned,
+                                   halls.starts)
                     fuse(halls.grid, halls.log_odds, halls.d2, nx, ny, ntheta, halls.angles[:m], halls.readings[:m],
                          halls.returned[:m], halls.starts[:m], reach, cfg.guard_no_returns != 0, cfg.dropout > 0.0,
                          cfg.wrap_beams != 0, cfg.range_sd, cfg.range_share,
@@ -628,6 +637,9 @@ class Explorer:
         cfg.prior_px = pose.prior_px
         cfg.prior_rad = math.radians(pose.prior_deg)
         cfg.match_sigma_px = pose.match_sigma_px
+        cfg.match_px = pose.match_px
+        cfg.hall_speckle = 1 if pose.hall_speckle else 0
+        cfg.match_rad = math.radians(pose.match_deg)
         n = self.rel_angles.shape[0]
         # the halls' map only where the matcher runs and the sensor reaches beyond the robot's range
         far = pose.mode == "matched" and cfg.sense_range > cfg.max_range

@@ -420,30 +420,50 @@ def hall_reach(readings, returned, map_px, max_px, share_beams):
     return min(max_px, kth + 1.0)
 
 
+@njit(inline="always")
+def _one_wall(r0, r1):
+    """Whether two neighbouring returns lie on one wall (``hall_beams``)."""
+    return abs(r0 - r1) < HALL_SMOOTH * min(r0, r1)
+
+
+@njit(inline="always")
+def _isolated(readings, returned, b, max_px):
+    """Whether neither neighbour of return ``b`` returned from its wall (``hall_beams``)."""
+    for j in (b - 1, b + 1):
+        if 0 <= j < readings.shape[0] and returned[j] and readings[j] < max_px and _one_wall(readings[b], readings[j]):
+            return False
+    return True
+
+
 @njit
-def hall_beams(rel_angles, readings, returned, max_px, from_px, tail_px, out_angles, out_readings, out_returned,
-               out_starts):
+def hall_beams(rel_angles, readings, returned, max_px, from_px, tail_px, speckle, out_angles, out_readings,
+               out_returned, out_starts):
     """A hall's scan as fused: each beam, and after it, where it and the next beam return from one
     wall (ranges within ``HALL_SMOOTH`` of each other, both short of ``max_px``), ``HALL_BEAMS - 1``
     beams that end on the segment joining their ends. Written into the ``out_`` arrays (at least
     ``HALL_BEAMS`` x the beams long); returns how many beams they hold. Each is walked (``fuse``'s
     ``starts``) over its last ``tail_px``, and not before ``from_px``: the matcher reads a boundary
     within ``scan_matching.REACH`` of a wall, so the cells nearer the robot need no second walk
-    (a no-return beam, its range ``max_px``, none at all)."""
+    (a no-return beam, its range ``max_px``, none at all).
+
+    With ``speckle``, a return that neither neighbour's return lies within ``HALL_SMOOTH`` of (a
+    speck, as ROS's ``LaserScanSpeckleFilter`` calls it: a spurious return, or a grazed edge) is
+    left out: walked over its tail only, its hit would stay where no wall is, since no later beam
+    walks the cells before a tail (docs/realism.md, seventh pass)."""
     n = rel_angles.shape[0]
     m = 0
     for b in range(n):
-        out_angles[m] = rel_angles[b]
-        out_readings[m] = readings[b]
-        out_returned[m] = returned[b]
-        out_starts[m] = max(from_px, readings[b] - tail_px)
-        m += 1
+        if not (speckle and returned[b] and readings[b] < max_px and _isolated(readings, returned, b, max_px)):
+            out_angles[m] = rel_angles[b]
+            out_readings[m] = readings[b]
+            out_returned[m] = returned[b]
+            out_starts[m] = max(from_px, readings[b] - tail_px)
+            m += 1
         if b + 1 >= n:
             break
         r0 = readings[b]
         r1 = readings[b + 1]
-        if not (returned[b] and returned[b + 1] and r0 < max_px and r1 < max_px
-                and abs(r0 - r1) < HALL_SMOOTH * min(r0, r1)):
+        if not (returned[b] and returned[b + 1] and r0 < max_px and r1 < max_px and _one_wall(r0, r1)):
             continue
         a0 = rel_angles[b]
         a1 = rel_angles[b + 1]
@@ -467,7 +487,7 @@ def hall_scan(rel_angles: np.ndarray, readings: np.ndarray, returned: np.ndarray
     """``hall_beams`` into new arrays, every beam walked from the pose: (angles, readings, returned)."""
     n = rel_angles.shape[0] * HALL_BEAMS
     angles, ranges, got, starts = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros(n)
-    m = hall_beams(rel_angles, readings, returned, max_px, 0.0, math.inf, angles, ranges, got, starts)
+    m = hall_beams(rel_angles, readings, returned, max_px, 0.0, math.inf, False, angles, ranges, got, starts)
     return angles[:m], ranges[:m], got[:m]
 
 

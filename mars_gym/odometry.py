@@ -24,6 +24,8 @@ import math
 import numbers
 from dataclasses import dataclass
 
+import numpy as np
+
 from ._jit import njit
 from .config import named_preset, preset_key, replace_known
 
@@ -40,7 +42,9 @@ NORMALS_PER_POSE = 4
 class PoseConfig:
     """How the robot's believed pose is kept (``mode``, one of ``POSE_MODES``), the odometry's
     error (see the module docstring; metres and radians, per metre driven and per radian turned)
-    and the scan matcher's (``scan_matching``): every ``match_every`` poses, Gauss-Newton on the
+    and the scan matcher's (``scan_matching``): every ``match_every`` poses (and, where
+    ``match_px`` and ``match_deg`` are > 0, only once the belief has moved or turned that much
+    since the last match, as Karto's minimum travel does), Gauss-Newton on the
     returns' distances to G's boundary, each of sd ``match_sigma_px`` (the map's own, a cell's
     quantisation) on top of the sensor's; the prior is the odometry's covariance widened by
     ``prior_px`` / ``prior_deg``; a poor fit falls back to a lattice over +-``window_px`` and
@@ -64,6 +68,9 @@ class PoseConfig:
     prior_px: float = 0.01
     prior_deg: float = 0.03  # chosen on generated maps (docs/realism.md, fourth pass)
     hall_share: float = 0.5  # chosen on generated maps (docs/realism.md, fifth pass)
+    hall_speckle: bool = False
+    match_px: float = 0.0
+    match_deg: float = 0.0
 
     def __post_init__(self):
         if self.mode not in POSE_MODES:
@@ -71,6 +78,11 @@ class PoseConfig:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.name in ("name", "mode"):
+                continue
+            if f.name == "hall_speckle":
+                if not isinstance(value, (bool, np.bool_)):
+                    raise ValueError(f"pose {self.name!r}: hall_speckle must be True or False, got {value!r}")
+                object.__setattr__(self, f.name, bool(value))
                 continue
             if f.name == "match_every":
                 if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
@@ -83,6 +95,10 @@ class PoseConfig:
         if self.hall_share > 1.0:
             raise ValueError(f"pose {self.name!r}: hall_share must be a share of a scan's beams in [0, 1] (0: never), "
                              f"got {self.hall_share!r}")
+        if (self.match_px > 0) != (self.match_deg > 0):
+            raise ValueError(f"pose {self.name!r}: match_px and match_deg gate the matcher together: give both > 0, "
+                             f"or both 0 to match every scan; got match_px={self.match_px!r}, "
+                             f"match_deg={self.match_deg!r}")
         for f in ("step_px", "step_deg", "match_sigma_px", "prior_px", "prior_deg"):
             if getattr(self, f) <= 0:
                 raise ValueError(f"pose {self.name!r}: {f} must be > 0, got {getattr(self, f)!r}")

@@ -181,6 +181,8 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
     sds = np.zeros((rec.ranges.shape[0], 2))  # the matched pose's sds: position (px) and heading (rad)
     blur = np.zeros((rec.ranges.shape[0], 2))  # ... and the beams' jitter with it: what the fusion allows for
     x, y, th = to_cells(*odo[0])
+    last_match = None  # the belief after the last match (``PoseConfig.match_px``)
+    match_rad = math.radians(pose.match_deg)
     n = rec.ranges.shape[0]
     steps = range(n)
     if progress and n >= 1000:
@@ -208,10 +210,14 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
             x += trans * math.cos(th + rot1)
             y += trans * math.sin(th + rot1)
             th = math.atan2(math.sin(th + rot1 + rot2), math.cos(th + rot1 + rot2))
-            if matcher == "matched" and i % pose.match_every == 0:
+            if matcher == "matched" and i % pose.match_every == 0 and (
+                    last_match is None or pose.match_px <= 0.0
+                    or math.hypot(x - last_match[0], y - last_match[1]) >= pose.match_px
+                    or abs(math.atan2(math.sin(th - last_match[2]), math.cos(th - last_match[2]))) >= match_rad):
                 x, y, th, _ = match_scan(fusion.grid, fusion.grid, x, y, th, rel, readings, returned, weights, inlier,
                                          cov, pose.window_px, window_rad, pose.step_px, step_rad, 3,
                                          pose.match_sigma_px, range_sd, share, pose.prior_px, prior_rad)
+                last_match = (x, y, th)
         if not (0.0 <= x < w and 0.0 <= y < h):
             raise ValueError(f"{rec.source}: scan {i}: the belief left the map's canvas (the matcher lost the pose)")
         sds[i] = (math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)), math.sqrt(max(cov[2, 2], 0.0)))

@@ -83,6 +83,10 @@ LOOP_STATE = np.dtype([
     ("hall_x", _F),  # the believed pose the last of them was fused at
     ("hall_y", _F),
     ("hall_theta", _F),
+    ("match_tried", _I),  # scans handed to the matcher
+    ("match_x", _F),  # the believed pose after the last of them
+    ("match_y", _F),
+    ("match_theta", _F),
 ], align=True)
 
 #: the robot's settings in px and poses, with the explorer's options that the loop reads
@@ -134,6 +138,9 @@ LOOP_CONFIG = np.dtype([
     ("match_sigma_px", _F),
     ("prior_px", _F),
     ("prior_rad", _F),
+    ("match_px", _F),  # a scan is matched once the belief has moved this far or turned match_rad (0: every scan)
+    ("match_rad", _F),
+    ("hall_speckle", _I),  # 1: a return with no neighbour on its wall is left out of the halls' map
     ("hall_beams", _I),  # a scan with fewer returns than this within max_range is fused into the halls' map (0: none)
 ], align=True)
 

@@ -12,7 +12,17 @@ import mars_gym  # noqa: F401  (registers the env)
 from mars_gym import World, mapgen
 from mars_gym.envs import MarsExploreEnv
 from mars_gym.explorer import Explorer
-from mars_gym.fusion import LOG_ODDS_HIT, LOG_ODDS_MAX, LOG_ODDS_SCALE, fuse, hall_reach, new_log_odds, repair_clearance
+from mars_gym.fusion import (
+    HALL_BEAMS,
+    LOG_ODDS_HIT,
+    LOG_ODDS_MAX,
+    LOG_ODDS_SCALE,
+    fuse,
+    hall_beams,
+    hall_reach,
+    new_log_odds,
+    repair_clearance,
+)
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
 from mars_gym.odometry import odometry_step, pose_preset
 from mars_gym.raster import clearance, disk_offsets, paint_min
@@ -220,6 +230,39 @@ def test_the_matcher_maps_a_halls_far_walls_that_g_leaves_unknown():
     assert off._halls.grid is off.grid
 
 
+def test_a_lone_return_stays_out_of_the_halls_map():
+    # five beams 1 deg apart: the third returns from 30 px in front of the wall the others see at
+    # 300 px, a spurious return; the speckle filter leaves it out, and keeps the wall's returns and
+    # the beams drawn between them
+    rel = np.radians(np.arange(5.0))
+    readings = np.array([300.0, 301.0, 30.0, 302.0, 303.0])
+    returned = np.ones(5, dtype=bool)
+    out = [np.zeros(5 * HALL_BEAMS) for _ in range(2)] + [np.zeros(5 * HALL_BEAMS, dtype=bool),
+                                                          np.zeros(5 * HALL_BEAMS)]
+    m_all = hall_beams(rel, readings, returned, 600.0, 0.0, 6.0, False, *out)
+    assert 30.0 in out[1][:m_all]
+    m = hall_beams(rel, readings, returned, 600.0, 0.0, 6.0, True, *out)
+    assert m == m_all - 1 and 30.0 not in out[1][:m]
+    assert {300.0, 301.0, 302.0, 303.0} <= set(out[1][:m])
+
+
+def test_the_speckle_filter_keeps_spurious_returns_out_of_a_halls_map():
+    # the square hall above under a LiDAR with 2 % spurious returns: each that lands beyond mS was
+    # a wall of the halls' map for good, since no later beam walks the cells before a tail
+    gray = np.zeros((520, 520), dtype=np.uint8)
+    gray[2:-2, 2:-2] = 255
+    world = World.from_image(gray, name="hall")
+    cells = {}
+    for speckle in (False, True):
+        ex = Explorer(world, "map1", sensor=sensor_preset("utm30lx", spurious=0.02),
+                      pose=pose_preset("matched_gyro", hall_speckle=speckle))
+        ex.reset(np.random.default_rng(0), start=(260.5, 260.5, 0.0))
+        walls = ex._halls.grid == OCCUPIED
+        cells[speckle] = (int((walls & world.free).sum()), int((walls & ~world.free).sum()))
+    assert cells[False][0] > 100 and cells[True][0] < 0.2 * cells[False][0]  # measured 235 and 30
+    assert cells[True][1] == cells[False][1]  # the walls as they were
+
+
 def test_noisy_ranges_leave_the_wall_where_it_is():
     # a wall at x = 10 seen head-on 300 times with a range sd of 0.4 px: the wall cell is
     # occupied and the cell before it free (a band of unmissed cells before each end, as the
@@ -394,6 +437,8 @@ def test_the_same_seed_gives_the_same_noisy_episode():
     ({"pose": "gps"}, "unknown pose setting"),
     ({"pose_settings": {"match_every": 0}}, "match_every must be an integer >= 1"),
     ({"pose_settings": {"hall_share": 1.5}}, "hall_share must be a share of a scan's beams in [0, 1]"),
+    ({"pose_settings": {"match_px": 0.5, "match_deg": 0.0}}, "match_px and match_deg gate the matcher together"),
+    ({"pose_settings": {"match_px": -0.5}}, "match_px must be a number >= 0"),
     ({"cell_size": 0.0}, "cell_size must be a number of metres per pixel > 0"),
     ({"cell_size": -1}, "cell_size"),
 ])
@@ -474,6 +519,31 @@ def test_with_a_gyros_heading_matching_holds_the_pose_that_dead_reckoning_loses(
     assert pose_preset("matched_gyro").turn_per_turn == pytest.approx(0.1 * pose_preset("matched").turn_per_turn)
     assert errors["matched_gyro"] < 1.0 < errors["odometry_gyro"]
     assert errors["matched_gyro"] < 0.2 * errors["odometry_gyro"]
+
+
+def test_the_matcher_runs_once_the_belief_has_moved_or_turned_far_enough():
+    # the map3 robot drives 0.1 px or turns 2.9 deg a pose: gated at 0.5 px and 2 deg, a pose that
+    # drives straight on is matched one time in five or six, a turn in place at about every pose
+    world = World.from_image(mapgen.generate("office", 200, 300, seed=100, style="map3"), name="office100")
+    for gate in ((0.0, 0.0), (0.5, 2.0)):
+        ex = Explorer(world, "map3", sensor="utm30lx", pose=pose_preset("matched_gyro", match_px=gate[0],
+                                                                         match_deg=gate[1]))
+        tried = []
+        ex.pose_hook = (1, lambda e, tried=tried: tried.append(e._st.match_tried))  # after poses 1, 2, ...
+        ex.reset(np.random.default_rng(0))
+        ex.run(lambda e: int(e.markers().ids[np.argmin(e.markers().distance)]), max_poses=6000)
+        matched = np.diff(np.array([0] + tried)) > 0
+        step = np.diff(ex.true_trajectory, axis=0)[:len(matched)]
+        turn = np.abs(np.angle(np.exp(1j * step[:, 2])))
+        straight = (turn < np.radians(0.5)) & (np.hypot(step[:, 0], step[:, 1]) > 0.09)
+        in_place = turn > np.radians(2.5)
+        assert straight.sum() > 100 and in_place.sum() > 1000
+        if gate == (0.0, 0.0):
+            assert matched.all()
+        else:
+            assert matched[in_place].mean() > 0.9  # (not where the turn reverses: the net turn counts)
+            assert 0.1 < matched[straight].mean() < 0.25  # 5 or 6 poses of 0.1 px (rounding), and the fits move it
+    assert ex.metrics()["pose_error_rms_px"] < 0.2
 
 
 def test_the_trajectory_log_and_the_final_map_show_the_truth_beside_the_belief(tmp_path):

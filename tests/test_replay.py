@@ -13,8 +13,10 @@ from mars_gym.__main__ import main
 from mars_gym.explorer import Explorer
 from mars_gym.fusion import HALL_BEAMS, hall_scan
 from mars_gym.knowledge import OCCUPIED
+from mars_gym.odometry import pose_preset
 from mars_gym.recording import RunRecorder, read_carmen, write_carmen
 from mars_gym.replay import replay
+from mars_gym.scan_matching import match_scan
 
 _FLASER = ("FLASER 4 1.0 2.0 85.0 3.5 0.1 0.2 0.3 1.0 2.0 0.5 1000.25 host 1000.26\n"
            "FLASER 4 1.1 2.1 3.1 4.1 0.2 0.2 0.3 1.5 2.0 0.6 1000.50 host 1000.51\n")
@@ -92,6 +94,30 @@ def test_a_simulated_run_written_and_replayed_gives_its_poses_back(tmp_path):
     matched = replay(rec, resolution=ex.cell_size, matcher="matched")
     error_px = np.hypot(*(matched.poses[:, :2] - rec.truth[:, :2]).T) / ex.cell_size
     assert np.sqrt(np.mean(error_px ** 2)) < 0.5
+
+
+def test_a_replay_gated_by_motion_matches_fewer_scans(tmp_path, monkeypatch):
+    # the map1 robot turns 5.7 deg or drives 0.6 px a pose: gated at 1 px and 10 deg, a scan is
+    # matched every second or third pose, and the pose still holds
+    import mars_gym.replay as replay_module
+
+    ex, _, rec = _simulated(tmp_path, 1500)
+    calls = []
+
+    def counted(*args):
+        calls.append(1)
+        return match_scan(*args)
+
+    monkeypatch.setattr(replay_module, "match_scan", counted)
+    errors = {}
+    for gate in ((0.0, 0.0), (1.0, 10.0)):
+        calls.clear()
+        result = replay(rec, resolution=ex.cell_size, matcher="matched",
+                        pose=pose_preset("matched", match_px=gate[0], match_deg=gate[1]))
+        errors[gate] = (len(calls), np.sqrt(np.mean(np.sum((result.poses[:, :2] - rec.truth[:, :2]) ** 2, axis=1))))
+    assert errors[(0.0, 0.0)][0] == rec.ranges.shape[0] - 1  # every scan after the first
+    assert 0.2 * errors[(0.0, 0.0)][0] < errors[(1.0, 10.0)][0] < 0.6 * errors[(0.0, 0.0)][0]
+    assert errors[(1.0, 10.0)][1] / ex.cell_size < 0.5
 
 
 def test_a_recording_keeps_the_returns_beyond_the_robots_range(tmp_path):
