@@ -50,7 +50,9 @@ class PoseConfig:
     ``prior_px`` / ``prior_deg``; a poor fit falls back to a lattice over +-``window_px`` and
     +-``window_deg`` at ``step_px`` / ``step_deg``. A scan with fewer than ``hall_share`` of its
     beams returning within the robot's range (a hall) is also fused, for the matcher alone, out to
-    the return that makes up the share, its far walls drawn (``fusion.hall_reach``; 0: never)."""
+    the return that makes up the share, its far walls drawn (``fusion.hall_reach``; 0: never);
+    with ``hall_speckle`` a return with no neighbour on its wall is left out of it (the simulator's
+    halls' map only: a replay walks a hall's beams from the pose, so later beams clear a speck)."""
 
     name: str
     mode: str = "exact"
@@ -68,8 +70,8 @@ class PoseConfig:
     prior_px: float = 0.01
     prior_deg: float = 0.03  # chosen on generated maps (docs/realism.md, fourth pass)
     hall_share: float = 0.5  # chosen on generated maps (docs/realism.md, fifth pass)
-    hall_speckle: bool = False
-    match_px: float = 0.0
+    hall_speckle: bool = False  # tried on generated maps, not the default (docs/realism.md, seventh pass)
+    match_px: float = 0.0  # (with match_deg) tried on generated maps, not the default (seventh pass)
     match_deg: float = 0.0
 
     def __post_init__(self):
