@@ -40,7 +40,7 @@ from .markers import (
     remove_unhostable,
 )
 from .movers import MoverConfig, move_crowd, mover_preset, new_crowd, no_crowd, touches_crowd
-from .odometry import POSE_MODES, PoseConfig, odometry_step, pose_preset, propagate_covariance
+from .odometry import POSE_MODES, PoseConfig, moved_or_turned, odometry_step, pose_preset, propagate_covariance
 from .planning import plannable_cells
 from .raster import disk_offsets, largest_component, paint_add, paint_disk_at, paint_set
 from .robot import collides, step
@@ -293,9 +293,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                                   crowd.radius)
             if cfg.pose_mode == _MATCHED and k % cfg.match_every == 0 and (
                     cfg.match_px <= 0.0 or st.match_tried == 0
-                    or math.hypot(nx - st.match_x, ny - st.match_y) >= cfg.match_px
-                    or abs(math.atan2(math.sin(ntheta - st.match_theta),
-                                      math.cos(ntheta - st.match_theta))) >= cfg.match_rad):
+                    or moved_or_turned(nx, ny, ntheta, st.match_x, st.match_y, st.match_theta, cfg.match_px,
+                                       cfg.match_rad)):
                 nx, ny, ntheta, matched = match_scan(grid, halls.grid, nx, ny, ntheta, rel_angles, readings, returned,
                                                      match_weights, match_inlier, pose_cov, cfg.window_px,
                                                      cfg.window_rad, cfg.step_px, cfg.step_rad, cfg.match_min_returns,
@@ -321,9 +320,8 @@ def run_poses(states, configs, rasters, markers, poses, scan_buffers, path, offs
                 offsets.obstacle_x, offsets.obstacle_y, offsets.obstacle_d2, tally, counts, unknown_blocks,
                 block_size)
             st.cleared += n_cleared
-            if cfg.hall_beams > 0 and (st.hall_scans == 0 or math.hypot(nx - st.hall_x, ny - st.hall_y) >= HALL_STEP_PX
-                                       or abs(math.atan2(math.sin(ntheta - st.hall_theta),
-                                                         math.cos(ntheta - st.hall_theta))) >= HALL_STEP_RAD):
+            if cfg.hall_beams > 0 and (st.hall_scans == 0 or moved_or_turned(
+                    nx, ny, ntheta, st.hall_x, st.hall_y, st.hall_theta, HALL_STEP_PX, HALL_STEP_RAD)):
                 reach = hall_reach(readings, returned, cfg.max_range, cfg.sense_range, cfg.hall_beams)
                 if reach > cfg.max_range:  # a hall: fused further for the matcher, its far walls drawn
                     st.hall_scans += 1

@@ -30,7 +30,7 @@ from ._jit import njit
 from .config import named_preset, preset_key, replace_known
 
 __all__ = ["PoseConfig", "POSE_MODES", "POSE_PRESETS", "pose_preset", "pose_names", "odometry_step",
-           "propagate_covariance", "NORMALS_PER_POSE"]
+           "propagate_covariance", "moved_or_turned", "NORMALS_PER_POSE"]
 
 #: how the robot knows its pose: the truth; dead reckoning; odometry corrected by scan matching
 POSE_MODES = ("exact", "odometry", "matched")
@@ -140,6 +140,14 @@ def pose_names() -> list[str]:
 def pose_preset(name: str | PoseConfig = "exact", /, **overrides) -> PoseConfig:
     """The pose preset ``name`` (``POSE_MODES``) with ``overrides`` applied."""
     return named_preset(POSE_PRESETS, name, PoseConfig, "pose setting", overrides)
+
+
+@njit(inline="always")
+def moved_or_turned(x, y, theta, x0, y0, theta0, px, rad):
+    """Whether the pose (x, y, theta) lies ``px`` or more from (x0, y0), or has turned ``rad`` or
+    more from theta0: the gate of a scan fused into the halls' map and of a match (``PoseConfig``)."""
+    return (math.hypot(x - x0, y - y0) >= px
+            or abs(math.atan2(math.sin(theta - theta0), math.cos(theta - theta0))) >= rad)
 
 
 @njit

@@ -23,7 +23,7 @@ import numpy as np
 
 from .files import write_atomic
 from .fusion import HALL_BEAMS, FusedMap, hall_reach, hall_scan
-from .odometry import PoseConfig, pose_preset, propagate_covariance
+from .odometry import PoseConfig, moved_or_turned, pose_preset, propagate_covariance
 from .pose_graph import LoopClosureConfig, close_loops, matcher_fit
 from .recording import Recording
 from .ros import write_ros_map
@@ -212,8 +212,7 @@ def replay(recording: Recording, resolution: float = 0.05, matcher: str = "match
             th = math.atan2(math.sin(th + rot1 + rot2), math.cos(th + rot1 + rot2))
             if matcher == "matched" and i % pose.match_every == 0 and (
                     last_match is None or pose.match_px <= 0.0
-                    or math.hypot(x - last_match[0], y - last_match[1]) >= pose.match_px
-                    or abs(math.atan2(math.sin(th - last_match[2]), math.cos(th - last_match[2]))) >= match_rad):
+                    or moved_or_turned(x, y, th, *last_match, pose.match_px, match_rad)):
                 x, y, th, _ = match_scan(fusion.grid, fusion.grid, x, y, th, rel, readings, returned, weights, inlier,
                                          cov, pose.window_px, window_rad, pose.step_px, step_rad, 3,
                                          pose.match_sigma_px, range_sd, share, pose.prior_px, prior_rad)
