@@ -258,8 +258,13 @@ def test_the_next_run_s_config_loads_and_ends_adaptive():
 
     cfg = load_config(ROOT / "train" / "ppo_all_robots.yaml")
     assert is_adaptive(cfg["curriculum"][-1]) and not is_adaptive(cfg["curriculum"][0])
-    trained = {(e["preset"], e["sensor"]) for _, _, envs in stages(cfg)[:-1] for e in envs}
-    assert {("map1", "ideal"), ("map2", "ideal"), ("map3", "ideal"), ("map3", "lds01")} <= trained
+    from mars_gym.training.domain_randomisation import domain_from_table
+
+    fixed = {(e["preset"], e["sensor"]) for _, _, envs in stages(cfg)[:-1] for e in envs if not e.get("domain")}
+    drawn = [e for _, _, envs in stages(cfg)[:-1] for e in envs if e.get("domain")]
+    assert ("map3", "ideal") in fixed and {e["sensor"] for e in drawn} == {"ideal", "lds01"}
+    for e in drawn:  # the domain spans the three robots of Table 3
+        assert domain_from_table(e["domain"], e["families"], range(1)).presets == ("map3", "map2", "map1")
 
 
 def test_a_baseline_of_other_episodes_is_named(tmp_path):

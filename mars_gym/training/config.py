@@ -24,7 +24,7 @@ DEFAULT_CONFIG = Path(str(importlib.resources.files("mars_gym.training") / "ppo.
 OPEN_TABLES = ("ppo", "policy", "env.robot")
 
 #: keys a curriculum entry may change
-STAGE_ENV_KEYS = ("families", "size", "style", "preset", "robot", "sensor", "pose", "movers")
+STAGE_ENV_KEYS = ("families", "size", "style", "preset", "robot", "sensor", "pose", "movers", "domain")
 
 
 def merge_config(base: dict, override: dict, where: str = "") -> dict:
@@ -56,15 +56,21 @@ def env_kwargs(cfg: dict, env: dict | None = None, maps=None) -> dict:
     """The ``MarsExploreEnv`` keywords that a config describes: its worker env section ``env``
     (default the base ``env``) on ``maps`` (default the section's generated training maps, a
     sampler over ``train_seeds``). The one place a config becomes an env: training, the warm start,
-    validation (on its own maps) and the export's model settings all read it."""
+    validation (on its own maps) and the export's model settings all read it. A section with a
+    ``domain`` table draws its robot and map per episode: ``domain`` replaces ``map``, ``preset``
+    and ``robot``, and ``environments.make_training_env`` makes a ``RandomisedEnv`` of it."""
     e = cfg["env"] if env is None else env
+    lo, hi = e["train_seeds"]
     if maps is None:
-        lo, hi = e["train_seeds"]
         maps = MapSampler(e["families"], tuple(e["size"]), e["style"], range(lo, hi))
+    if e.get("domain"):  # a robot and map drawn per episode: RandomisedEnv (make_training_env)
+        from .domain_randomisation import domain_from_table
+
+        drawn = {"domain": domain_from_table(e["domain"], e["families"], range(lo, hi))}
+    else:
+        drawn = {"map": maps, "preset": e["preset"], "robot": dict(e.get("robot") or {})}
     return {
-        "map": maps,
-        "preset": e["preset"],
-        "robot": dict(e.get("robot") or {}),
+        **drawn,
         "max_markers": int(e["max_markers"]),
         "observation": str(e.get("observation", "v2")),
         "marker_features": feature_names(e.get("marker_features") or ()),
@@ -230,12 +236,17 @@ def check_config(cfg: dict) -> None:
     """Every key that training reads, and every worker env built once (families, preset, robot)."""
     from mars_gym.envs import MarsExploreEnv
 
+    from .environments import make_training_env
+
     _check_tables(cfg)
     _positive_int("checkpoint_freq", cfg["checkpoint_freq"])
     sets = cfg["validation"]["sets"]  # first: an adaptive stage's envs are these
     if not isinstance(sets, list) or not sets or not all(isinstance(e, dict) for e in sets):
         raise ValueError(f"'validation.sets' must be a list of env entries (as a curriculum entry's), got {sets!r}")
     for i, entry in enumerate(sets):
+        if entry.get("domain"):
+            raise ValueError(f"'validation.sets[{i}]' draws its robot per episode ('domain'); a validation set "
+                             "holds one robot on fixed maps, so that every validation runs the same episodes")
         try:
             MarsExploreEnv(**env_kwargs(cfg, worker_env(cfg, entry)))
         except ValueError as exc:
@@ -265,13 +276,19 @@ def check_config(cfg: dict) -> None:
         if not isinstance(stage["envs"], list) or not stage["envs"]:
             raise ValueError(f"'curriculum[{i}].envs' must be a list of env entries or {FROM_VALIDATION!r} (drawn "
                              f"from validation.sets, weighted by the last validation), got {stage['envs']!r}")
+        if i == 0 and any(isinstance(e, dict) and e.get("domain") for e in stage["envs"]):
+            raise ValueError("'curriculum[0].envs': the warm start's stage lists fixed robots; a 'domain' entry "
+                             "(a robot drawn per episode) belongs to a later stage")
         if workers is not None and len(stage["envs"]) != workers:
             raise ValueError(f"'curriculum[{i}].envs' has {len(stage['envs'])} workers, stage 0 has {workers}: "
                              "every stage needs the same number")
         workers = len(stage["envs"])
-    for _, _, envs in stages(cfg):
+    for index, (_, _, envs) in enumerate(stages(cfg)):
         for env in envs:
-            MarsExploreEnv(**env_kwargs(cfg, env))
+            try:
+                make_training_env(env_kwargs(cfg, env)).close()
+            except ValueError as exc:
+                raise ValueError(f"'curriculum[{index}]': {exc}") from exc
     val = cfg["validation"]
     seeds = val["map_seeds"]
     if not (isinstance(seeds, list) and len(seeds) == 2 and seeds[1] > seeds[0]):

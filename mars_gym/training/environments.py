@@ -9,16 +9,30 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from .config import env_kwargs
 
-__all__ = ["make_env_fn", "make_vec_env", "ObservedActionMasks"]
+__all__ = ["make_env_fn", "make_training_env", "make_vec_env", "ObservedActionMasks"]
+
+
+def make_training_env(kwargs: dict):
+    """The env of one worker's keywords (``config.env_kwargs``): ``MarsExplore-v0`` through
+    ``gym.make`` (its checkers included), or a ``RandomisedEnv`` where the keywords hold a
+    ``domain`` (a robot and a map drawn per episode)."""
+    import gymnasium as gym
+
+    if "domain" in kwargs:
+        from gymnasium.wrappers import OrderEnforcing
+
+        from .domain_randomisation import RandomisedEnv
+
+        return OrderEnforcing(RandomisedEnv(**kwargs))
+    return gym.make("mars_gym:MarsExplore-v0", **kwargs)
 
 
 def make_env_fn(kwargs: dict, rank: int, seed: int):
     """A function that makes worker ``rank``'s env, reset with ``seed + rank``."""
     def _init():
-        import gymnasium as gym
         from stable_baselines3.common.monitor import Monitor
 
-        env = gym.make("mars_gym:MarsExplore-v0", **kwargs)
+        env = make_training_env(kwargs)
         env.reset(seed=seed + rank)
         return Monitor(env, info_keywords=("poses", "completeness"))
 

@@ -68,7 +68,7 @@ validation:                 # model selection: paired episodes against the rule,
 policy:
   embed_dim: 64
   n_heads: 4
-  n_layers: 2
+  n_layers: 1               # the shipped model: 2 (docs/ppo.md, the A/B of one attention layer)
   critic_dim: 128
 checkpoint_freq: 20000
 seed: 0

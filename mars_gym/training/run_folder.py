@@ -72,7 +72,9 @@ def export(run: Path, cfg: dict, target: Path) -> None:
         shutil.copyfile(source, tmp)
     e = cfg["env"]
     kwargs = env_kwargs(cfg, maps=())  # the settings the model reads; no maps drawn
-    robots = sorted({json.dumps({"preset": env["preset"], "robot": env.get("robot") or {},
+    # a worker with a domain draws its robot per episode: its domain stands for the robot
+    robots = sorted({json.dumps({**({"domain": env["domain"]} if env.get("domain") else
+                                    {"preset": env["preset"], "robot": env.get("robot") or {}}),
                                  "sensor": env.get("sensor", "ideal"), "pose": env.get("pose", "exact"),
                                  "movers": env.get("movers", "static")},
                                 sort_keys=True)
