@@ -311,34 +311,17 @@ class MarkerObservation(ObservationType):
         range_poses = cfg.max_range / cfg.speed_px  # T
         if n:
             xs, ys = view.x[order], view.y[order]
-            bearing = view.bearing[order]
-            rows[:n, col["presence"]] = 1.0
-            rows[:n, col["drive"]] = view.distance[order] / cfg.max_range / DRIVE_RANGES
-            rows[:n, col["turn"]] = view.turn_poses[order] / range_poses
-            rows[:n, col["cos_bearing"]] = np.cos(bearing)
-            rows[:n, col["sin_bearing"]] = np.sin(bearing)
-            clock.lap("drive, turn, bearing")
-            rows[:n, col["free_access"]] = view.free_access_of(order)
+            previous = explorer.previous_target_xy
+            x, y = explorer.position
+            to_prev = 0.0 if previous is None else math.atan2(previous[1] - y, previous[0] - x)
+            free = view.free_access_of(order)
             clock.lap("free_access")
             h, w = explorer.grid.shape
-            rows[:n, col["unknown_near"]] = _unknown_near(explorer.unknown_blocks, explorer.block_size, h, w, xs, ys,
-                                                          UNKNOWN_BLOCKS)
-            clock.lap("unknown_near")
-            rows[:n, col["markers_near"]] = _near_counts(xs, ys, view.x, view.y, cfg.max_range) / NEAR_SCALE
-            clock.lap("markers_near")
             labels = cluster_labels(view.x, view.y, CLUSTER_LINK_GAMMAS * cfg.gamma_px)
-            rows[:n, col["cluster_size"]] = np.bincount(labels, minlength=n_all)[labels[order]] / CLUSTER_SCALE
-            clock.lap("cluster_size")
-            rows[:n, col["age"]] = view.age[order] / range_poses / AGE_RANGES
-            previous = explorer.previous_target_xy
-            if previous is None:
-                rows[:n, col["angle_to_previous"]] = -1.0
-            else:
-                x, y = explorer.position
-                to_prev = math.atan2(previous[1] - y, previous[0] - x)
-                diff = np.arctan2(ys - y, xs - x) - to_prev
-                rows[:n, col["angle_to_previous"]] = np.abs(np.arctan2(np.sin(diff), np.cos(diff))) / math.pi
-            clock.lap("age, angle_to_previous")
+            _slot_rows(rows, order, view.distance, view.turn_poses, view.bearing, view.age, free, xs, ys,
+                       view.x, view.y, labels, explorer.unknown_blocks, explorer.block_size, h, w,
+                       cfg.max_range, range_poses, previous is not None, x, y, to_prev)
+            clock.lap("the rest of the rows")
             if "path_distance" in self.extra:
                 rows[:n, col["path_distance"]] = self._path_distance(explorer, xs, ys) / cfg.max_range / DRIVE_RANGES
                 clock.lap("path_distance")
@@ -376,6 +359,40 @@ class MarkerObservation(ObservationType):
             field = geodesic_distance(passable, int(x), int(y), bound)
             self._field = cached = (x, y, field, explorer.grid)
         return _window_min(cached[2], xs, ys, int(math.ceil(cfg.reach_px)), bound)
+
+
+@njit
+def _slot_rows(rows, order, distance, turn_poses, bearing, age, free, xs, ys, all_x, all_y, labels, blocks,
+               block_size, height, width, max_range, range_poses, has_previous, x, y, to_previous):
+    """The first ``len(order)`` rows of ``V2_FEATURES`` (their columns 0-10) in one pass: the
+    arithmetic of each feature as ``MarkerObservation`` documents it, in the order numpy would do
+    it, so that every value is the same to the bit (a dozen small numpy calls cost more than the
+    features). ``xs``, ``ys`` are the slots' marker centres, ``all_x``, ``all_y`` and ``labels``
+    every marker's."""
+    n = order.shape[0]
+    unknown = _unknown_near(blocks, block_size, height, width, xs, ys, UNKNOWN_BLOCKS)
+    near = _near_counts(xs, ys, all_x, all_y, max_range)
+    sizes = np.zeros(all_x.shape[0], dtype=np.int64)
+    for j in range(labels.shape[0]):
+        sizes[labels[j]] += 1
+    for i in range(n):
+        o = order[i]
+        b = bearing[o]
+        rows[i, 0] = 1.0
+        rows[i, 1] = distance[o] / max_range / DRIVE_RANGES
+        rows[i, 2] = turn_poses[o] / range_poses
+        rows[i, 3] = math.cos(b)
+        rows[i, 4] = math.sin(b)
+        rows[i, 5] = 1.0 if free[i] else 0.0
+        rows[i, 6] = unknown[i]
+        rows[i, 7] = near[i] / NEAR_SCALE
+        rows[i, 8] = sizes[labels[o]] / CLUSTER_SCALE
+        rows[i, 9] = age[o] / range_poses / AGE_RANGES
+        if has_previous:
+            diff = math.atan2(ys[i] - y, xs[i] - x) - to_previous
+            rows[i, 10] = abs(math.atan2(math.sin(diff), math.cos(diff))) / math.pi
+        else:
+            rows[i, 10] = -1.0
 
 
 @njit
