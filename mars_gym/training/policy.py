@@ -234,8 +234,9 @@ def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor]:
     occupied slot, slot 0 alone, as the extractor keeps it."""
     k, f = fx.n_slots, fx.n_slot_features
     n = max(1, int(np.count_nonzero(np.asarray(obs["mask"]) > 0.5)))
-    markers = th.as_tensor(np.asarray(obs["markers"], dtype=np.float32).reshape(k, f)[:n]).unsqueeze(0)
-    robot = th.as_tensor(np.asarray(obs["robot"], dtype=np.float32)).unsqueeze(0)
+    # views of the observation's arrays with the batch axis added in numpy: two torch calls, not four
+    markers = th.from_numpy(np.asarray(obs["markers"], dtype=np.float32).reshape(1, k, f)[:, :n])
+    robot = th.from_numpy(np.asarray(obs["robot"], dtype=np.float32)[None])
     return markers, robot
 
 
