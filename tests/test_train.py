@@ -277,3 +277,25 @@ def test_a_baseline_of_other_episodes_is_named(tmp_path):
         [{"family": "office", "map_seed": 900000, "start": 0, "agent": "ttr", "poses": 10, "completeness": 99.0}]))
     with pytest.raises(ValueError, match="other validation episodes"):
         validation_baseline(load_config(config), tmp_path)
+
+
+def test_the_learning_curve_draws_each_validation_set_by_its_name(tmp_path):
+    pytest.importorskip("matplotlib")
+    from mars_gym.training import plot_curve
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text(yaml.safe_dump({"validation": {"sets": [
+        {}, {"preset": "map1", "robot": {"m2p": 30}}, {"sensor": "lds01"}]}}))
+    header = "timesteps,ratio,worst,wins,episodes,truncated,completeness_gap,decisions,poses,seconds,best,set_ratios"
+    (run / "validation.csv").write_text(f"{header}\n0,0.95,1.3,5,12,0,0.0,100,1000,1.0,1,0.9;1.1;0.85\n"
+                                        f"1000,0.91,1.2,7,12,0,0.0,100,1000,1.0,1,0.8;1.05;0.9\n")
+    assert plot_curve._set_names(run) == ["0: base", "1: map1 robot m2p=30", "2: lds01"]
+    assert plot_curve._set_ratios({"set_ratios": "0.8;1.05;0.9"}) == [0.8, 1.05, 0.9]
+    assert plot_curve._set_ratios({}) == []  # a run from before the sets
+    out = tmp_path / "curve.png"
+    assert plot_curve.main([str(run), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from PIL import Image
+
+    assert Image.open(out).size[0] > 1500  # three panels, not two
