@@ -22,13 +22,14 @@ import gymnasium as gym
 import numpy as np
 
 from mars_gym.config import PRESETS
-from mars_gym.mapgen import FAMILIES, STYLES, generate
+from mars_gym.mapgen import FAMILIES, generate
 from mars_gym.world import World
 
 __all__ = ["DomainRandomisation", "RandomisedEnv", "BASE_SIZES", "domain_from_table"]
 
 #: (height, width) of the maps each preset's robot trains on at scale 1 (ppo.yaml's and its
-#: validation sets': the map3 robot on 200 x 300, map2's on 400 x 600, map1's on 600 x 900)
+#: validation sets': the map3 robot on 200 x 300, map2's on 400 x 600, map1's on 600 x 900); each
+#: preset's name is also a map style of ``mapgen.STYLES``
 BASE_SIZES = {"map3": (200, 300), "map2": (400, 600), "map1": (600, 900)}
 #: the keys a ``domain`` table may give, with their defaults
 DOMAIN_DEFAULTS = {"presets": ["map3", "map2", "map1"], "speed": [0.8, 4.0], "max_m2p": 30.0,
@@ -97,7 +98,7 @@ class DomainRandomisation:
         size = (max(64, round(between(ha, hb) * scale)), max(64, round(between(wa, wb) * scale)))
         family = self.families[int(rng.integers(len(self.families)))]
         seed = int(self.seeds[int(rng.integers(len(self.seeds)))])
-        return {"preset": nearest, "robot": robot, "style": nearest if nearest in STYLES else "map3",
+        return {"preset": nearest, "robot": robot, "style": nearest,
                 "size": size, "family": family, "seed": seed}
 
     def world(self, episode: dict) -> World:
