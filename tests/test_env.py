@@ -116,6 +116,17 @@ def test_episode_terminates_on_an_empty_marker_list_and_return_tracks_poses():
     assert total2 <= -(info2["poses"] - env2.reset_poses) / env2.reward_scale + 1e-9  # summed step rewards
 
 
+def test_a_reward_in_range_time_is_the_same_episode_s_poses_over_t():
+    poses = rollout(make_env(), 0)
+    env = make_env(reward_unit="range_time", reward_scale=2.0)
+    timed = rollout(env, 0)
+    t = env.config.max_range / env.config.speed_px  # the poses to drive the range: 250 for map3's robot
+    assert t == pytest.approx(250.0) and np.array_equal(poses[0], timed[0])  # the reward changes no pose
+    assert timed[1] == pytest.approx(poses[1] * 1000.0 / (2.0 * t))
+    with pytest.raises(ValueError, match="reward_unit must be one of"):
+        make_env(reward_unit="seconds")
+
+
 def test_msp_through_the_env_equals_msp_through_the_core():
     env = make_env(action_type="marker")
     env.reset(seed=11)

@@ -60,9 +60,9 @@ def test_validation_and_training_envs_are_one_config_s_envs():
     cfg = load_config(DEFAULT_CONFIG)
     env = validation_env(cfg, "office", 900000)
     train = env_kwargs(cfg)
-    assert (env.max_markers, env.observer.name, env.completion_check, env.reward_scale, env.shaping_gamma) == (
-        train["max_markers"], train["observation"], train["completion_check"], train["reward_scale"],
-        train["shaping_gamma"])
+    assert (env.max_markers, env.observer.name, env.completion_check, env.reward_scale, env.reward_unit,
+            env.shaping_gamma) == (train["max_markers"], train["observation"], train["completion_check"],
+                                   train["reward_scale"], train["reward_unit"], train["shaping_gamma"])
     assert env.config.name == train["preset"] and env.max_markers == 32
 
 

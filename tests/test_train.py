@@ -166,12 +166,15 @@ def test_a_run_made_before_the_speed_settings_resumes_as_it_ran(tmp_path):
     assert new["workers_per_entry"] == 2 and len(stages(new)[0][2]) == 2 * len(TINY["curriculum"][0]["envs"])
     old = yaml.safe_load(yaml.safe_dump(new))
     del old["workers_per_entry"], old["torch_threads"], old["validation"]["sets"]  # what such a run saved
-    assert set(OLD_DEFAULTS) == {"workers_per_entry", "torch_threads", "validation"}
+    del old["env"]["reward_unit"]
+    old["env"]["reward_scale"] = 1000.0
+    assert set(OLD_DEFAULTS) == {"workers_per_entry", "torch_threads", "validation", "env"}
     saved = tmp_path / "config.yaml"
     saved.write_text(yaml.safe_dump(old))
     as_saved = load_config(saved, saved_run=True)  # what train.py --resume reads from the run folder
     assert as_saved["workers_per_entry"] == 1 and as_saved["torch_threads"] == {"collect": 1, "update": 1}
     assert as_saved["validation"]["sets"] == [{}]  # the base env alone, as it validated
+    assert (as_saved["env"]["reward_unit"], as_saved["env"]["reward_scale"]) == ("pose", 1000.0)  # rewards in poses
     assert resume_problem(old, as_saved) is None
     assert "the run was made with another" in resume_problem(old, new)
 

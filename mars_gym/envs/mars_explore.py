@@ -27,6 +27,8 @@ __all__ = ["MarsExploreEnv", "DECISIONS"]
 
 #: how long an agent's choice holds: one target (Algorithm 1), or the chosen marker's cluster
 DECISIONS = ("target", "region")
+#: what ``reward_scale`` counts: poses, or T (the poses to drive the LiDAR range mS)
+REWARD_UNITS = ("pose", "range_time")
 
 MapSpec = str | os.PathLike | np.ndarray | World
 
@@ -83,7 +85,10 @@ class MarsExploreEnv(gym.Env):
     ``-(poses simulated in the step) / reward_scale``, so that the return tracks the paper's NP
     metric. When the episode ends (terminated or truncated), the observable free space left
     unknown is charged too (design §13): ``uncovered_cells / (2 mS x speed) / reward_scale``, the poses
-    a LiDAR sweep of width 2 mS would need to cover it. ``coverage_penalty=False`` turns it off.
+    a LiDAR sweep of width 2 mS would need to cover it. With ``reward_unit="range_time"`` both are
+    counted in T (the poses to drive mS, observation v2's unit) instead of poses: a return then
+    reads the same for robots of every range and speed, as v2's observation does.
+    ``coverage_penalty=False`` turns the charge off.
     With ``shaping_gamma`` set (the learner's discount), every step also adds the potential-based
     term ``gamma * phi(s') - phi(s)`` (Ng, Harada and Russell 1999: the optimal policy is unchanged),
     where ``phi(s) = -(that charge for the observable free space unknown in s)`` and
@@ -138,7 +143,11 @@ class MarsExploreEnv(gym.Env):
     - ``retrace``: a robot wedged where A* plans no way back to the start drives back along its
       own poses after an abandoned target (design §7). Default True; False is the build before.
     - ``max_episode_poses``: truncation; default 200 (H + W) / speed (5 M poses on map3).
-    - ``reward_scale``: poses per unit of reward. Default 1000.
+    - ``reward_scale``: poses (or T, by ``reward_unit``) per unit of reward. Default 1000.
+    - ``reward_unit``: ``"pose"`` (default) or ``"range_time"`` (T = mS / speed poses), what
+      ``reward_scale`` counts. Training across robots uses ``range_time`` (docs/ppo.md): in poses,
+      a robot of T = 250 earns 4x the reward of one of T = 62.5 for the same route, which the
+      critic cannot tell from v2's observation.
     - ``coverage_penalty``: charge uncovered space at the end. Default True.
     - ``shaping_gamma``: the discount of the potential-based shaping (see Rewards), in (0, 1];
       default None, no shaping.
@@ -218,6 +227,7 @@ class MarsExploreEnv(gym.Env):
         retrace: bool = True,
         max_episode_poses: int | None = None,
         reward_scale: float = 1000.0,
+        reward_unit: str = "pose",
         coverage_penalty: bool = True,
         shaping_gamma: float | None = None,
         plan_on: str = "knowledge",
@@ -243,6 +253,9 @@ class MarsExploreEnv(gym.Env):
         max_markers = int(max_markers)
         if isinstance(reward_scale, bool) or not isinstance(reward_scale, numbers.Real) or not reward_scale > 0:
             raise ValueError(f"reward_scale must be a number > 0, got {reward_scale!r}")
+        if reward_unit not in REWARD_UNITS:
+            raise ValueError(f"reward_unit must be one of {list(REWARD_UNITS)}, got {reward_unit!r}")
+        self.reward_unit = reward_unit
         for name, value in (("target_pose_cap", target_pose_cap), ("max_episode_poses", max_episode_poses)):
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
                 raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
@@ -289,6 +302,9 @@ class MarsExploreEnv(gym.Env):
         if preset is None:
             preset = _default_preset(self._worlds)
         self.config = _make_config(preset, robot or {})
+        # poses per unit of reward: the step's poses and the uncovered charge are divided by it
+        unit = self.config.max_range / self.config.speed_px if reward_unit == "range_time" else 1.0
+        self.reward_poses = self.reward_scale * unit
         self.target_pose_cap_arg = None if target_pose_cap is None else int(target_pose_cap)
         self.prune_unreachable = PRUNE_DEFAULT if prune_unreachable is None else bool(prune_unreachable)
         self._episode_budget_arg = None if max_episode_poses is None else int(max_episode_poses)
@@ -427,9 +443,9 @@ class MarsExploreEnv(gym.Env):
         used = ex.poses - k0
         terminated = ex.done
         truncated = not terminated and ex.poses >= self.max_episode_poses
-        reward = -used / self.reward_scale
+        reward = -used / self.reward_poses
         if (terminated or truncated) and self.coverage_penalty:
-            reward -= self.uncovered_charge() / self.reward_scale
+            reward -= self.uncovered_charge() / self.reward_poses
         potential = 0.0 if terminated else self.potential()
         if self.shaping_gamma is not None:
             reward += self.shaping_gamma * potential - self._potential
@@ -461,7 +477,7 @@ class MarsExploreEnv(gym.Env):
 
     def potential(self) -> float:
         """phi of the shaping: minus the charge for the observable free space still unknown, in reward units."""
-        return -self.uncovered_charge() / self.reward_scale
+        return -self.uncovered_charge() / self.reward_poses
 
     def _info(self, step_poses: int, exact: bool = True) -> dict[str, Any]:
         m = self.explorer.metrics(exact=exact)

@@ -76,6 +76,7 @@ def env_kwargs(cfg: dict, env: dict | None = None, maps=None) -> dict:
         "marker_features": feature_names(e.get("marker_features") or ()),
         "completion_check": bool(e.get("completion_check", True)),
         "reward_scale": float(e.get("reward_scale", 1000.0)),
+        "reward_unit": str(e.get("reward_unit", "pose")),
         "shaping_gamma": float(cfg["ppo"]["gamma"]) if e.get("shaping", False) else None,
         "sensor": str(e.get("sensor", "ideal")),
         "pose": str(e.get("pose", "exact")),
@@ -305,7 +306,8 @@ def check_config(cfg: dict) -> None:
 
 
 #: what a config made before these keys existed ran with
-OLD_DEFAULTS = {"workers_per_entry": 1, "torch_threads": {"collect": 1, "update": 1}, "validation": {"sets": [{}]}}
+OLD_DEFAULTS = {"workers_per_entry": 1, "torch_threads": {"collect": 1, "update": 1}, "validation": {"sets": [{}]},
+                "env": {"reward_unit": "pose"}}
 
 
 def _fill_missing(given: dict, defaults: dict) -> dict:
