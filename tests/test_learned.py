@@ -194,6 +194,24 @@ def test_the_frozen_actor_gives_the_eager_policy_s_logits_and_choices(set_model,
     np.testing.assert_allclose(frozen.logits(empty), _logits(policy, empty)[:1], rtol=1e-5, atol=1e-4)
 
 
+def test_the_kernel_computes_pre_norm_layers_and_leaves_an_unknown_layer_to_torch(set_model, tmp_path):
+    env, model = set_model
+    obs = _obs_with_markers(env)
+    n = int(obs["mask"].sum())
+    model.save(tmp_path / "copy.zip")
+    policy = MaskablePPO.load(tmp_path / "copy.zip", device="cpu").policy
+    policy.set_training_mode(False)
+    for layer in policy.features_extractor.layers:
+        layer.norm_first = True  # the other order of torch's encoder layer
+    frozen = policy.frozen_actor()
+    assert frozen.compiled
+    np.testing.assert_allclose(frozen.logits(obs), _logits(policy, obs)[:n], rtol=1e-5, atol=1e-4)
+    policy.features_extractor.layers[0].activation = th.nn.functional.gelu  # not what the kernel computes
+    eager = policy.frozen_actor()
+    assert not eager.compiled
+    np.testing.assert_allclose(eager.logits(obs), _logits(policy, obs)[:n], rtol=1e-5, atol=1e-4)
+
+
 def test_the_frozen_actor_keeps_the_weights_it_was_made_with(set_model, tmp_path):
     env, model = set_model
     obs = _obs_with_markers(env)

@@ -26,6 +26,8 @@ from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from mars_gym._jit import njit
+
 __all__ = ["MarkerSetExtractor", "SlotActorCritic", "SlotLogits", "MarkerSetPolicy", "SlotActor", "FrozenActor"]
 
 
@@ -150,13 +152,13 @@ class MarkerSetPolicy(MaskableActorCriticPolicy):
     def greedy_slot(self, obs: dict, masks) -> int:
         """The most likely unmasked slot of one observation: what ``predict(deterministic=True)``
         returns, without its per-call checks and copies, from ``SlotActor`` (the eager network, as it
-        is now). For many decisions under fixed weights ``frozen_actor()`` is about twice as fast."""
+        is now). For many decisions under fixed weights ``frozen_actor()`` is several times as fast."""
         with th.no_grad():
             logits = SlotActor(self)(*_occupied(obs, self.features_extractor))[0].numpy()
         return _masked_argmax(logits, masks)
 
     def frozen_actor(self) -> FrozenActor:
-        """A traced and frozen copy of the actor with the weights as they are now (see ``FrozenActor``)."""
+        """The actor's forward pass as a numba kernel, over the weights as they are now (see ``FrozenActor``)."""
         return FrozenActor(self)
 
     def _get_constructor_parameters(self) -> dict:
@@ -189,44 +191,167 @@ class SlotActor(nn.Module):
 
 
 class FrozenActor:
-    """``SlotActor`` traced (``torch.jit.trace``) and frozen (``torch.jit.freeze``, weights folded in
-    as constants) for greedy decisions: what a sweep or a validation runs, decision after decision,
-    under weights that do not change. 0.24 ms a decision of 32 markers against 0.56 ms for the eager
-    ``SlotActor`` and 0.9 ms for the whole eager policy (one thread). A trained policy's later updates
-    do not reach it: make another.
+    """``SlotActor``'s forward pass as one numba kernel (``_actor_logits``) over a copy of the
+    weights, for greedy decisions: what a sweep or a validation runs, decision after decision,
+    under weights that do not change.
 
-    TorchScript is deprecated from torch 2.10 on; ``torch.export`` keeps the fused attention kernel
-    out of its graph and runs at the eager speed. So the trace stays while torch has it (its warning
-    silenced here), and where it fails the eager ``SlotActor`` decides, with the same logits
-    (``traced`` says which).
+    Torch pays 5-20 us of dispatch for each of a decision's forty operations; the kernel pays one
+    call, and its matrix products go to BLAS (docs/ppo.md has the figures; the trace and freeze used
+    before are deprecated from torch 2.10 on). The weights are copied: a trained policy's later
+    updates do not reach it, make another. A layer that the kernel does not know (not a post- or
+    pre-norm ReLU ``TransformerEncoderLayer``) leaves the eager ``SlotActor`` to decide, with the
+    same logits (``compiled`` says which).
     """
 
     def __init__(self, policy: MarkerSetPolicy):
-        import warnings
-
         self.extractor = policy.features_extractor
-        k, f = self.extractor.n_slots, self.extractor.n_slot_features
-        example = (th.zeros(1, min(2, k), f), th.zeros(1, self.extractor.n_robot))
-        # a copy: freezing folds the weights in without copying them, so a trace of the policy's own
-        # modules would follow some of an optimiser's in-place updates and not others
-        actor = copy.deepcopy(SlotActor(policy)).eval()
-        self.traced = True
-        with th.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore", th.jit.TracerWarning)
-            warnings.simplefilter("ignore", DeprecationWarning)
-            try:
-                self.module = th.jit.freeze(th.jit.trace(actor, example).eval())
-            except (AttributeError, RuntimeError):  # a torch without TorchScript
-                self.module, self.traced = actor, False
+        actor = SlotActor(policy)
+        layers = list(actor.layers)
+        self.compiled = (bool(layers) and all(_kernel_knows(layer) for layer in layers)
+                         and len({layer.self_attn.num_heads for layer in layers}) == 1)
+        if not self.compiled:
+            self.eager = copy.deepcopy(actor).eval()
+            return
+
+        def matrix(linear: nn.Linear) -> np.ndarray:  # (in, out): x @ w, a copy (np.array copies)
+            return np.array(linear.weight.detach().numpy().T, dtype=np.float32, order="C")
+
+        def vector(t: th.Tensor) -> np.ndarray:
+            return np.array(t.detach().numpy(), dtype=np.float32)
+
+        def stacked(get) -> np.ndarray:  # one array over the layers
+            return np.array(np.stack([get(layer) for layer in layers]), dtype=np.float32, order="C")
+
+        f = self.extractor.n_slot_features
+        first = matrix(actor.encoder[0])
+        attention = [layer.self_attn for layer in layers]
+        self.weights = (
+            first[:f].copy(), first[f:].copy(), vector(actor.encoder[0].bias),
+            matrix(actor.encoder[2]), vector(actor.encoder[2].bias),
+            np.array(np.stack([a.in_proj_weight.detach().numpy().T for a in attention]), np.float32, order="C"),
+            np.stack([vector(a.in_proj_bias) for a in attention]),
+            np.stack([matrix(a.out_proj) for a in attention]), np.stack([vector(a.out_proj.bias) for a in attention]),
+            stacked(lambda la: matrix(la.linear1)), stacked(lambda la: vector(la.linear1.bias)),
+            stacked(lambda la: matrix(la.linear2)), stacked(lambda la: vector(la.linear2.bias)),
+            stacked(lambda la: vector(la.norm1.weight)), stacked(lambda la: vector(la.norm1.bias)),
+            stacked(lambda la: vector(la.norm2.weight)), stacked(lambda la: vector(la.norm2.bias)),
+            np.array([layer.norm1.eps for layer in layers], np.float32),
+            np.array([layer.norm_first for layer in layers], np.bool_), int(attention[0].num_heads),
+            matrix(actor.actor[0]), vector(actor.actor[0].bias),
+            np.array(matrix(actor.score)[:, 0]), np.float32(actor.score.bias.item()),
+        )
 
     def logits(self, obs: dict) -> np.ndarray:
         """The occupied slots' logits of one observation (slot 0's alone when none is occupied)."""
-        with th.no_grad():
-            return self.module(*_occupied(obs, self.extractor))[0].numpy()
+        fx = self.extractor
+        if not self.compiled:
+            with th.no_grad():
+                return self.eager(*_occupied(obs, fx))[0].numpy()
+        n = max(1, int(np.count_nonzero(np.asarray(obs["mask"]) > 0.5)))
+        markers = np.asarray(obs["markers"], dtype=np.float32).reshape(fx.n_slots, fx.n_slot_features)[:n]
+        return _actor_logits(markers, np.asarray(obs["robot"], dtype=np.float32), *self.weights)
 
     def __call__(self, obs: dict, masks) -> int:
         """The most likely unmasked slot, as ``MarkerSetPolicy.greedy_slot``."""
         return _masked_argmax(self.logits(obs), masks)
+
+
+def _kernel_knows(layer: nn.Module) -> bool:
+    """Whether ``_actor_logits`` computes this layer: torch's encoder layer with ReLU, its attention
+    with one packed input projection and biases, and no extra keys."""
+    if not isinstance(layer, nn.TransformerEncoderLayer) or layer.activation is not th.nn.functional.relu:
+        return False
+    attention = layer.self_attn
+    return bool(attention._qkv_same_embed_dim and attention.in_proj_bias is not None and attention.bias_k is None
+                and layer.linear1.bias is not None and layer.norm1.weight is not None)
+
+
+@njit(fastmath=True)
+def _layer_norm_rows(x, weight, bias, eps):
+    """torch's LayerNorm over each row of ``x``, in place."""
+    n, d = x.shape
+    for i in range(n):
+        mean = 0.0
+        for j in range(d):
+            mean += x[i, j]
+        mean /= d
+        variance = 0.0
+        for j in range(d):
+            c = x[i, j] - mean
+            variance += c * c
+        inverse = 1.0 / np.sqrt(variance / d + eps)
+        for j in range(d):
+            x[i, j] = (x[i, j] - mean) * inverse * weight[j] + bias[j]
+
+
+@njit(fastmath=True)
+def _relu(x):
+    """max(x, 0) in place."""
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            if x[i, j] < 0.0:
+                x[i, j] = 0.0
+
+
+@njit(fastmath=True)
+def _self_attention(x, in_w, in_b, out_w, out_b, heads):
+    """Multi-head self-attention over the n rows of ``x``: every row is a key (the empty slots are
+    left out, where the network masks them, which gives them weight zero either way)."""
+    n, d = x.shape
+    width = d // heads
+    qkv = np.dot(x, in_w) + in_b
+    mixed = np.empty((n, d), np.float32)
+    scale = np.float32(1.0 / np.sqrt(width))  # float32 throughout: exp in float64 costs twice as much
+    for h in range(heads):
+        q = np.ascontiguousarray(qkv[:, h * width:(h + 1) * width])
+        k = np.ascontiguousarray(qkv[:, d + h * width:d + (h + 1) * width])
+        v = np.ascontiguousarray(qkv[:, 2 * d + h * width:2 * d + (h + 1) * width])
+        scores = np.dot(q, k.T)
+        for i in range(n):  # softmax of each row of the scaled scores
+            top = scores[i, 0]
+            for j in range(1, n):
+                top = max(top, scores[i, j])
+            total = np.float32(0.0)
+            for j in range(n):
+                e = np.exp((scores[i, j] - top) * scale)
+                scores[i, j] = e
+                total += e
+            inverse = np.float32(1.0) / total
+            for j in range(n):
+                scores[i, j] *= inverse
+        mixed[:, h * width:(h + 1) * width] = np.dot(scores, v)
+    return np.dot(mixed, out_w) + out_b
+
+
+@njit(fastmath=True)
+def _actor_logits(markers, robot, enc_w_markers, enc_w_robot, enc_b, enc2_w, enc2_b, in_w, in_b, out_w, out_b,
+                  ff1_w, ff1_b, ff2_w, ff2_b, norm1_w, norm1_b, norm2_w, norm2_b, eps, norm_first, heads,
+                  act_w, act_b, score_w, score_b):
+    """``SlotActor.forward`` of one observation: n logits of the n occupied slots ``markers`` (n, F)
+    beside the robot row (R,). The encoder's first layer reads [markers, robot] as two products."""
+    x = np.dot(markers, enc_w_markers) + (np.dot(robot, enc_w_robot) + enc_b)
+    _relu(x)
+    x = np.dot(x, enc2_w) + enc2_b
+    for layer in range(in_w.shape[0]):
+        if norm_first[layer]:
+            y = x.copy()
+            _layer_norm_rows(y, norm1_w[layer], norm1_b[layer], eps[layer])
+            x = x + _self_attention(y, in_w[layer], in_b[layer], out_w[layer], out_b[layer], heads)
+            y = x.copy()
+            _layer_norm_rows(y, norm2_w[layer], norm2_b[layer], eps[layer])
+            hidden = np.dot(y, ff1_w[layer]) + ff1_b[layer]
+            _relu(hidden)
+            x = x + (np.dot(hidden, ff2_w[layer]) + ff2_b[layer])
+        else:
+            x = x + _self_attention(x, in_w[layer], in_b[layer], out_w[layer], out_b[layer], heads)
+            _layer_norm_rows(x, norm1_w[layer], norm1_b[layer], eps[layer])
+            hidden = np.dot(x, ff1_w[layer]) + ff1_b[layer]
+            _relu(hidden)
+            x = x + (np.dot(hidden, ff2_w[layer]) + ff2_b[layer])
+            _layer_norm_rows(x, norm2_w[layer], norm2_b[layer], eps[layer])
+    hidden = np.dot(x, act_w) + act_b
+    _relu(hidden)
+    return np.dot(hidden, score_w) + score_b
 
 
 def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor]:
