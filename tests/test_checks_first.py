@@ -225,6 +225,7 @@ def test_a_route_agent_refuses_a_count_below_one():
 @pytest.mark.parametrize("module, argv, named", [
     ("mars_gym.evaluation.decision_cost", ["--map", "/no/map.png"], "no such file"),
     ("mars_gym.evaluation.decision_cost", ["--decisions", "-3"], "--decisions must be >= 1"),
+    ("mars_gym.evaluation.decision_cost", ["--agents", "ppo", "--model", "/no/model.zip"], "no model file"),
 ])
 def test_the_decision_cost_command_checks_first(module, argv, named, tmp_path, capsys):
     import importlib

@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import agents
 from mars_gym import __version__
@@ -23,8 +24,8 @@ from mars_gym.envs import MarsExploreEnv
 from mars_gym.world import MapError, load_map
 
 
-def _episode(name: str, world, preset: str, decisions: int, seed: int) -> dict:
-    agent = agents.make(name, seed=seed)
+def _episode(name: str, world, preset: str, decisions: int, seed: int, model: str | None = None) -> dict:
+    agent = agents.make(name, seed=seed, **({"model_path": model} if model and name == "ppo" else {}))
     env = MarsExploreEnv(map=world, preset=preset, **agent.env_options)
     observe_s = _time_observations(env)
     obs, info = env.reset(seed=seed)
@@ -74,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--agents", nargs="+", default=["msp", "frontier", "frontier-cost"])
     parser.add_argument("--decisions", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--model", default=None, help="the ppo agent's model (default the shipped one)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     try:
@@ -85,13 +87,15 @@ def main(argv: list[str] | None = None) -> int:
         for name in args.agents:
             if name not in agents.names():
                 raise ValueError(f"--agents: unknown agent {name!r}; known agents: {agents.names()}")
+        if args.model is not None and not Path(args.model).is_file():
+            raise ValueError(f"--model: no model file {args.model}")
     except (MapError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     results = []
     for name in args.agents:
-        _episode(name, world, preset, 3, args.seed)  # compiles the kernels this agent uses
-        results.append(_episode(name, world, preset, args.decisions, args.seed))
+        _episode(name, world, preset, 3, args.seed, args.model)  # compiles the kernels this agent uses
+        results.append(_episode(name, world, preset, args.decisions, args.seed, args.model))
     if args.json:
         print(json.dumps({"map": args.map, "preset": preset, "results": results}))
         return 0
