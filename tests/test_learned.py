@@ -212,6 +212,53 @@ def test_the_kernel_computes_pre_norm_layers_and_leaves_an_unknown_layer_to_torc
     np.testing.assert_allclose(eager.logits(obs), _logits(policy, obs)[:n], rtol=1e-5, atol=1e-4)
 
 
+def test_the_rollout_kernel_gives_torch_s_values_log_probs_and_actions(set_model, tmp_path):
+    from stable_baselines3.common.utils import obs_as_tensor
+
+    env, model = set_model
+    model.save(tmp_path / "copy.zip")
+    policy = MaskablePPO.load(tmp_path / "copy.zip", device="cpu").policy
+    pairs = _episode_observations(env, 24)
+    batch = {k: np.stack([obs[k] for obs, _ in pairs]) for k in pairs[0][0]}
+    masks = np.stack([m for _, m in pairs])
+    assert len({int(m.sum()) for m in masks}) >= 3  # several marker counts in one batch
+    obs = obs_as_tensor(batch, "cpu")
+    policy.set_training_mode(False)
+
+    def both(deterministic, seed):
+        out = []
+        for kernel in (True, False):
+            policy.rollout_kernel = kernel
+            th.manual_seed(seed)
+            with th.no_grad():
+                out.append(policy(obs, deterministic=deterministic, action_masks=masks))
+        policy.rollout_kernel = True
+        return out
+
+    for deterministic, seed in ((True, 0), (False, 1), (False, 2)):
+        (a, v, lp), (a_t, v_t, lp_t) = both(deterministic, seed)
+        assert th.equal(a, a_t) and masks[np.arange(len(masks)), a.numpy()].all()
+        np.testing.assert_allclose(v.numpy(), v_t.numpy(), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(lp.numpy(), lp_t.numpy(), rtol=1e-5, atol=1e-5)
+    kernel = policy._kernel
+    assert kernel is not None and kernel.compiled and kernel.current()
+    with th.no_grad():  # what an optimiser step does: the copy is stale and is made again
+        for p in policy.parameters():
+            p.mul_(1.1)
+    assert not kernel.current()
+    (_, v, lp), (_, v_t, lp_t) = both(False, 3)
+    assert policy._kernel is not kernel
+    np.testing.assert_allclose(v.numpy(), v_t.numpy(), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(lp.numpy(), lp_t.numpy(), rtol=1e-5, atol=1e-5)
+    wide = masks.copy()
+    wide[0, -1] = True  # a mask that allows an empty slot: torch decides, as SB3 would
+    with th.no_grad():
+        policy(obs, action_masks=wide)
+    policy.set_training_mode(True)
+    with th.no_grad():
+        assert policy._kernel_outputs(obs, masks) is None  # training mode: torch's pass
+
+
 def test_the_frozen_actor_keeps_the_weights_it_was_made_with(set_model, tmp_path):
     env, model = set_model
     obs = _obs_with_markers(env)

@@ -28,7 +28,8 @@ from torch import nn
 
 from mars_gym._jit import njit
 
-__all__ = ["MarkerSetExtractor", "SlotActorCritic", "SlotLogits", "MarkerSetPolicy", "SlotActor", "FrozenActor"]
+__all__ = ["MarkerSetExtractor", "SlotActorCritic", "SlotLogits", "MarkerSetPolicy", "SlotActor", "FrozenActor",
+           "RolloutKernel"]
 
 
 def _slot_layout(observation_space: spaces.Dict) -> tuple[int, int, int]:
@@ -126,10 +127,13 @@ class MarkerSetPolicy(MaskableActorCriticPolicy):
     attention layers).
     """
 
-    def __init__(self, observation_space, action_space, lr_schedule, critic_dim: int = 128, **kwargs):
+    def __init__(self, observation_space, action_space, lr_schedule, critic_dim: int = 128,
+                 rollout_kernel: bool = True, **kwargs):
         if not isinstance(action_space, spaces.Discrete):
             raise ValueError(f"MarkerSetPolicy needs slot actions (Discrete), got {action_space}")
         self.critic_dim = int(critic_dim)
+        self.rollout_kernel = bool(rollout_kernel)
+        self._kernel = None
         kwargs.setdefault("features_extractor_class", MarkerSetExtractor)
         kwargs.setdefault("ortho_init", False)
         kwargs.pop("net_arch", None)
@@ -149,6 +153,33 @@ class MarkerSetPolicy(MaskableActorCriticPolicy):
         # the optimizer of super()._build holds the replaced head's parameters: make it again
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 
+    def forward(self, obs: dict, deterministic: bool = False, action_masks=None):
+        """SB3's forward pass (actions, values, log-probabilities). While collecting rollouts (eval
+        mode, no gradient, masks given) the logits and values come from the numba kernels
+        (``RolloutKernel``, about a third of torch's time for a batch of 8), and the actions are
+        drawn from them by SB3's masked distribution as before; otherwise torch computes them."""
+        outputs = self._kernel_outputs(obs, action_masks)
+        if outputs is None:
+            return super().forward(obs, deterministic=deterministic, action_masks=action_masks)
+        logits, values = outputs
+        distribution = self.action_dist.proba_distribution(action_logits=logits)
+        distribution.apply_masking(action_masks)
+        actions = distribution.get_actions(deterministic=deterministic)
+        log_prob = distribution.log_prob(actions)
+        return actions.reshape((-1, *self.action_space.shape)), values, log_prob
+
+    def _kernel_outputs(self, obs: dict, action_masks):
+        """(logits, values) from the kernels, or None where torch must compute them: in training
+        mode, with gradients, without masks, or with a mask that allows an empty slot."""
+        if (self.training or th.is_grad_enabled() or action_masks is None or not self.rollout_kernel
+                or not isinstance(obs, dict) or not self.share_features_extractor):
+            return None
+        if self._kernel is None or not self._kernel.current():
+            self._kernel = RolloutKernel(self)
+        if not self._kernel.compiled:
+            return None
+        return self._kernel(obs, np.asarray(action_masks, dtype=bool).reshape(-1, self.features_extractor.n_slots))
+
     def greedy_slot(self, obs: dict, masks) -> int:
         """The most likely unmasked slot of one observation: what ``predict(deterministic=True)``
         returns, without its per-call checks and copies, from ``SlotActor`` (the eager network, as it
@@ -164,6 +195,7 @@ class MarkerSetPolicy(MaskableActorCriticPolicy):
     def _get_constructor_parameters(self) -> dict:
         data = super()._get_constructor_parameters()
         data["critic_dim"] = self.critic_dim
+        data["rollout_kernel"] = self.rollout_kernel
         return data
 
 
@@ -207,39 +239,13 @@ class FrozenActor:
         self.extractor = policy.features_extractor
         actor = SlotActor(policy)
         layers = list(actor.layers)
-        self.compiled = (bool(layers) and all(_kernel_knows(layer) for layer in layers)
-                         and len({layer.self_attn.num_heads for layer in layers}) == 1)
+        self.compiled = _kernel_knows_all(layers)
         if not self.compiled:
             self.eager = copy.deepcopy(actor).eval()
             return
 
-        def matrix(linear: nn.Linear) -> np.ndarray:  # (in, out): x @ w, a copy (np.array copies)
-            return np.array(linear.weight.detach().numpy().T, dtype=np.float32, order="C")
-
-        def vector(t: th.Tensor) -> np.ndarray:
-            return np.array(t.detach().numpy(), dtype=np.float32)
-
-        def stacked(get) -> np.ndarray:  # one array over the layers
-            return np.array(np.stack([get(layer) for layer in layers]), dtype=np.float32, order="C")
-
-        f = self.extractor.n_slot_features
-        first = matrix(actor.encoder[0])
-        attention = [layer.self_attn for layer in layers]
-        self.weights = (
-            first[:f].copy(), first[f:].copy(), vector(actor.encoder[0].bias),
-            matrix(actor.encoder[2]), vector(actor.encoder[2].bias),
-            np.array(np.stack([a.in_proj_weight.detach().numpy().T for a in attention]), np.float32, order="C"),
-            np.stack([vector(a.in_proj_bias) for a in attention]),
-            np.stack([matrix(a.out_proj) for a in attention]), np.stack([vector(a.out_proj.bias) for a in attention]),
-            stacked(lambda la: matrix(la.linear1)), stacked(lambda la: vector(la.linear1.bias)),
-            stacked(lambda la: matrix(la.linear2)), stacked(lambda la: vector(la.linear2.bias)),
-            stacked(lambda la: vector(la.norm1.weight)), stacked(lambda la: vector(la.norm1.bias)),
-            stacked(lambda la: vector(la.norm2.weight)), stacked(lambda la: vector(la.norm2.bias)),
-            np.array([layer.norm1.eps for layer in layers], np.float32),
-            np.array([layer.norm_first for layer in layers], np.bool_), int(attention[0].num_heads),
-            matrix(actor.actor[0]), vector(actor.actor[0].bias),
-            np.array(matrix(actor.score)[:, 0]), np.float32(actor.score.bias.item()),
-        )
+        self.weights = _slot_weights(actor, self.extractor.n_slot_features)
+        self.head = _head_weights(actor)
 
     def logits(self, obs: dict) -> np.ndarray:
         """The occupied slots' logits of one observation (slot 0's alone when none is occupied)."""
@@ -249,11 +255,56 @@ class FrozenActor:
                 return self.eager(*_occupied(obs, fx))[0].numpy()
         n = max(1, int(np.count_nonzero(np.asarray(obs["mask"]) > 0.5)))
         markers = np.asarray(obs["markers"], dtype=np.float32).reshape(fx.n_slots, fx.n_slot_features)[:n]
-        return _actor_logits(markers, np.asarray(obs["robot"], dtype=np.float32), *self.weights)
+        return _pointer_head(_slot_embeddings(markers, np.asarray(obs["robot"], dtype=np.float32), *self.weights),
+                             *self.head)
 
     def __call__(self, obs: dict, masks) -> int:
         """The most likely unmasked slot, as ``MarkerSetPolicy.greedy_slot``."""
         return _masked_argmax(self.logits(obs), masks)
+
+
+class RolloutKernel:
+    """The policy's logits and values for a batch of observations in numba, for the rollouts:
+    ``_rollout_outputs`` over a copy of the weights (``FrozenActor``'s slot kernels, then the
+    critic's pooling and MLP). The copy is keyed by the parameters' version counters, which every
+    optimiser step and in-place change bumps (``current``), so the policy remakes it after each
+    update; making it costs about a millisecond."""
+
+    def __init__(self, policy: MarkerSetPolicy):
+        self._parameters = list(policy.parameters())
+        self._versions = self._now()
+        fx = policy.features_extractor
+        self.n_slots, self.n_slot_features = fx.n_slots, fx.n_slot_features
+        actor = SlotActor(policy)
+        self.compiled = _kernel_knows_all(list(actor.layers))
+        if not self.compiled:
+            return
+        self.slot_weights = _slot_weights(actor, fx.n_slot_features)
+        self.head = _head_weights(actor)
+        robot, critic = fx.robot_encoder[0], policy.mlp_extractor.critic
+        self.critic = (_matrix(robot), _vector(robot.bias), _matrix(critic[0]), _vector(critic[0].bias),
+                       _matrix(critic[2]), _vector(critic[2].bias), np.array(_matrix(policy.value_net)[:, 0]),
+                       np.float32(policy.value_net.bias.item()))
+
+    def _now(self) -> tuple[int, ...]:
+        return tuple(p._version for p in self._parameters)
+
+    def current(self) -> bool:
+        """Whether the weights copied are still the policy's."""
+        return self._now() == self._versions
+
+    def __call__(self, obs: dict, masks: np.ndarray):
+        """(logits (B, K), values (B, 1)) as tensors, or None where a mask allows an empty slot."""
+        occupied = obs["mask"].numpy() > 0.5
+        counts = np.maximum(1, occupied.sum(axis=1))
+        if (masks & (np.arange(self.n_slots) >= counts[:, None])).any():
+            return None
+        markers = np.ascontiguousarray(obs["markers"].numpy().reshape(-1, self.n_slots, self.n_slot_features),
+                                       dtype=np.float32)
+        robot = np.ascontiguousarray(obs["robot"].numpy(), dtype=np.float32)
+        logits, values = _rollout_outputs(markers, counts.astype(np.int64), robot, self.slot_weights, self.head,
+                                          self.critic)
+        return th.from_numpy(logits), th.from_numpy(values).reshape(-1, 1)
 
 
 def _kernel_knows(layer: nn.Module) -> bool:
@@ -264,6 +315,50 @@ def _kernel_knows(layer: nn.Module) -> bool:
     attention = layer.self_attn
     return bool(attention._qkv_same_embed_dim and attention.in_proj_bias is not None and attention.bias_k is None
                 and layer.linear1.bias is not None and layer.norm1.weight is not None)
+
+
+def _kernel_knows_all(layers) -> bool:
+    return bool(layers) and all(_kernel_knows(layer) for layer in layers) and len(
+        {layer.self_attn.num_heads for layer in layers}) == 1
+
+
+def _matrix(linear: nn.Linear) -> np.ndarray:
+    """A linear layer's weight as (in, out) for ``x @ w``, a float32 copy (np.array copies)."""
+    return np.array(linear.weight.detach().numpy().T, dtype=np.float32, order="C")
+
+
+def _vector(t: th.Tensor) -> np.ndarray:
+    return np.array(t.detach().numpy(), dtype=np.float32)
+
+
+def _slot_weights(actor: SlotActor, n_slot_features: int) -> tuple:
+    """``_slot_embeddings``' weights after its two inputs: the encoder's (its first layer split into
+    the markers' rows and the robot's), then each attention layer's, stacked over the layers."""
+    layers = list(actor.layers)
+
+    def stacked(get) -> np.ndarray:
+        return np.array(np.stack([get(layer) for layer in layers]), dtype=np.float32, order="C")
+
+    first = _matrix(actor.encoder[0])
+    return (
+        first[:n_slot_features].copy(), first[n_slot_features:].copy(), _vector(actor.encoder[0].bias),
+        _matrix(actor.encoder[2]), _vector(actor.encoder[2].bias),
+        stacked(lambda la: la.self_attn.in_proj_weight.detach().numpy().T),
+        stacked(lambda la: _vector(la.self_attn.in_proj_bias)),
+        stacked(lambda la: _matrix(la.self_attn.out_proj)), stacked(lambda la: _vector(la.self_attn.out_proj.bias)),
+        stacked(lambda la: _matrix(la.linear1)), stacked(lambda la: _vector(la.linear1.bias)),
+        stacked(lambda la: _matrix(la.linear2)), stacked(lambda la: _vector(la.linear2.bias)),
+        stacked(lambda la: _vector(la.norm1.weight)), stacked(lambda la: _vector(la.norm1.bias)),
+        stacked(lambda la: _vector(la.norm2.weight)), stacked(lambda la: _vector(la.norm2.bias)),
+        np.array([layer.norm1.eps for layer in layers], np.float32),
+        np.array([layer.norm_first for layer in layers], np.bool_), int(layers[0].self_attn.num_heads),
+    )
+
+
+def _head_weights(actor: SlotActor) -> tuple:
+    """``_pointer_head``'s weights: the per-slot MLP's and the score's."""
+    return (_matrix(actor.actor[0]), _vector(actor.actor[0].bias), np.array(_matrix(actor.score)[:, 0]),
+            np.float32(actor.score.bias.item()))
 
 
 @njit(fastmath=True)
@@ -324,11 +419,11 @@ def _self_attention(x, in_w, in_b, out_w, out_b, heads):
 
 
 @njit(fastmath=True)
-def _actor_logits(markers, robot, enc_w_markers, enc_w_robot, enc_b, enc2_w, enc2_b, in_w, in_b, out_w, out_b,
-                  ff1_w, ff1_b, ff2_w, ff2_b, norm1_w, norm1_b, norm2_w, norm2_b, eps, norm_first, heads,
-                  act_w, act_b, score_w, score_b):
-    """``SlotActor.forward`` of one observation: n logits of the n occupied slots ``markers`` (n, F)
-    beside the robot row (R,). The encoder's first layer reads [markers, robot] as two products."""
+def _slot_embeddings(markers, robot, enc_w_markers, enc_w_robot, enc_b, enc2_w, enc2_b, in_w, in_b, out_w, out_b,
+                     ff1_w, ff1_b, ff2_w, ff2_b, norm1_w, norm1_b, norm2_w, norm2_b, eps, norm_first, heads):
+    """The extractor's slot embeddings (n, d) of the n occupied slots ``markers`` (n, F) beside the
+    robot row (R,): encoder, then the attention layers. The encoder's first layer reads
+    [markers, robot] as two products."""
     x = np.dot(markers, enc_w_markers) + (np.dot(robot, enc_w_robot) + enc_b)
     _relu(x)
     x = np.dot(x, enc2_w) + enc2_b
@@ -349,9 +444,53 @@ def _actor_logits(markers, robot, enc_w_markers, enc_w_robot, enc_b, enc2_w, enc
             _relu(hidden)
             x = x + (np.dot(hidden, ff2_w[layer]) + ff2_b[layer])
             _layer_norm_rows(x, norm2_w[layer], norm2_b[layer], eps[layer])
+    return x
+
+
+@njit(fastmath=True)
+def _pointer_head(x, act_w, act_b, score_w, score_b):
+    """The actor's per-slot MLP and score: one logit per row of the embeddings ``x``."""
     hidden = np.dot(x, act_w) + act_b
     _relu(hidden)
     return np.dot(hidden, score_w) + score_b
+
+
+@njit(fastmath=True)
+def _pooled_value(x, robot, robot_w, robot_b, c1_w, c1_b, c2_w, c2_b, value_w, value_b):
+    """The critic's value of one observation from its occupied slots' embeddings ``x``: mean and
+    max over the rows, the robot's encoding, the critic's MLP and the value head."""
+    n, d = x.shape
+    pooled = np.empty((1, 3 * d), np.float32)
+    for j in range(d):
+        total = np.float32(0.0)
+        top = x[0, j]
+        for i in range(n):
+            total += x[i, j]
+            top = max(top, x[i, j])
+        pooled[0, j] = total / n
+        pooled[0, d + j] = top
+    encoded = np.dot(robot, robot_w) + robot_b
+    for j in range(d):
+        pooled[0, 2 * d + j] = max(encoded[j], np.float32(0.0))
+    hidden = np.dot(pooled, c1_w) + c1_b
+    _relu(hidden)
+    hidden = np.dot(hidden, c2_w) + c2_b
+    _relu(hidden)
+    return np.dot(hidden[0], value_w) + value_b
+
+
+@njit(fastmath=True)
+def _rollout_outputs(markers, counts, robot, slot_weights, head, critic):
+    """Logits (B, K; 0 for the empty slots, which the masks rule out) and values (B,) of a batch."""
+    b, k = markers.shape[0], markers.shape[1]
+    logits = np.zeros((b, k), np.float32)
+    values = np.empty(b, np.float32)
+    for row in range(b):
+        n = counts[row]
+        x = _slot_embeddings(np.ascontiguousarray(markers[row, :n]), robot[row], *slot_weights)
+        logits[row, :n] = _pointer_head(x, *head)
+        values[row] = _pooled_value(x, robot[row], *critic)
+    return logits, values
 
 
 def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor]:
