@@ -156,8 +156,9 @@ class MarkerSetPolicy(MaskableActorCriticPolicy):
     def forward(self, obs: dict, deterministic: bool = False, action_masks=None):
         """SB3's forward pass (actions, values, log-probabilities). While collecting rollouts (eval
         mode, no gradient, masks given) the logits and values come from the numba kernels
-        (``RolloutKernel``, about a third of torch's time for a batch of 8), and the actions are
-        drawn from them by SB3's masked distribution as before; otherwise torch computes them."""
+        (``RolloutKernel``: 1.6 s against torch's 2.1-2.6 s over 8,192 steps of 8 envs, docs/ppo.md),
+        and SB3's masked distribution draws the actions from them as before; otherwise torch
+        computes them."""
         outputs = self._kernel_outputs(obs, action_masks)
         if outputs is None:
             return super().forward(obs, deterministic=deterministic, action_masks=action_masks)
@@ -223,8 +224,8 @@ class SlotActor(nn.Module):
 
 
 class FrozenActor:
-    """``SlotActor``'s forward pass as one numba kernel (``_actor_logits``) over a copy of the
-    weights, for greedy decisions: what a sweep or a validation runs, decision after decision,
+    """``SlotActor``'s forward pass in numba (``_slot_embeddings``, then ``_pointer_head``) over a
+    copy of the weights, for greedy decisions: what a sweep or a validation runs, decision after decision,
     under weights that do not change.
 
     Torch pays 5-20 us of dispatch for each of a decision's forty operations; the kernel pays one
@@ -308,7 +309,7 @@ class RolloutKernel:
 
 
 def _kernel_knows(layer: nn.Module) -> bool:
-    """Whether ``_actor_logits`` computes this layer: torch's encoder layer with ReLU, its attention
+    """Whether ``_slot_embeddings`` computes this layer: torch's encoder layer with ReLU, its attention
     with one packed input projection and biases, and no extra keys."""
     if not isinstance(layer, nn.TransformerEncoderLayer) or layer.activation is not th.nn.functional.relu:
         return False
