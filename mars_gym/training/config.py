@@ -15,7 +15,7 @@ from mars_gym.observation import feature_names
 
 __all__ = ["DEFAULT_CONFIG", "load_config", "check_config", "merge_config", "env_kwargs", "stages",
            "is_adaptive", "validation_sets", "validation_weighted_envs", "FROM_VALIDATION", "LOSS_WEIGHT_POWER",
-           "total_timesteps", "worker_env", "resume_problem", "policy_kwargs"]
+           "total_timesteps", "worker_env", "resume_problem", "policy_kwargs", "stage_learning_rate", "STAGE_KEYS"]
 
 #: the shipped hyperparameters and training env (package data); a config file gives the keys it changes
 DEFAULT_CONFIG = Path(str(importlib.resources.files("mars_gym.training") / "ppo.yaml"))
@@ -111,6 +111,17 @@ def stages(cfg: dict) -> list[tuple[int, int, list[dict]]]:
 def validation_sets(cfg: dict) -> list[dict]:
     """The env section of each validation set: the base env with the set's entry over it."""
     return [worker_env(cfg, entry) for entry in cfg["validation"].get("sets") or [{}]]
+
+
+#: the keys of a curriculum stage: its steps, its worker envs, and optionally its own learning rate
+#: (over ``ppo.learning_rate``; a lower one to fine-tune after the stages before)
+STAGE_KEYS = {"timesteps", "envs", "learning_rate"}
+
+
+def stage_learning_rate(cfg: dict, index: int) -> float:
+    """The learning rate of curriculum stage ``index``: its own, else ``ppo.learning_rate``."""
+    stage = cfg["curriculum"][index]
+    return float(stage.get("learning_rate", cfg["ppo"]["learning_rate"]))
 
 
 def is_adaptive(stage: dict) -> bool:
@@ -266,9 +277,14 @@ def check_config(cfg: dict) -> None:
         raise ValueError("'curriculum' must be a list of stages")
     workers = None
     for i, stage in enumerate(cfg["curriculum"]):
-        if not isinstance(stage, dict) or set(stage) != {"timesteps", "envs"}:
-            raise ValueError(f"'curriculum[{i}]' must have exactly 'timesteps' and 'envs', got {stage!r}")
+        if not isinstance(stage, dict) or not {"timesteps", "envs"} <= set(stage) <= STAGE_KEYS:
+            raise ValueError(f"'curriculum[{i}]' must have 'timesteps' and 'envs' (and may have "
+                             f"'learning_rate'), got {stage!r}")
         _positive_int(f"curriculum[{i}].timesteps", stage["timesteps"])
+        if "learning_rate" in stage:
+            rate = stage["learning_rate"]
+            if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not 0 < rate < math.inf:
+                raise ValueError(f"'curriculum[{i}].learning_rate' must be a number > 0, got {rate!r}")
         if is_adaptive(stage):
             if i == 0:
                 raise ValueError(f"'curriculum[0].envs' must list its env entries, not {FROM_VALIDATION!r}: the "

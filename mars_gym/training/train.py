@@ -49,6 +49,7 @@ from .config import (
     load_config,
     policy_kwargs,
     resume_problem,
+    stage_learning_rate,
     stages,
     validation_sets,
     validation_weighted_envs,
@@ -168,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
                 venv = make_vec_env(cfg, envs, seed + 100 * index + model.num_timesteps)
                 venv_key = _venv_key(cfg, index, model.num_timesteps)
                 model.set_env(venv)
+            # the stage's learning rate (its own or ppo.learning_rate), constant over the stage
+            model.learning_rate = stage_learning_rate(cfg, index)
+            model._setup_lr_schedule()  # SB3's own schedule of a constant rate
             drawn = f", workers drawn from validation: {_drawn(envs, cfg)}" if adaptive else ""
             print(f"stage {index + 1}/{len(plan)}: steps {max(start, model.num_timesteps)}-{chunk_end}{drawn}",
                   flush=True)
