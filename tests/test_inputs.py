@@ -96,6 +96,9 @@ def test_a_partial_training_config_runs_over_the_defaults_and_a_typo_fails_first
                         ("curriculum: [{timesteps: 8, envs: [{}]}, {timesteps: 8, envs: [{}, {}]}]",
                          "every stage needs the same number"),
                         ("validation: {map_seeds: [50, 60]}", "overlap 'env.train_seeds'"),
+                        ("curriculum: [{timesteps: 8, envs: [{}], learning_rate: 0}]",
+                         r"'curriculum\[0\].learning_rate' must be a number > 0"),
+                        ("curriculum: [{timesteps: 8, envs: [{}], lr: 0.1}]", "may have 'learning_rate'"),
                         ("warm_start: {epochs: -1}", "'warm_start.epochs'")):
         bad = tmp_path / "bad.yaml"
         bad.write_text(text + "\n")

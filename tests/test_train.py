@@ -21,8 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 TINY = {
     "env": {"size": [100, 140], "families": ["office", "cave"], "max_markers": 8},
-    "curriculum": [{"timesteps": 256, "envs": [{}, {}]}, {"timesteps": 128, "envs": [{"size": [110, 150]},
-                                                                                   {"robot": {"m2p": 10}}]}],
+    "curriculum": [{"timesteps": 256, "envs": [{}, {}]},
+                   {"timesteps": 128, "learning_rate": 5.0e-5, "envs": [{"size": [110, 150]}, {"robot": {"m2p": 10}}]}],
     "warm_start": {"episodes": 1, "dagger_rounds": 1, "dagger_episodes": 1, "epochs": 1, "value_episodes": 1,
                    "value_epochs": 2},
     "validation": {"map_seeds": [900000, 900001], "start_seeds": 1, "freq": 128,
@@ -73,6 +73,10 @@ def test_training_writes_a_run_folder(tiny_model):
     assert meta["validation"]["sensor"] == "ideal" and meta["validation"]["pose"] == "exact"
     assert meta["validation"]["sets"] == TINY["validation"]["sets"]
     assert [110, 150] in meta["trained_on"]["sizes"]
+    from sb3_contrib import MaskablePPO
+
+    final = MaskablePPO.load(run / "model.zip", device="cpu")  # the last stage ran at its own rate
+    assert final.learning_rate == 5.0e-5 and final.lr_schedule(1.0) == 5.0e-5
 
 
 @pytest.mark.slow  # a training run in a subprocess
@@ -256,11 +260,13 @@ def test_a_run_with_an_adaptive_stage_redraws_its_workers_at_each_validation(tmp
     assert steps == [0, 64, 128, 192]
 
 
-def test_the_next_run_s_config_loads_and_ends_adaptive():
-    from mars_gym.training.config import is_adaptive, load_config, stages
+def test_the_all_robots_config_loads_and_ends_at_a_lower_learning_rate():
+    from mars_gym.training.config import is_adaptive, load_config, stage_learning_rate, stages
 
     cfg = load_config(ROOT / "train" / "ppo_all_robots.yaml")
-    assert is_adaptive(cfg["curriculum"][-1]) and not is_adaptive(cfg["curriculum"][0])
+    assert not any(is_adaptive(stage) for stage in cfg["curriculum"])
+    assert stage_learning_rate(cfg, 2) < stage_learning_rate(cfg, 1) == cfg["ppo"]["learning_rate"]
+    assert cfg["curriculum"][2]["envs"] == cfg["curriculum"][1]["envs"]  # the same workers, fine-tuned
     from mars_gym.training.domain_randomisation import domain_from_table
 
     fixed = {(e["preset"], e["sensor"]) for _, _, envs in stages(cfg)[:-1] for e in envs if not e.get("domain")}
