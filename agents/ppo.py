@@ -62,7 +62,7 @@ class PPOAgent(Agent):
         # eval.py keys runs by it: a retrained model is a new agent, its runs are made again
         self.identity = {"model_sha1": hashlib.sha1(self.model_path.read_bytes()).hexdigest()[:12]}
         self.deterministic = bool(deterministic)
-        # greedy decisions under fixed weights: the actor in numpy (FrozenActor), several times the eager speed
+        # greedy decisions under fixed weights: the actor as numba kernels (FrozenActor), faster than eager
         self.actor = self.model.policy.frozen_actor() if self.deterministic else None
         self.name = "ppo"
         self._checked = None

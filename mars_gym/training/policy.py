@@ -225,8 +225,8 @@ class SlotActor(nn.Module):
 
 class FrozenActor:
     """``SlotActor``'s forward pass in numba (``_slot_embeddings``, then ``_pointer_head``) over a
-    copy of the weights, for greedy decisions: what a sweep or a validation runs, decision after decision,
-    under weights that do not change.
+    copy of the weights, for greedy decisions: what a sweep or a validation runs, decision after
+    decision, under weights that do not change.
 
     Torch pays 5-20 us of dispatch for each of a decision's forty operations; the kernel pays one
     call, and its matrix products go to BLAS (docs/ppo.md has the figures; the trace and freeze used
@@ -244,20 +244,16 @@ class FrozenActor:
         if not self.compiled:
             self.eager = copy.deepcopy(actor).eval()
             return
-
         self.weights = _slot_weights(actor, self.extractor.n_slot_features)
         self.head = _head_weights(actor)
 
     def logits(self, obs: dict) -> np.ndarray:
         """The occupied slots' logits of one observation (slot 0's alone when none is occupied)."""
-        fx = self.extractor
         if not self.compiled:
             with th.no_grad():
-                return self.eager(*_occupied(obs, fx))[0].numpy()
-        n = max(1, int(np.count_nonzero(np.asarray(obs["mask"]) > 0.5)))
-        markers = np.asarray(obs["markers"], dtype=np.float32).reshape(fx.n_slots, fx.n_slot_features)[:n]
-        return _pointer_head(_slot_embeddings(markers, np.asarray(obs["robot"], dtype=np.float32), *self.weights),
-                             *self.head)
+                return self.eager(*_occupied(obs, self.extractor))[0].numpy()
+        markers, robot = _occupied_rows(obs, self.extractor)
+        return _pointer_head(_slot_embeddings(markers, robot, *self.weights), *self.head)
 
     def __call__(self, obs: dict, masks) -> int:
         """The most likely unmasked slot, as ``MarkerSetPolicy.greedy_slot``."""
@@ -494,15 +490,19 @@ def _rollout_outputs(markers, counts, robot, slot_weights, head, critic):
     return logits, values
 
 
-def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor]:
-    """One observation's occupied slots (1, n, F) and its robot row (1, R); n >= 1: with no
-    occupied slot, slot 0 alone, as the extractor keeps it."""
-    k, f = fx.n_slots, fx.n_slot_features
+def _occupied_rows(obs: dict, fx: MarkerSetExtractor) -> tuple[np.ndarray, np.ndarray]:
+    """One observation's occupied slots (n, F) and its robot row (R,), float32 views; n >= 1: with
+    no occupied slot, slot 0 alone, as the extractor keeps it."""
     n = max(1, int(np.count_nonzero(np.asarray(obs["mask"]) > 0.5)))
-    # views of the observation's arrays with the batch axis added in numpy: two torch calls, not four
-    markers = th.from_numpy(np.asarray(obs["markers"], dtype=np.float32).reshape(1, k, f)[:, :n])
-    robot = th.from_numpy(np.asarray(obs["robot"], dtype=np.float32)[None])
-    return markers, robot
+    markers = np.asarray(obs["markers"], dtype=np.float32).reshape(fx.n_slots, fx.n_slot_features)[:n]
+    return markers, np.asarray(obs["robot"], dtype=np.float32)
+
+
+def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor]:
+    """``_occupied_rows`` as tensors with a batch axis: (1, n, F) and (1, R)."""
+    markers, robot = _occupied_rows(obs, fx)
+    # views with the batch axis added in numpy: two torch calls, not four
+    return th.from_numpy(markers[None]), th.from_numpy(robot[None])
 
 
 def _masked_argmax(logits: np.ndarray, masks) -> int:
