@@ -10,6 +10,10 @@ Kept apart from the env so that variants can be swapped in by one keyword (``obs
   diagonal); kept because the shipped model was trained on it.
 - ``"none"`` (``NoObservation``): a constant, for agents that never read the observation
   (the scripted rules read ``marker_view()``); they then pay nothing for building one.
+
+``CriticTruth`` is not an observation of the robot's: it summarises the truth's unexplored free
+space for a critic that trains beside the actor (``MarsExploreEnv(critic_truth=True)`` adds it as
+the key ``"truth"``; the actor never reads it, so a trained policy decides without it).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from .selection import soonest_first
 
 __all__ = ["OBSERVATIONS", "make_observation", "feature_names", "ObservationType", "Slots", "MarkerObservation",
            "MarkerListObservation", "NoObservation", "V2_FEATURES", "V2_EXTRAS", "V2_ROBOT", "BASE_FEATURES",
-           "EXTRA_FEATURES", "ROBOT_FEATURES"]
+           "EXTRA_FEATURES", "ROBOT_FEATURES", "CriticTruth", "TRUTH_FEATURES", "TRUTH_KEY"]
 
 OBSERVATIONS = ("v2", "v1", "none")
 
@@ -445,6 +449,107 @@ class NoObservation(ObservationType):
 
     def observe(self, explorer, max_episode_poses: int, slots: Slots | None = None) -> dict[str, np.ndarray]:
         return {"none": self._zero.copy()}
+
+
+#: the observation key of ``CriticTruth``'s values
+TRUTH_KEY = "truth"
+#: octants of the bearing from the heading (counter-clockwise), near (within TRUTH_NEAR_RANGES mS) and far
+TRUTH_FEATURES = (("unknown_area",) + tuple(f"near_{k}" for k in range(8)) + tuple(f"far_{k}" for k in range(8))
+                  + ("mean_distance", "nearest_distance"))
+TRUTH_NEAR_RANGES = 4.0
+#: areas are counted in mS^2 and scaled by log1p(area) / log1p(cap): the caps of the whole and of a part
+TRUTH_AREA_CAP, TRUTH_NEAR_AREA_CAP = 256.0, 64.0
+
+
+class CriticTruth:
+    """What the actor cannot see, for the critic alone while training: where the observable free
+    space that is still unknown lies (the truth's, design §9's denominator), around the robot.
+
+    A marker list tells the actor where to look next but not how much is left behind the markers,
+    which is what the return depends on; a critic given the truth predicts it better, and its
+    advantages are less noisy (the ground-truth critic of marmotlab's large-scale exploration,
+    Cao et al. 2023). ``TRUTH_FEATURES``, each in [-1, 1], areas in mS^2 on a log scale:
+
+    - ``unknown_area``: all of it;
+    - ``near_k`` / ``far_k``: the part within / beyond 4 mS in octant k of the bearing from the
+      heading (k = 0 straight ahead, counter-clockwise);
+    - ``mean_distance`` and ``nearest_distance`` of it, in 8 mS (as v2's ``drive``), clipped.
+
+    The cells are sampled on a lattice of half a block (block = mS / 3), fixed per episode by
+    ``reset``, so a decision costs microseconds. All -1 when nothing is left.
+    """
+
+    def __init__(self):
+        self.stride = 1
+        self.samples_x = np.zeros(0, dtype=np.int64)
+        self.samples_y = np.zeros(0, dtype=np.int64)
+
+    @staticmethod
+    def space() -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, shape=(len(TRUTH_FEATURES),), dtype=np.float32)
+
+    def reset(self, explorer) -> None:
+        """Sample the episode's observable free cells (the explorer's truth, fixed by its start)."""
+        self.stride = max(1, int(explorer.block_size) // 2)
+        s = self.stride
+        ys, xs = np.nonzero(explorer.observable[s // 2 :: s, s // 2 :: s])
+        self.samples_x = (xs * s + s // 2).astype(np.int64)
+        self.samples_y = (ys * s + s // 2).astype(np.int64)
+
+    def observe(self, explorer) -> np.ndarray:
+        cfg = explorer.config
+        x, y, theta = explorer.pose
+        out = np.empty(len(TRUTH_FEATURES), dtype=np.float32)
+        _truth_features(out, explorer.grid, self.samples_x, self.samples_y, float(self.stride) ** 2, x, y, theta,
+                        float(cfg.max_range), TRUTH_NEAR_RANGES, TRUTH_AREA_CAP, TRUTH_NEAR_AREA_CAP)
+        return out
+
+
+@njit
+def _octant(rx, ry):
+    """Octant 0-7 (counter-clockwise from +x) of the vector (rx, ry), without atan2."""
+    if ry >= 0.0:
+        if rx > 0.0:
+            return 0 if ry < rx else 1
+        return 2 if ry > -rx else 3
+    if rx < 0.0:
+        return 4 if -ry < -rx else 5
+    return 6 if -ry > rx else 7
+
+
+@njit
+def _truth_features(out, grid, xs, ys, cell_area, x, y, theta, max_range, near_ranges, area_cap, near_cap):
+    near = np.zeros(8)
+    far = np.zeros(8)
+    total = 0.0
+    weighted = 0.0
+    nearest = np.inf
+    c, s = math.cos(theta), math.sin(theta)
+    for i in range(xs.shape[0]):
+        if grid[ys[i], xs[i]] != UNKNOWN:
+            continue
+        dx = xs[i] + 0.5 - x
+        dy = ys[i] + 0.5 - y
+        ranges = math.sqrt(dx * dx + dy * dy) / max_range
+        k = _octant(dx * c + dy * s, dy * c - dx * s)  # in the robot's frame
+        if ranges < near_ranges:
+            near[k] += cell_area
+        else:
+            far[k] += cell_area
+        total += cell_area
+        weighted += cell_area * ranges
+        nearest = min(nearest, ranges)
+    unit = max_range * max_range
+    out[0] = 2.0 * min(1.0, math.log1p(total / unit) / math.log1p(area_cap)) - 1.0
+    for k in range(8):
+        out[1 + k] = 2.0 * min(1.0, math.log1p(near[k] / unit) / math.log1p(near_cap)) - 1.0
+        out[9 + k] = 2.0 * min(1.0, math.log1p(far[k] / unit) / math.log1p(area_cap)) - 1.0
+    if total > 0.0:
+        out[17] = 2.0 * min(1.0, weighted / total / 8.0) - 1.0
+        out[18] = 2.0 * min(1.0, nearest / 8.0) - 1.0
+    else:
+        out[17] = -1.0
+        out[18] = -1.0
 
 
 def feature_names(extra) -> tuple[str, ...]:

@@ -208,6 +208,7 @@ def test_a_sweep_in_this_process_says_so_and_an_edited_map_keeps_its_earlier_ima
     ({"planner": "x"}, "unknown planner 'x'"),
     ({"completion_check": "yes"}, "completion_check must be True or False"),
     ({"end_on_empty": "no"}, "end_on_empty must be True or False"),  # bool("no") would be True
+    ({"critic_truth": "no"}, "critic_truth must be True or False"),
     ({"map": 5}, "map must be a built-in name"),
     ({"robot": "x"}, "robot must be a dict"),
     ({"plan_on": "dreams"}, "unknown plan_on"),

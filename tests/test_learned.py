@@ -282,3 +282,116 @@ def test_a_mask_from_another_step_is_named(set_model):
     masks[:3] = True
     with pytest.raises(ValueError, match="different steps"):
         model.policy.frozen_actor()(obs, masks)
+
+
+def _truth_by_definition(explorer, stride):
+    """CriticTruth's features from their definitions: the observable free cells of the episode's
+    lattice still unknown, with atan2's octants (the kernel compares instead)."""
+    from mars_gym.knowledge import UNKNOWN
+
+    mr = explorer.config.max_range
+    x, y, theta = explorer.pose
+    ys, xs = np.nonzero(explorer.observable)
+    on = (xs % stride == stride // 2) & (ys % stride == stride // 2) & (explorer.grid[ys, xs] == UNKNOWN)
+    xs, ys = xs[on], ys[on]
+    ranges = np.hypot(xs + 0.5 - x, ys + 0.5 - y) / mr
+    bearing = np.mod(np.arctan2(ys + 0.5 - y, xs + 0.5 - x) - theta, 2 * np.pi)
+    octant = np.minimum(7, bearing // (np.pi / 4)).astype(int)
+    area = float(stride) ** 2 / mr**2
+
+    def scaled(a, cap):
+        return 2.0 * min(1.0, np.log1p(a) / np.log1p(cap)) - 1.0
+
+    near = [scaled(area * np.count_nonzero((octant == k) & (ranges < 4)), 64) for k in range(8)]
+    far = [scaled(area * np.count_nonzero((octant == k) & (ranges >= 4)), 256) for k in range(8)]
+    dist = ([2 * min(1, ranges.mean() / 8) - 1, 2 * min(1, ranges.min() / 8) - 1] if xs.size else [-1.0, -1.0])
+    return np.array([scaled(area * xs.size, 256), *near, *far, *dist])
+
+
+def test_the_critic_s_truth_follows_its_definition_and_changes_no_episode():
+    from gymnasium.utils.env_checker import check_env
+
+    from mars_gym.observation import TRUTH_FEATURES
+
+    plain = MarsExploreEnv(map=rooms_map(), preset="map3", max_markers=16)
+    told = MarsExploreEnv(map=rooms_map(), preset="map3", max_markers=16, critic_truth=True)
+    assert told.observation_space["truth"].shape == (len(TRUTH_FEATURES),)
+    check_env(told, skip_render_check=True)
+    a, _ = plain.reset(seed=5)
+    b, _ = told.reset(seed=5)
+    areas, done = [], False
+    while not done:
+        assert set(b) == set(a) | {"truth"} and all(np.array_equal(a[k], b[k]) for k in a)
+        assert told.observation_space.contains(b)
+        np.testing.assert_allclose(b["truth"], _truth_by_definition(told.explorer, told.critic_truth.stride),
+                                   atol=1e-5)
+        areas.append(float(b["truth"][0]))
+        a, _, done, truncated, info_a = plain.step(1)
+        b, _, done_b, truncated_b, info_b = told.step(1)
+        assert info_a["poses"] == info_b["poses"] and (done, truncated) == (done_b, truncated_b)
+        done = done or truncated
+    assert len(areas) > 3 and areas[0] > -0.5 and np.all(np.diff(areas) <= 1e-6)  # the unknown only shrinks
+
+
+def test_the_rollout_kernel_reads_the_critic_s_truth():
+    from stable_baselines3.common.utils import obs_as_tensor
+
+    env = MarsExploreEnv(map=rooms_map(), preset="map3", max_markers=16, critic_truth=True)
+    policy = MaskablePPO(MarkerSetPolicy, env, seed=1, device="cpu", n_steps=32, batch_size=32).policy
+    pairs = _episode_observations(env, 16)
+    batch = {k: np.stack([obs[k] for obs, _ in pairs]) for k in pairs[0][0]}
+    masks = np.stack([m for _, m in pairs])
+    obs = obs_as_tensor(batch, "cpu")
+    policy.set_training_mode(False)
+    out = []
+    for kernel in (True, False):
+        policy.rollout_kernel = kernel
+        with th.no_grad():
+            out.append(policy(obs, deterministic=True, action_masks=masks))
+    assert policy._kernel is not None and policy._kernel.n_truth == batch["truth"].shape[1]
+    np.testing.assert_allclose(out[0][1].numpy(), out[1][1].numpy(), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(out[0][2].numpy(), out[1][2].numpy(), rtol=1e-5, atol=1e-5)
+    moved = {k: v.clone() for k, v in obs.items()}
+    moved["truth"] = -moved["truth"]
+    with th.no_grad():  # the value reads the truth, the actor does not
+        _, values, log_prob = policy(moved, deterministic=True, action_masks=masks)
+    assert not np.allclose(values.numpy(), out[0][1].numpy())
+    np.testing.assert_allclose(log_prob.numpy(), out[0][2].numpy(), rtol=1e-6, atol=1e-6)
+
+
+def test_a_model_given_the_critic_s_truth_keeps_its_values_and_choices(tmp_path):
+    from stable_baselines3.common.utils import obs_as_tensor
+
+    from mars_gym.training.policy import add_critic_truth
+
+    plain = MarsExploreEnv(map=rooms_map(), preset="map3", max_markers=16)
+    told = MarsExploreEnv(map=rooms_map(), preset="map3", max_markers=16, critic_truth=True)
+    model = MaskablePPO(MarkerSetPolicy, plain, seed=2, device="cpu", n_steps=32, batch_size=32)
+    model.learn(64)  # Adam's moments exist
+    with pytest.raises(ValueError, match="has no 'truth' key"):
+        add_critic_truth(model, plain.observation_space)
+    pairs = _episode_observations(told, 12)
+    batch = {k: np.stack([obs[k] for obs, _ in pairs]) for k in pairs[0][0]}
+    masks = np.stack([m for _, m in pairs])
+    obs = obs_as_tensor(batch, "cpu")
+
+    def outputs(policy, keys):
+        policy.set_training_mode(False)
+        with th.no_grad():
+            return policy({k: obs[k] for k in keys}, deterministic=True, action_masks=masks)
+
+    before = outputs(model.policy, plain.observation_space.spaces)
+    old_moment = next(iter(model.policy.optimizer.state_dict()["state"].values()))["exp_avg"].clone()
+    add_critic_truth(model, told.observation_space)
+    after = outputs(model.policy, told.observation_space.spaces)
+    assert th.equal(before[0], after[0])
+    np.testing.assert_allclose(after[1].numpy(), before[1].numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(after[2].numpy(), before[2].numpy(), rtol=1e-5, atol=1e-6)
+    first = model.policy.optimizer.state_dict()["state"][0]["exp_avg"]
+    assert th.equal(first, old_moment)  # the moments went with their parameters
+    with pytest.raises(ValueError, match="reads the truth already"):
+        add_critic_truth(model, told.observation_space)
+    model.set_env(told)
+    model.learn(32, reset_num_timesteps=False)  # it trains on, and saves and loads with the new space
+    model.save(tmp_path / "told.zip")
+    assert MaskablePPO.load(tmp_path / "told.zip", env=told, device="cpu").policy.features_extractor.n_truth

@@ -10,12 +10,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from ..config import RobotConfig, default_preset_name, preset
 from ..explorer import BLOCK_RULES, PRUNE_DEFAULT, Explorer, MarkerView, check_planning
 from ..markers import cluster_labels
 from ..movers import MoverConfig, mover_preset
-from ..observation import CLUSTER_LINK_GAMMAS, Slots, make_observation
+from ..observation import CLUSTER_LINK_GAMMAS, TRUTH_KEY, CriticTruth, Slots, make_observation
 from ..odometry import PoseConfig, pose_preset
 from ..render import HumanViewer, PygameMissing, render_frame, write_final_map
 from ..selection import ttr_among
@@ -80,6 +81,9 @@ class MarsExploreEnv(gym.Env):
       share of the map, markers alive, budget used.
     - ``"none"``: ``{"none": [0]}``, for agents that never read it (the scripted rules): they
       then pay nothing for building one; slot actions still work.
+    - With ``critic_truth=True``, one more key, ``truth``: where the truth's observable free space
+      still unknown lies around the robot (``observation.CriticTruth``), for a critic in training
+      only. It is privileged: no agent reads it, and a policy's actor never does.
 
     ## Rewards
     ``-(poses simulated in the step) / reward_scale``, so that the return tracks the paper's NP
@@ -132,6 +136,7 @@ class MarsExploreEnv(gym.Env):
     - ``max_markers``: K, the number of marker slots. Default 32.
     - ``observation``: ``"v2"`` (default), ``"v1"`` or ``"none"``, see above.
     - ``marker_features``: extra per-marker features of the observation. Default none.
+    - ``critic_truth``: add the critic's privileged key ``truth`` (see Observation Space). Default False.
     - ``target_pose_cap``: poses one target may take before it is abandoned; default the poses to
       drive 4 x (H + W) at top speed (sized from measured runs: docs/selection.md).
     - ``prune_unreachable``: drop a marker once G shows that the robot can never reach it (no
@@ -234,6 +239,7 @@ class MarsExploreEnv(gym.Env):
         end_on_empty: bool = True,
         observation: str = "v2",
         marker_features: tuple[str, ...] = (),
+        critic_truth: bool = False,
         sensor: str | SensorConfig = "ideal",
         sensor_settings: dict | None = None,
         pose: str | PoseConfig = "exact",
@@ -270,7 +276,7 @@ class MarsExploreEnv(gym.Env):
                              "not action_type='goal'")
         for name, value in (("end_on_empty", end_on_empty), ("completion_check", completion_check),
                             ("coverage_penalty", coverage_penalty), ("prune_unreachable", prune_unreachable),
-                            ("retrace", retrace)):
+                            ("retrace", retrace), ("critic_truth", critic_truth)):
             # bool("no") is True: a switch takes a bool (numpy's too), or None where it has a default
             if not isinstance(value, (bool, np.bool_)) and not (value is None and name == "prune_unreachable"):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
@@ -310,6 +316,11 @@ class MarsExploreEnv(gym.Env):
         self._episode_budget_arg = None if max_episode_poses is None else int(max_episode_poses)
         self.observer = make_observation(observation, max_markers, marker_features)
         self.observation_space = self.observer.space()
+        self.critic_truth = CriticTruth() if critic_truth else None
+        if self.critic_truth is not None:
+            if observation == "none":
+                raise ValueError("critic_truth=True goes with a marker observation, not observation='none'")
+            self.observation_space = spaces.Dict({**self.observation_space.spaces, TRUTH_KEY: CriticTruth.space()})
         self.action_type = make_action(action_type)
         self.action_space = self.action_type.space(self)
         self.explorer: Explorer | None = None
@@ -376,7 +387,9 @@ class MarsExploreEnv(gym.Env):
         self.max_episode_poses = self._episode_budget(world)
         self._terminal = False
         self._slots = Slots(explorer, self.observer)
-        self._obs = self.observer.observe(explorer, self.max_episode_poses, self._slots)
+        if self.critic_truth is not None:
+            self.critic_truth.reset(explorer)
+        self._obs = self._observe()
         self._potential = self.potential()
         if self.render_mode == "human":
             self.render()
@@ -452,7 +465,7 @@ class MarsExploreEnv(gym.Env):
         self._potential = potential
         self._terminal = terminated or truncated
         self._slots = Slots(ex, self.observer)  # the slot order of this step, for the observer and the action
-        self._obs = self.observer.observe(ex, self.max_episode_poses, self._slots)
+        self._obs = self._observe()
         info = self._info(step_poses=used, exact=self._terminal)
         info["invalid_action"] = invalid
         info["target_end"] = ex.target_end
@@ -461,6 +474,12 @@ class MarsExploreEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._obs, float(reward), bool(terminated), bool(truncated), info
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        obs = self.observer.observe(self.explorer, self.max_episode_poses, self._slots)
+        if self.critic_truth is not None:
+            obs[TRUTH_KEY] = self.critic_truth.observe(self.explorer)
+        return obs
 
     def _region_of(self, marker_id: int) -> np.ndarray:
         """Ids of the markers in the cluster of ``marker_id`` now (links under 1.5 gamma)."""

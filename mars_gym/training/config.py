@@ -77,6 +77,7 @@ def env_kwargs(cfg: dict, env: dict | None = None, maps=None) -> dict:
         "completion_check": bool(e.get("completion_check", True)),
         "reward_scale": float(e.get("reward_scale", 1000.0)),
         "reward_unit": str(e.get("reward_unit", "pose")),
+        "critic_truth": e.get("critic_truth", False),  # the env names a value that is not a bool
         "shaping_gamma": float(cfg["ppo"]["gamma"]) if e.get("shaping", False) else None,
         "sensor": str(e.get("sensor", "ideal")),
         "pose": str(e.get("pose", "exact")),
@@ -323,7 +324,7 @@ def check_config(cfg: dict) -> None:
 
 #: what a config made before these keys existed ran with
 OLD_DEFAULTS = {"workers_per_entry": 1, "torch_threads": {"collect": 1, "update": 1}, "validation": {"sets": [{}]},
-                "env": {"reward_unit": "pose"}}
+                "env": {"reward_unit": "pose", "critic_truth": False}}
 
 
 def _fill_missing(given: dict, defaults: dict) -> dict:

@@ -9,7 +9,10 @@ reached first), so a network that reads slot i as a fixed input learns an order,
    so that a marker is judged beside the others (a lone marker left behind, a cluster);
 3. the actor scores each slot with one shared head: one logit per slot (a pointer network,
    Vinyals et al. 2015), so that permuting the slots permutes the logits;
-4. the critic reads the mean and max over the occupied slots and the robot's features.
+4. the critic reads the mean and max over the occupied slots and the robot's features, and,
+   where the observation has it (``MarsExploreEnv(critic_truth=True)``), the truth's unexplored
+   free space (``observation.CriticTruth``): privileged, for training only, as the actor never
+   reads it.
 
 It is a ``MaskableActorCriticPolicy`` of sb3-contrib: MaskablePPO trains it as it is, and the
 action masks of the env set the empty slots' logits to -inf.
@@ -27,9 +30,10 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from mars_gym._jit import njit
+from mars_gym.observation import TRUTH_KEY
 
 __all__ = ["MarkerSetExtractor", "SlotActorCritic", "SlotLogits", "MarkerSetPolicy", "SlotActor", "FrozenActor",
-           "RolloutKernel"]
+           "RolloutKernel", "add_critic_truth"]
 
 
 def _slot_layout(observation_space: spaces.Dict) -> tuple[int, int, int]:
@@ -50,18 +54,22 @@ class MarkerSetExtractor(BaseFeaturesExtractor):
 
     The features are ``K * d`` slot values then ``pool_dim`` summary values; ``SlotActorCritic``
     splits them again. An observation with no occupied slot (a finished episode) keeps slot 0
-    as a key, so that attention never divides by zero.
+    as a key, so that attention never divides by zero. With the critic's privileged key
+    (``TRUTH_KEY``) in the observation space, its encoding joins the summary (``pool_dim`` 4 d,
+    else 3 d), which only the critic reads.
     """
 
     def __init__(self, observation_space: spaces.Dict, embed_dim: int = 64, n_heads: int = 4, n_layers: int = 2):
         k, f, r = _slot_layout(observation_space)
         self.n_slots, self.n_slot_features, self.n_robot = k, f, r
         self.embed_dim = int(embed_dim)
-        self.pool_dim = 3 * self.embed_dim
+        self.n_truth = int(observation_space[TRUTH_KEY].shape[0]) if TRUTH_KEY in observation_space.spaces else 0
+        self.pool_dim = (4 if self.n_truth else 3) * self.embed_dim
         super().__init__(observation_space, features_dim=k * self.embed_dim + self.pool_dim)
         d = self.embed_dim
         self.encoder = nn.Sequential(nn.Linear(f + r, d), nn.ReLU(), nn.Linear(d, d))
         self.robot_encoder = nn.Sequential(nn.Linear(r, d), nn.ReLU())
+        self.truth_encoder = nn.Sequential(nn.Linear(self.n_truth, d), nn.ReLU()) if self.n_truth else None
         self.layers = nn.ModuleList(
             nn.TransformerEncoderLayer(d, n_heads, dim_feedforward=2 * d, dropout=0.0, batch_first=True)
             for _ in range(int(n_layers)))
@@ -78,7 +86,10 @@ class MarkerSetExtractor(BaseFeaturesExtractor):
         weight = keep.unsqueeze(-1).float()
         mean = (x * weight).sum(dim=1) / weight.sum(dim=1)
         peak = x.masked_fill(~keep.unsqueeze(-1), -1e4).amax(dim=1)
-        pooled = th.cat([mean, peak, self.robot_encoder(robot)], dim=-1)
+        parts = [mean, peak, self.robot_encoder(robot)]
+        if self.truth_encoder is not None:
+            parts.append(self.truth_encoder(obs[TRUTH_KEY]))
+        pooled = th.cat(parts, dim=-1)
         return th.cat([x.flatten(1), pooled], dim=-1)
 
 
@@ -279,9 +290,14 @@ class RolloutKernel:
         self.slot_weights = _slot_weights(actor, fx.n_slot_features)
         self.head = _head_weights(actor)
         robot, critic = fx.robot_encoder[0], policy.mlp_extractor.critic
-        self.critic = (_matrix(robot), _vector(robot.bias), _matrix(critic[0]), _vector(critic[0].bias),
-                       _matrix(critic[2]), _vector(critic[2].bias), np.array(_matrix(policy.value_net)[:, 0]),
-                       np.float32(policy.value_net.bias.item()))
+        if fx.truth_encoder is not None:
+            truth_w, truth_b = _matrix(fx.truth_encoder[0]), _vector(fx.truth_encoder[0].bias)
+        else:  # no privileged input: empty weights, which the kernel skips
+            truth_w, truth_b = np.zeros((0, 0), np.float32), np.zeros(0, np.float32)
+        self.n_truth = fx.n_truth
+        self.critic = (_matrix(robot), _vector(robot.bias), truth_w, truth_b, _matrix(critic[0]),
+                       _vector(critic[0].bias), _matrix(critic[2]), _vector(critic[2].bias),
+                       np.array(_matrix(policy.value_net)[:, 0]), np.float32(policy.value_net.bias.item()))
 
     def _now(self) -> tuple[int, ...]:
         return tuple(p._version for p in self._parameters)
@@ -299,9 +315,54 @@ class RolloutKernel:
         markers = np.ascontiguousarray(obs["markers"].numpy().reshape(-1, self.n_slots, self.n_slot_features),
                                        dtype=np.float32)
         robot = np.ascontiguousarray(obs["robot"].numpy(), dtype=np.float32)
-        logits, values = _rollout_outputs(markers, counts.astype(np.int64), robot, self.slot_weights, self.head,
-                                          self.critic)
+        truth = (np.ascontiguousarray(obs[TRUTH_KEY].numpy(), dtype=np.float32) if self.n_truth
+                 else np.zeros((robot.shape[0], 0), np.float32))
+        logits, values = _rollout_outputs(markers, counts.astype(np.int64), robot, truth, self.slot_weights,
+                                          self.head, self.critic)
         return th.from_numpy(logits), th.from_numpy(values).reshape(-1, 1)
+
+
+def add_critic_truth(model, observation_space: spaces.Dict):
+    """Give a trained MaskablePPO ``model`` of ``MarkerSetPolicy`` the critic's privileged input:
+    its policy is made again for ``observation_space`` (the old one with ``TRUTH_KEY``) and takes
+    the old weights, the truth encoder's own freshly drawn, and the critic's first layer zero on
+    the new encoding, so the values, logits and actions are the old policy's until training moves
+    them. Adam's moments go with their parameters (by name; zero for what is new). For a run that
+    branches from a checkpoint made without the input (docs/ppo.md, the privileged critic's A/B).
+    Returns ``model``, changed in place."""
+    if TRUTH_KEY not in observation_space.spaces:
+        raise ValueError(f"add_critic_truth: the observation space has no {TRUTH_KEY!r} key "
+                         f"(make the env with critic_truth=True), keys {sorted(observation_space.spaces)}")
+    old = model.policy
+    if old.features_extractor.n_truth:
+        raise ValueError("add_critic_truth: the model's critic reads the truth already")
+    old_names = [name for name, _ in old.named_parameters()]
+    old_state = old.optimizer.state_dict()
+    model.observation_space = observation_space
+    model._setup_model()  # SB3's own: the policy and the rollout buffer for the new space
+    new = model.policy
+    widened = "mlp_extractor.critic.0.weight"
+    target = new.state_dict()
+    with th.no_grad():
+        for name, value in old.state_dict().items():
+            if name == widened:
+                target[name].zero_()
+                target[name][:, : value.shape[1]] = value
+            else:
+                target[name].copy_(value)
+    new.load_state_dict(target)
+    moments = dict(zip(old_names, (old_state["state"].get(i) for i in range(len(old_names)))))
+    state = new.optimizer.state_dict()
+    for i, (name, param) in enumerate(new.named_parameters()):
+        carried = moments.get(name)
+        if carried is None:
+            continue
+        if name == widened:
+            carried = {key: (th.cat([v, th.zeros(v.shape[0], param.shape[1] - v.shape[1])], dim=1)
+                             if th.is_tensor(v) and v.dim() == 2 else v) for key, v in carried.items()}
+        state["state"][i] = carried
+    new.optimizer.load_state_dict(state)
+    return model
 
 
 def _kernel_knows(layer: nn.Module) -> bool:
@@ -453,11 +514,13 @@ def _pointer_head(x, act_w, act_b, score_w, score_b):
 
 
 @njit(fastmath=True)
-def _pooled_value(x, robot, robot_w, robot_b, c1_w, c1_b, c2_w, c2_b, value_w, value_b):
+def _pooled_value(x, robot, truth, robot_w, robot_b, truth_w, truth_b, c1_w, c1_b, c2_w, c2_b, value_w, value_b):
     """The critic's value of one observation from its occupied slots' embeddings ``x``: mean and
-    max over the rows, the robot's encoding, the critic's MLP and the value head."""
+    max over the rows, the robot's encoding, the privileged ``truth``'s (where ``truth_w`` is not
+    empty), the critic's MLP and the value head."""
     n, d = x.shape
-    pooled = np.empty((1, 3 * d), np.float32)
+    extra = truth_w.shape[1]
+    pooled = np.empty((1, 3 * d + extra), np.float32)
     for j in range(d):
         total = np.float32(0.0)
         top = x[0, j]
@@ -469,6 +532,10 @@ def _pooled_value(x, robot, robot_w, robot_b, c1_w, c1_b, c2_w, c2_b, value_w, v
     encoded = np.dot(robot, robot_w) + robot_b
     for j in range(d):
         pooled[0, 2 * d + j] = max(encoded[j], np.float32(0.0))
+    if extra:
+        encoded = np.dot(truth, truth_w) + truth_b
+        for j in range(extra):
+            pooled[0, 3 * d + j] = max(encoded[j], np.float32(0.0))
     hidden = np.dot(pooled, c1_w) + c1_b
     _relu(hidden)
     hidden = np.dot(hidden, c2_w) + c2_b
@@ -477,7 +544,7 @@ def _pooled_value(x, robot, robot_w, robot_b, c1_w, c1_b, c2_w, c2_b, value_w, v
 
 
 @njit(fastmath=True)
-def _rollout_outputs(markers, counts, robot, slot_weights, head, critic):
+def _rollout_outputs(markers, counts, robot, truth, slot_weights, head, critic):
     """Logits (B, K; 0 for the empty slots, which the masks rule out) and values (B,) of a batch."""
     b, k = markers.shape[0], markers.shape[1]
     logits = np.zeros((b, k), np.float32)
@@ -486,7 +553,7 @@ def _rollout_outputs(markers, counts, robot, slot_weights, head, critic):
         n = counts[row]
         x = _slot_embeddings(np.ascontiguousarray(markers[row, :n]), robot[row], *slot_weights)
         logits[row, :n] = _pointer_head(x, *head)
-        values[row] = _pooled_value(x, robot[row], *critic)
+        values[row] = _pooled_value(x, robot[row], truth[row], *critic)
     return logits, values
 
 

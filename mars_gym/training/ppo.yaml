@@ -13,6 +13,7 @@ env:                        # the base of every worker's env; a curriculum entry
   completion_check: true    # design §13: train with the shadow-effect check on
   reward_scale: 16.0        # T per unit of reward: 1,000 poses of the base robot (T = 62.5 poses)
   reward_unit: range_time   # every robot's reward in its own T, as v2's observation (docs/ppo.md; was pose)
+  critic_truth: false       # the critic also reads the truth's unexplored space (CriticTruth; training only)
   shaping: true             # potential-based shaping on the unknown observable space, gamma = ppo.gamma
   sensor: ideal             # the LiDAR (mars_gym.sensor presets; docs/realism.md); train.py --sensor
   pose: exact               # exact | odometry | matched (mars_gym.odometry); train.py --pose
