@@ -136,3 +136,27 @@ def test_compare_reports_the_paired_geometric_mean_and_its_interval(tmp_path):
     lo, hi = (float(v) for v in lines["all"][4].split("-"))
     assert lo < 0.63 < hi  # resampling the maps moves the mean: the interval is not a point
     assert lines["all"][-1].startswith("0, 0")  # the unpaired truncated run is not counted
+
+
+def test_two_sweeps_into_one_folder_lose_no_row(tmp_path):
+    from mars_gym.evaluation.report import COLUMNS, merge_runs, read_runs, write_runs
+    from mars_gym.evaluation.sweep import run_key
+
+    def row(agent, seed, poses, params=""):
+        r = dict.fromkeys(COLUMNS, "")
+        r.update(map="rooms", map_digest="d", preset="map3", agent=agent, seed=str(seed), settings="s",
+                 agent_params=params, poses=str(poses))
+        return r
+
+    path = tmp_path / "runs.csv"
+    old_model = row("ppo", 0, 900, params='{"model_sha1": "old"}')
+    write_runs(path, [row("msp", 0, 100), old_model])
+    # sweep A read both at its start, and runs ppo again with a new model (the old row dropped)
+    a_rows = [row("msp", 0, 100)]
+    # meanwhile sweep B (other agents) wrote its first row, from what it read
+    write_runs(path, [*read_runs(path), row("ttr", 0, 80)])
+    a_rows.append(row("ppo", 0, 70, params='{"model_sha1": "new"}'))
+    merged = merge_runs(path, a_rows, [old_model], run_key, order=lambda r: r["agent"])
+    on_disk = read_runs(path)
+    assert on_disk == merged
+    assert [(r["agent"], r["poses"]) for r in on_disk] == [("msp", "100"), ("ppo", "70"), ("ttr", "80")]

@@ -40,7 +40,7 @@ from mars_gym.sensor import sensor_names
 from mars_gym.world import MapError, World
 
 from .backends import BACKENDS, check_ray, run_here, run_pool, run_ray
-from .report import figure7, read_runs, summary_markdown, write_runs
+from .report import figure7, merge_runs, read_runs, summary_markdown
 from .sweep import RunTask, expand_maps, parse_agent, run_key, run_slot
 
 __all__ = ["main"]
@@ -241,9 +241,10 @@ def _sweep(args) -> int:
     if len(kept) < len(rows):
         print(f"{len(rows) - len(kept)} runs in {runs_path} were made by another version of an agent "
               f"(its parameters or model): they are run again")
-    rows = kept
-    done = {run_key(r) for r in rows if not r.get("error")}
-    rows = [r for r in rows if not (r.get("error") and run_key(r) in rank)]  # failed runs of this sweep rerun
+    done = {run_key(r) for r in kept if not r.get("error")}
+    retried = [r for r in kept if r.get("error") and run_key(r) in rank]  # failed runs of this sweep rerun
+    dropped = [r for r in rows if r not in kept] + retried
+    rows = [r for r in kept if r not in retried]
     todo = [dataclasses.replace(t, image=t.seed == 0) for t in tasks if t.key() not in done]
     # longest first (a stable sort keeps the agents' order within a map): with a pool, a long
     # run started last leaves the other workers idle at the end
@@ -271,8 +272,8 @@ def _sweep(args) -> int:
                 label = f"{task.map}@{task.map_digest[:8]}"
             write_atomic(out / "maps" / f"{_file_name(label)}_{_file_name(task.agent)}.png", image)
         rows.append(row)
-        rows.sort(key=sweep_order)
-        write_runs(runs_path, rows)
+        # with the rows another sweep into this --out wrote meanwhile (merge_runs: none is lost)
+        rows[:] = merge_runs(runs_path, rows, dropped, run_key, order=sweep_order)
         if row["error"]:
             failures.append(row)
         text = (f"{task.map} {task.agent} s{task.seed}: "

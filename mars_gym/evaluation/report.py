@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -49,6 +50,41 @@ def read_runs(path: Path) -> list[dict]:
         raise ValueError(f"{path}: not a runs.csv of this version of eval.py (missing columns "
                          f"{sorted(set(COLUMNS) - set(rows[0]))}); give a new --out")
     return rows
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """An exclusive lock beside ``path`` (``.NAME.lock``) while the block runs: POSIX ``flock``,
+    which the OS drops when a process dies; where there is no ``fcntl`` (Windows), no lock."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on the platforms we test
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with (path.parent / f".{path.name}.lock").open("a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def merge_runs(path: Path, rows: list[dict], dropped: list[dict], key, order=None) -> list[dict]:
+    """Write ``rows`` to ``path`` with the rows that another sweep into the same folder wrote
+    meanwhile, sorted by ``order`` (a sort key, or None), and return them all. A row on disk whose
+    ``key`` none of ``rows`` has, and that is not one of ``dropped`` (the rows this sweep read and
+    chose to run again), is kept. Under a lock, so that two sweeps writing one runs.csv at once
+    lose no row (each wrote what it had read at its start before: docs/ppo.md lost runs that way)."""
+    ours = {key(r) for r in rows}
+    gone = [tuple(sorted(r.items())) for r in dropped]
+    with _locked(path):
+        others = [r for r in read_runs(path) if key(r) not in ours and tuple(sorted(r.items())) not in gone]
+        merged = [*rows, *others]
+        if order is not None:
+            merged.sort(key=order)
+        write_runs(path, merged)
+    return merged
 
 
 def write_runs(path: Path, rows: list[dict]) -> None:
