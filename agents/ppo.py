@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mars_gym.observation import feature_names
+from mars_gym.observation import TRUTH_KEY, feature_names
 
 from .base import Agent
 
@@ -64,6 +64,10 @@ class PPOAgent(Agent):
         self.deterministic = bool(deterministic)
         # greedy decisions under fixed weights: the actor as numba kernels (FrozenActor), faster than eager
         self.actor = self.model.policy.frozen_actor() if self.deterministic else None
+        # a critic trained on the truth (critic_truth) reads a key no agent's env need give: the
+        # actor never reads it, so zeros in its place leave the action distribution as it is
+        spaces = self.model.observation_space.spaces
+        self._truth_pad = (np.zeros(spaces[TRUTH_KEY].shape, dtype=np.float32) if TRUTH_KEY in spaces else None)
         self.name = "ppo"
         self._checked = None
 
@@ -101,6 +105,8 @@ class PPOAgent(Agent):
         if self.deterministic:
             action = self.actor(obs, masks)
         else:
+            if self._truth_pad is not None and TRUTH_KEY not in obs:
+                obs = {**obs, TRUTH_KEY: self._truth_pad}
             action, _ = self.model.predict(obs, action_masks=masks, deterministic=False)
             action = int(np.asarray(action).reshape(()))
         if not masks[action]:  # cannot happen with masks applied; a guard, not a fallback

@@ -395,3 +395,10 @@ def test_a_model_given_the_critic_s_truth_keeps_its_values_and_choices(tmp_path)
     model.learn(32, reset_num_timesteps=False)  # it trains on, and saves and loads with the new space
     model.save(tmp_path / "told.zip")
     assert MaskablePPO.load(tmp_path / "told.zip", env=told, device="cpu").policy.features_extractor.n_truth
+    (tmp_path / "told.json").write_text(json.dumps({"max_markers": 16, "observation": "v2", "marker_features": []}))
+    for deterministic in (True, False):  # the agent's env need not give the critic's key
+        agent = PPOAgent(tmp_path / "told.zip", deterministic=deterministic, seed=0)
+        env = agent.make_env(map=rooms_map(), preset="map3")
+        obs, info = env.reset(seed=0)
+        agent.reset(env, obs, info, seed=0)
+        assert "truth" not in obs and env.action_masks()[agent.act(env, obs, info)]
