@@ -84,6 +84,7 @@ def export(run: Path, cfg: dict, target: Path) -> None:
     meta = {"max_markers": kwargs["max_markers"], "observation": kwargs["observation"],
             "marker_features": list(kwargs["marker_features"]),
             "policy": "mars_gym.training.policy.MarkerSetPolicy",
+            "critic_truth": bool(kwargs["critic_truth"]),  # the critic read the truth in training (not the actor)
             "trained_on": {"families": e["families"], "train_seeds": e["train_seeds"],
                            "robots": [json.loads(r) for r in robots],
                            "sizes": sorted({tuple(env["size"]) for _, _, envs in stages(cfg) for env in envs}),
