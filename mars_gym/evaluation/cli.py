@@ -243,8 +243,9 @@ def _sweep(args) -> int:
               f"(its parameters or model): they are run again")
     done = {run_key(r) for r in kept if not r.get("error")}
     retried = [r for r in kept if r.get("error") and run_key(r) in rank]  # failed runs of this sweep rerun
-    dropped = [r for r in rows if r not in kept] + retried
-    rows = [r for r in kept if r not in retried]
+    kept_ids, retried_ids = {id(r) for r in kept}, {id(r) for r in retried}
+    dropped = [r for r in rows if id(r) not in kept_ids] + retried
+    rows = [r for r in kept if id(r) not in retried_ids]
     todo = [dataclasses.replace(t, image=t.seed == 0) for t in tasks if t.key() not in done]
     # longest first (a stable sort keeps the agents' order within a map): with a pool, a long
     # run started last leaves the other workers idle at the end

@@ -77,7 +77,7 @@ def merge_runs(path: Path, rows: list[dict], dropped: list[dict], key, order=Non
     chose to run again), is kept. Under a lock, so that two sweeps writing one runs.csv at once
     lose no row (each wrote what it had read at its start before: docs/ppo.md lost runs that way)."""
     ours = {key(r) for r in rows}
-    gone = [tuple(sorted(r.items())) for r in dropped]
+    gone = {tuple(sorted(r.items())) for r in dropped}
     with _locked(path):
         others = [r for r in read_runs(path) if key(r) not in ours and tuple(sorted(r.items())) not in gone]
         merged = [*rows, *others]
