@@ -70,9 +70,9 @@ def _locked(path: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def merge_runs(path: Path, rows: list[dict], dropped: list[dict], key, order=None) -> list[dict]:
+def merge_runs(path: Path, rows: list[dict], dropped: list[dict], key, order) -> list[dict]:
     """Write ``rows`` to ``path`` with the rows that another sweep into the same folder wrote
-    meanwhile, sorted by ``order`` (a sort key, or None), and return them all. A row on disk whose
+    meanwhile, sorted by ``order`` (a sort key), and return them all. A row on disk whose
     ``key`` none of ``rows`` has, and that is not one of ``dropped`` (the rows this sweep read and
     chose to run again), is kept. Under a lock, so that two sweeps writing one runs.csv at once
     lose no row (each wrote what it had read at its start before: docs/ppo.md lost runs that way)."""
@@ -80,9 +80,7 @@ def merge_runs(path: Path, rows: list[dict], dropped: list[dict], key, order=Non
     gone = {tuple(sorted(r.items())) for r in dropped}
     with _locked(path):
         others = [r for r in read_runs(path) if key(r) not in ours and tuple(sorted(r.items())) not in gone]
-        merged = [*rows, *others]
-        if order is not None:
-            merged.sort(key=order)
+        merged = sorted([*rows, *others], key=order)
         write_runs(path, merged)
     return merged
 
