@@ -115,7 +115,7 @@ class RobotConfig:
         return int(math.ceil(3 * 2 * math.pi / self.turn_rate + 3 * self.obstacle_dist / self.speed_px))
 
     def loop_config(self, planner_index: int, end_on_empty: bool, target_pose_cap: int,
-                    prune: bool, local_blocks: bool = True) -> np.ndarray:
+                    prune: bool, local_blocks: bool = True, follow_replan: bool = False) -> np.ndarray:
         """The robot's settings in px and poses as the pose-loop kernels read them (a
         ``state.LOOP_CONFIG`` record: ``cfg.max_range``, ``cfg.radius``, ...), with the explorer's
         options that the loop reads; an array of one record, ``[0]`` the record."""
@@ -139,6 +139,7 @@ class RobotConfig:
         cfg["target_pose_cap"] = target_pose_cap
         cfg["prune_unreachable"] = 1 if prune else 0
         cfg["local_blocks"] = 1 if local_blocks else 0
+        cfg["follow_replan"] = 1 if follow_replan else 0
         return records
 
     def replace(self, **overrides) -> RobotConfig:

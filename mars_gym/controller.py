@@ -12,7 +12,9 @@ own that a test can call:
   planned path is dropped); without, it plans once (A5, or A* where A5 finds nothing or after a
   stall), drives to the waypoints one by one, and when they are used up goes straight for the
   target. A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with
-  A*; after ``max_plans`` such replans the target is abandoned (``track_progress``). With the
+  A*; after ``max_plans`` such replans the target is abandoned (``track_progress``). Free access
+  overrides that replan unless ``follow_replan`` is on: a target within reach plus a little of a
+  wall's far side keeps it, and the robot drives into the wall until the target is abandoned. With the
   pruning rule on (``prune_unreachable``, beyond the paper) a marker for which A* finds no path,
   and not even a search through unknown cells finds one (``planning.could_reach``), is dropped at
   once instead;
@@ -190,7 +192,10 @@ def plan(st, cfg, grid, d2, x, y, px, py, path):
     unless the target ends here (reached at a path's end, abandoned, or pruned)."""
     tx = st.tx
     ty = st.ty
-    if free_access(grid, d2, x, y, tx, ty, st.target_reach, cfg.obstacle_dist, cfg.radius):
+    # free access looks only as far as the reach radius short of the target, so it can hold where
+    # a wall stands between: with follow_replan, a stalled target follows its A* replan instead
+    if (cfg.follow_replan == 0 or st.plans == 0) and free_access(grid, d2, x, y, tx, ty, st.target_reach,
+                                                                  cfg.obstacle_dist, cfg.radius):
         if path.x.shape[0] > 0:
             path = no_path()
         st.path_pos = 0

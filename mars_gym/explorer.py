@@ -531,13 +531,15 @@ class Explorer:
     and the robot looks from there, before the map is declared complete (off by default, the
     paper's behaviour; ``_add_frontier_markers``). ``blocks`` is what an abandoned target blocks
     for new markers (``BLOCK_RULES``, design §7); ``retrace`` lets a wedged robot drive back along
-    its poses (design §7; False: the build before it).
+    its poses (design §7; False: the build before it). ``follow_replan`` makes a target that stalled
+    follow its A* replan even where it has free access (design §7; off: the paper's free access).
     """
 
     def __init__(self, world: World | str, config: RobotConfig | str = "map1", planner: str = "a5",
                  completion_check: bool = False, plan_on: str = "knowledge", end_on_empty: bool = True,
                  target_pose_cap: int | None = None, prune_unreachable: bool = PRUNE_DEFAULT,
-                 blocks: str = "local", retrace: bool = True, sensor: SensorConfig | str = "ideal",
+                 blocks: str = "local", retrace: bool = True, follow_replan: bool = False,
+                 sensor: SensorConfig | str = "ideal",
                  pose: PoseConfig | str = "exact", cell_size: float | None = None,
                  movers: MoverConfig | str = "static"):
         self.world = load_map(world)
@@ -572,6 +574,7 @@ class Explorer:
             raise ValueError(f"unknown blocks rule {blocks!r}; known: {list(BLOCK_RULES)}")
         self.blocks = blocks
         self.retrace = bool(retrace)
+        self.follow_replan = bool(follow_replan)
         self.target_pose_cap = int(target_pose_cap) if target_pose_cap is not None else default_target_pose_cap(
             self.world.shape, self.config)
         self.end_on_empty = bool(end_on_empty)
@@ -591,7 +594,7 @@ class Explorer:
         self.block_size = max(1, int(math.ceil(cfg.max_range / 3.0)))
         self._loop_config = cfg.loop_config(planner_index=PLANNERS.index(planner), end_on_empty=self.end_on_empty,
                                            target_pose_cap=self.target_pose_cap, prune=self.prune_unreachable,
-                                           local_blocks=blocks == "local")
+                                           local_blocks=blocks == "local", follow_replan=self.follow_replan)
         self._fill_realism()
         self._range_offsets = range_offsets(cfg.max_range)
         #: (n, fn): fn(explorer) is called after every n-th pose (recording, live view); the

@@ -109,6 +109,7 @@ LOOP_CONFIG = np.dtype([
     ("target_pose_cap", _I),  # poses one target may take before it is abandoned (0: no cap)
     ("prune_unreachable", _I),  # 1: drop markers that G shows the robot cannot reach (beyond the paper)
     ("local_blocks", _I),  # 1: an abandoned target blocks what G shows unreachable; 0: a disk (design §7)
+    ("follow_replan", _I),  # 1: after a stall the A* replan is followed even with free access (design §7)
     # an imperfect robot (docs/realism.md): 0 is the paper's (ideal sensor, exact pose)
     ("realism", _I),  # 1: the noisy sensor, the fused map and the believed pose run
     ("sense_range", _F),  # the sensor's own range (px, >= max_range): the scan matcher reads returns out to it

@@ -209,6 +209,7 @@ def test_a_sweep_in_this_process_says_so_and_an_edited_map_keeps_its_earlier_ima
     ({"completion_check": "yes"}, "completion_check must be True or False"),
     ({"end_on_empty": "no"}, "end_on_empty must be True or False"),  # bool("no") would be True
     ({"critic_truth": "no"}, "critic_truth must be True or False"),
+    ({"follow_replan": "no"}, "follow_replan must be True or False"),
     ({"map": 5}, "map must be a built-in name"),
     ({"robot": "x"}, "robot must be a dict"),
     ({"plan_on": "dreams"}, "unknown plan_on"),

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from mars_gym import Explorer
 from mars_gym.controller import evade_direction, front_blocked
@@ -182,3 +183,36 @@ def test_plan_takes_the_target_with_free_access_and_a_waypoint_through_the_door_
     assert end == state.END_NONE and st["astar_plans"] == 1 and st["routes"] == 1 and path.x.shape[0] > 1
     assert (gx, gy) == (path.x[st["path_pos"]], path.y[st["path_pos"]]) and math.hypot(gx - 40.5, gy - 60.5) > 0
     assert path.x[-1] > 80  # the path ends beyond the wall, through the door
+
+
+@pytest.mark.parametrize("follow_replan", [False, True])
+def test_a_stalled_target_with_free_access_through_a_wall_follows_its_replan_only_with_follow_replan(follow_replan):
+    # free access looks no further than the reach radius short of the target: from 6 px before the
+    # wall it holds for a target 9 px beyond it, which no pose in this room comes within reach of.
+    # On map3 a PPO run stood at such a spot for 7 targets in a row (design §7): drive, stall,
+    # replan with A*, drop the plan for free access, drive into the wall again, until abandoned
+    from mars_gym import state
+    from mars_gym.config import preset
+    from mars_gym.controller import no_path, plan
+    from mars_gym.selection import free_access
+
+    cfg = preset("map3").loop_config(planner_index=1, end_on_empty=True, target_pose_cap=0, prune=False,
+                                     follow_replan=follow_replan)[0]
+    st = state.new_loop_state()[0]
+    st["rotating"] = 0
+    grid, d2 = _known_rooms()
+    x, y, tx, ty = 74.5, 30.5, 89.5, 30.5  # the wall stands at x = 80-82; its door at y = 52-67
+    assert free_access(grid, d2, x, y, tx, ty, cfg["reach"], cfg["obstacle_dist"], cfg["radius"])
+    st["target_id"], st["tx"], st["ty"], st["target_reach"] = state.GOAL_ID, tx, ty, cfg["reach"]
+    px, py = np.array([x]), np.array([y])
+    gx, gy, end, path = plan(st, cfg, grid, d2, x, y, px, py, no_path())
+    assert (gx, gy, end, path.x.shape[0]) == (tx, ty, state.END_NONE, 0)  # not stalled: straight at it
+    st["plans"] = 1  # as track_progress leaves a target that stalled once
+    st["force_astar"] = 1
+    gx, gy, end, path = plan(st, cfg, grid, d2, x, y, px, py, no_path())
+    assert end == state.END_NONE
+    if follow_replan:
+        assert st["astar_plans"] == 1 and path.x.shape[0] > 1 and (gx, gy) != (tx, ty)
+        assert path.y.max() > 52  # round by the door, not through the wall
+    else:
+        assert (gx, gy, path.x.shape[0], st["astar_plans"]) == (tx, ty, 0, 0)  # the paper's free access

@@ -338,3 +338,15 @@ def test_the_retry_rule_is_a_setting_of_its_own_in_the_key_and_the_row():
     assert retry.movers_config().retry_blocked and not paper.movers_config().retry_blocked
     with pytest.raises(ValueError, match="--retry-blocked needs --movers"):
         tasks("--retry-blocked")
+
+
+def test_follow_replan_reaches_every_run_and_keys_them_apart_leaving_today_s_keys_as_they_were():
+    def tasks(*extra):
+        return cli.build_tasks(cli.build_parser().parse_args(
+            ["--maps", "map3", "--agents", "msp", "frontier", "--seeds", "1", *extra]))[0]
+
+    before, after = tasks(), tasks("--follow-replan")
+    assert all("follow_replan" not in t.env for t in before)
+    assert [t.env["follow_replan"] for t in after] == [True, True]  # the goal agents' controller too
+    assert before[0].settings == cli.settings_key("map3", {}, before[0].env["prune_unreachable"])
+    assert {t.settings for t in after}.isdisjoint({t.settings for t in before})

@@ -147,6 +147,9 @@ class MarsExploreEnv(gym.Env):
       gamma / 2, the rule before (design §7). A reached one blocks the disk either way.
     - ``retrace``: a robot wedged where A* plans no way back to the start drives back along its
       own poses after an abandoned target (design §7). Default True; False is the build before.
+    - ``follow_replan``: a target that stalled follows its A* replan even where it has free access,
+      which looks no further than the reach radius short of the target and so can hold through a
+      wall (design §7). Default False, today's episodes.
     - ``max_episode_poses``: truncation; default 200 (H + W) / speed (5 M poses on map3).
     - ``reward_scale``: poses (or T, by ``reward_unit``) per unit of reward. Default 1000.
     - ``reward_unit``: ``"pose"`` (default) or ``"range_time"`` (T = mS / speed poses), what
@@ -230,6 +233,7 @@ class MarsExploreEnv(gym.Env):
         prune_unreachable: bool | None = None,
         blocks: str = "local",
         retrace: bool = True,
+        follow_replan: bool = False,
         max_episode_poses: int | None = None,
         reward_scale: float = 1000.0,
         reward_unit: str = "pose",
@@ -276,7 +280,8 @@ class MarsExploreEnv(gym.Env):
                              "not action_type='goal'")
         for name, value in (("end_on_empty", end_on_empty), ("completion_check", completion_check),
                             ("coverage_penalty", coverage_penalty), ("prune_unreachable", prune_unreachable),
-                            ("retrace", retrace), ("critic_truth", critic_truth)):
+                            ("retrace", retrace), ("follow_replan", follow_replan),
+                            ("critic_truth", critic_truth)):
             # bool("no") is True: a switch takes a bool (numpy's too), or None where it has a default
             if not isinstance(value, (bool, np.bool_)) and not (value is None and name == "prune_unreachable"):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
@@ -285,6 +290,7 @@ class MarsExploreEnv(gym.Env):
             raise ValueError(f"blocks must be one of {list(BLOCK_RULES)}, got {blocks!r}")
         self.blocks = blocks
         self.retrace = bool(retrace)
+        self.follow_replan = bool(follow_replan)
         if robot is not None and not isinstance(robot, dict):
             raise ValueError(f"robot must be a dict of preset settings (e.g. {{'max_range': 70}}), got {robot!r}")
         self.decision = decision
@@ -377,7 +383,8 @@ class MarsExploreEnv(gym.Env):
                                 completion_check=self.completion_check, plan_on=self.plan_on,
                                 end_on_empty=self.end_on_empty, target_pose_cap=self.target_pose_cap_arg,
                                 prune_unreachable=self.prune_unreachable, blocks=self.blocks,
-                                retrace=self.retrace, sensor=self.sensor, pose=self.pose, cell_size=self.cell_size,
+                                retrace=self.retrace, follow_replan=self.follow_replan,
+                                sensor=self.sensor, pose=self.pose, cell_size=self.cell_size,
                                 movers=self.movers)
             if index >= 0:
                 self._explorers[index] = explorer

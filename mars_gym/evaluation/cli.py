@@ -59,7 +59,7 @@ def expected_poses(world: World, cfg) -> float:
 
 
 def settings_key(preset: str, overrides: dict, prune: bool, decision: str = "target", sensor: str = "ideal",
-                 pose: str = "exact", movers: str = "static") -> str:
+                 pose: str = "exact", movers: str = "static", follow_replan: bool = False) -> str:
     settings = {"preset": preset, "set": overrides, "prune": prune}
     if decision != "target":  # keys of runs made before the setting existed stay valid
         settings["decision"] = decision
@@ -68,6 +68,8 @@ def settings_key(preset: str, overrides: dict, prune: bool, decision: str = "tar
         settings["pose"] = pose
     if movers != "static":  # likewise
         settings["movers"] = movers
+    if follow_replan:  # likewise
+        settings["follow_replan"] = True
     text = json.dumps(settings, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
@@ -128,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--prune", choices=("on", "off"), default="on" if PRUNE_DEFAULT else "off",
                         help="drop markers that G shows the robot cannot reach (default: the env's, "
                              f"{'on' if PRUNE_DEFAULT else 'off'}; off is the paper's behaviour)")
+    parser.add_argument("--follow-replan", action="store_true",
+                        help="a target that stalled follows its A* replan even where it has free access "
+                             "(design §7; off: today's episodes)")
     parser.add_argument("--reference", default=DEFAULT_REFERENCE,
                         help=f"the agent the others are compared with in summary.md (default {DEFAULT_REFERENCE})")
     return parser
@@ -153,7 +158,8 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
         cfg = make_preset(name, **overrides)  # bad keys or values fail here
         Explorer(entry.world, cfg).start_candidates()  # a map no robot fits fails here, naming both
         robots.append((name, expected_poses(entry.world, cfg),
-                       settings_key(name, overrides, prune, args.decision, args.sensor, args.pose, movers_label)))
+                       settings_key(name, overrides, prune, args.decision, args.sensor, args.pose, movers_label,
+                                    args.follow_replan)))
     specs = [parse_agent(text) for text in (args.agents or agents.names())]
     if any(s.name == "ppo" for s in specs):
         from agents.ppo import DEFAULT_MODEL
@@ -171,6 +177,7 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
     if len(set(s.label for s in specs)) < len(specs):
         raise ValueError(f"--agents: an agent is given twice ({[s.label for s in specs]})")
     tasks, labels = [], []
+    replan = {"follow_replan": True} if args.follow_replan else {}  # every agent's controller
     for entry, (name, cost, key) in zip(maps, robots):
         for spec in specs:
             # the marker-choosing settings go to the agents that choose markers and leave them open
@@ -189,7 +196,7 @@ def build_tasks(args) -> tuple[list[RunTask], dict[str, World], list[str]]:
                     tasks.append(RunTask(map=entry.label, map_digest=entry.digest, map_set=entry.map_set,
                                          path=entry.source, preset=name, agent=label, agent_name=spec.name,
                                          params=spec.params, agent_params=spec.params_json,
-                                         env={**env, "prune_unreachable": prune}, seed=seed, settings=key,
+                                         env={**env, "prune_unreachable": prune, **replan}, seed=seed, settings=key,
                                          overrides=overrides, cost=cost, sensor=args.sensor, pose=args.pose,
                                          movers=args.movers, movers_settings=movers_settings))
     labels = list(dict.fromkeys(labels))
