@@ -13,8 +13,9 @@ own that a test can call:
   stall), drives to the waypoints one by one, and when they are used up goes straight for the
   target. A goal that comes no closer for ``stall_limit`` poses makes the robot plan again, with
   A*; after ``max_plans`` such replans the target is abandoned (``track_progress``). Free access
-  overrides that replan unless ``follow_replan`` is on: a target within reach plus a little of a
-  wall's far side keeps it, and the robot drives into the wall until the target is abandoned. With the
+  overrides that replan unless ``follow_replan`` is on: a target a little more than the reach
+  radius away, beyond a wall, keeps free access, and the robot drives into the wall until the
+  target is abandoned (design §7). With the
   pruning rule on (``prune_unreachable``, beyond the paper) a marker for which A* finds no path,
   and not even a search through unknown cells finds one (``planning.could_reach``), is dropped at
   once instead;

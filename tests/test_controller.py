@@ -187,10 +187,10 @@ def test_plan_takes_the_target_with_free_access_and_a_waypoint_through_the_door_
 
 @pytest.mark.parametrize("follow_replan", [False, True])
 def test_a_stalled_target_with_free_access_through_a_wall_follows_its_replan_only_with_follow_replan(follow_replan):
-    # free access looks no further than the reach radius short of the target: from 6 px before the
-    # wall it holds for a target 9 px beyond it, which no pose in this room comes within reach of.
-    # On map3 a PPO run stood at such a spot for 7 targets in a row (design §7): drive, stall,
-    # replan with A*, drop the plan for free access, drive into the wall again, until abandoned
+    # free access looks no further than the reach radius short of the target: from 5.5 px before
+    # the wall (x = 80-82) it holds for a target 6.5 px beyond it, as the segment it checks ends in
+    # this room. On map3 a PPO run stood at such a spot for 7 targets in a row (design §7): drive,
+    # stall, replan with A*, drop the plan for free access, drive into the wall again, abandon
     from mars_gym import state
     from mars_gym.config import preset
     from mars_gym.controller import no_path, plan
