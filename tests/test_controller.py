@@ -63,12 +63,13 @@ def test_a_target_behind_the_robot_is_faced_in_place_before_the_robot_drives():
 
 # --- the controller's steps, one at a time, on records made as the explorer makes them ------------
 
-def _loop(preset_name="map3", planner=1):
+def _loop(preset_name="map3", planner=1, follow_replan=False):
     from mars_gym import state
     from mars_gym.config import preset
 
     # the kernels take the records; the tests read and set them by name
-    cfg = preset(preset_name).loop_config(planner_index=planner, end_on_empty=True, target_pose_cap=0, prune=False)[0]
+    cfg = preset(preset_name).loop_config(planner_index=planner, end_on_empty=True, target_pose_cap=0, prune=False,
+                                          follow_replan=follow_replan)[0]
     st = state.new_loop_state()[0]
     st["rotating"] = 0
     return st, cfg
@@ -192,14 +193,10 @@ def test_a_stalled_target_with_free_access_through_a_wall_follows_its_replan_onl
     # this room. On map3 a PPO run stood at such a spot for 7 targets in a row (design §7): drive,
     # stall, replan with A*, drop the plan for free access, drive into the wall again, abandon
     from mars_gym import state
-    from mars_gym.config import preset
     from mars_gym.controller import no_path, plan
     from mars_gym.selection import free_access
 
-    cfg = preset("map3").loop_config(planner_index=1, end_on_empty=True, target_pose_cap=0, prune=False,
-                                     follow_replan=follow_replan)[0]
-    st = state.new_loop_state()[0]
-    st["rotating"] = 0
+    st, cfg = _loop(planner=1, follow_replan=follow_replan)
     grid, d2 = _known_rooms()
     x, y, tx, ty = 74.5, 30.5, 89.5, 30.5  # the wall stands at x = 80-82; its door at y = 52-67
     assert free_access(grid, d2, x, y, tx, ty, cfg["reach"], cfg["obstacle_dist"], cfg["radius"])
