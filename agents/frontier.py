@@ -7,6 +7,16 @@ there) and not near a goal already tried. The agent drives to the best goal with
 controller (A* planner) and is done when no cluster of ``min_size`` cells with a reachable goal
 is left. Goals already tried are blacklisted: explore_lite blacklists the abandoned ones, and a
 reached goal whose frontier is still there is one the LiDAR cannot clear from that spot.
+
+Under a noisy sensor (any but ``ideal`` sensing with the exact pose) the fused map can close
+round the robot: cells thickened by range noise, with the clearance A* keeps, cut it off from
+the space it drove through, and no frontier is reachable (the Intel lab map under the UTM-30LX
+ended at 8.7 % after 1,470 poses). When no goal is left but frontiers are, and the robot reaches
+less of the passable map than it is cut off from, the agent drives to the reachable cell nearest
+the cut, beyond its reach radius (move_base's recovery: look again from another spot, so that
+later beams clear the cells), up to ``recoveries`` goals in a row, each away from the last. With
+an exact sensor the recovery is off, people walking or not (docs/movers.md saw no such trap), so
+that those episodes are the ones before it.
 """
 
 from __future__ import annotations
@@ -95,12 +105,15 @@ class FrontierAgent(Agent):
     env_options = {"end_on_empty": False, "planner": "astar", "observation": "none", "action_type": "goal"}
 
     def __init__(self, cost: str = "distance", min_size: int = 4, distance_weight: float = 3.0,
-                 size_weight: float = 1.0, search_ranges: float = 8.0, seed: int | None = None):
+                 size_weight: float = 1.0, search_ranges: float = 8.0, recoveries: int = 5,
+                 seed: int | None = None):
         super().__init__(seed)
         if cost not in ("distance", "explore_lite"):
             raise ValueError(f"unknown frontier cost {cost!r}; known: ['distance', 'explore_lite']")
         if int(min_size) < 1:
             raise ValueError(f"min_size must be >= 1, got {min_size!r}")
+        if isinstance(recoveries, bool) or not isinstance(recoveries, (int, np.integer)) or recoveries < 0:
+            raise ValueError(f"recoveries must be an integer >= 0, got {recoveries!r}")
         self.cost = cost
         self.min_size = int(min_size)
         self.distance_weight = float(distance_weight)
@@ -108,6 +121,10 @@ class FrontierAgent(Agent):
         self.search_ranges = float(search_ranges)
         self.max_clears = 2
         self._clears = 0
+        self.recoveries = int(recoveries)
+        self._recovering = 0  # recovery goals in a row
+        self._recovery_tried: np.ndarray | None = None  # near the goals of this row (forgetting keeps it)
+        self.recovered = 0  # recovery goals this episode
         self.name = "frontier" if cost == "distance" else "frontier-cost"
         self.blacklist: list[tuple[float, float]] = []
         self._last_goal: tuple[float, float] | None = None
@@ -119,6 +136,9 @@ class FrontierAgent(Agent):
         self._last_goal = None
         self._clears = 0
         self._blocked = None
+        self._recovering = 0
+        self._recovery_tried = None
+        self.recovered = 0
 
     def _forget_goals(self):
         self.blacklist = []
@@ -162,8 +182,38 @@ class FrontierAgent(Agent):
             self._clears += 1
             self._forget_goals()
             goal = self._best_goal(grid, clusters, dist, cfg)
+        if goal is not None:
+            self._recovering = 0
+            self._recovery_tried = None
+        elif self._recovering < self.recoveries and not (base.sensor.ideal and base.pose.exact):
+            # ``dist`` covers the whole map here: the windowed search found nothing
+            goal = self._recovery_goal(passable, dist, x, y, cfg.reach_px)
+            if goal is not None:
+                self._recovering += 1
+                self.recovered += 1
+                if self._recovery_tried is None:
+                    self._recovery_tried = np.zeros(grid.shape, np.uint8)
+                paint_disk_at(self._recovery_tried, goal[0], goal[1], (cfg.gamma_px / 2.0) ** 2 + cfg.reach_px ** 2, 1)
         self._last_goal = goal
         return GOAL_DONE if goal is None else np.array(goal, dtype=np.float64)
+
+    def _recovery_goal(self, passable, dist, x, y, reach):
+        """The reachable cell nearest the passable cells the robot is cut off from, when those
+        are more than it reaches (a map closed round it, not a finished one); None otherwise.
+        The cell lies beyond ``reach`` of the robot, or the goal would count as reached at once."""
+        reachable = np.isfinite(dist)
+        cut = passable & ~reachable
+        if int(cut.sum()) <= int(reachable.sum()):
+            return None
+        ys, xs = np.indices(dist.shape)
+        ok = reachable & ((xs + 0.5 - x) ** 2 + (ys + 0.5 - y) ** 2 > reach * reach)
+        if self._recovery_tried is not None:
+            ok &= self._recovery_tried == 0  # each try looks from elsewhere
+        if not ok.any():
+            return None
+        to_cut = cv2.distanceTransform((~cut).astype(np.uint8), cv2.DIST_L2, 5)
+        gy, gx = np.unravel_index(int(np.argmin(np.where(ok, to_cut, np.inf))), to_cut.shape)
+        return float(gx) + 0.5, float(gy) + 0.5
 
     def _cost(self, d, size):
         return d if self.cost == "distance" else self.distance_weight * d - self.size_weight * size

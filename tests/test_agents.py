@@ -1,5 +1,6 @@
 """The baselines (agents/): every agent completes a small map; routes; determinism; the registry."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -7,6 +8,7 @@ import agents
 from agents.frontier import frontier_clusters
 from agents.routes import aco_order, nearest_neighbour_order, path_length, two_opt, zigzag_order
 from mars_gym.envs import MarsExploreEnv
+from mars_gym.envs.action import GOAL_DONE
 from mars_gym.raster import paint_disk_at
 
 from .conftest import rooms_map
@@ -61,6 +63,66 @@ def test_frontier_ends_cleanly_with_an_unreachable_pocket():
     g[75:95, 115:135] = 255  # a closed free pocket: never reachable
     r = run("frontier", grid=g)
     assert r["terminated"] and not r["truncated"] and r["completeness"] >= 99.0
+
+
+def _boxed_in_env(sensor_ideal: bool, pose_exact: bool = True, movers_static: bool = True, cut_x: int = 40):
+    """A fake env (the views the frontier agent reads): a known room cut in two by a line of
+    (ghost) occupied cells, the robot in the small part, unknown space beyond the large one."""
+    from types import SimpleNamespace
+
+    from mars_gym.config import preset
+    from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN
+
+    grid = np.full((40, 120), FREE, np.uint8)
+    grid[[0, -1], :] = OCCUPIED
+    grid[:, 0] = OCCUPIED
+    grid[:, cut_x] = OCCUPIED  # the ghosts that closed the way back
+    grid[:, 100:] = UNKNOWN  # the frontier, at x = 99, out of reach
+    occupied = (grid == OCCUPIED).astype(np.uint8)
+    d = cv2.distanceTransform(1 - occupied, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    d2 = np.rint(d * d).astype(np.int32)
+    base = SimpleNamespace(knowledge_view=lambda: grid, obstacle_distance_view=lambda: d2,
+                           robot_pose=lambda: (8.5, 20.5, 0.0), config=preset("map3"),
+                           sensor=SimpleNamespace(ideal=sensor_ideal), pose=SimpleNamespace(exact=pose_exact),
+                           movers=SimpleNamespace(static=movers_static))
+    return SimpleNamespace(unwrapped=base)
+
+
+def test_frontier_recovers_when_ghost_cells_close_the_map_round_it_and_only_then():
+    # the Intel lab under the UTM-30LX: the frontier agent ended at 8.7 % when noise closed its room
+    agent = agents.make("frontier", seed=0)
+    env = _boxed_in_env(sensor_ideal=False)
+    agent.reset(env, None, {})
+    n = agent.recoveries
+    goals = [agent.act(env, None, {}) for _ in range(n + 1)]
+    for goal in goals[:n]:
+        assert not np.array_equal(goal, GOAL_DONE)
+        assert goal[0] < 40  # inside the robot's part, towards the line that cut it off
+        assert np.hypot(goal[0] - 8.5, goal[1] - 20.5) > 12.0  # beyond the reach radius: not reached at once
+    assert goals[0][0] == pytest.approx(36.5)  # the nearest such cell to the cut (clearance 3 > 2 + 1)
+    assert len({tuple(g) for g in goals[:n]}) == n  # each from another spot
+    assert np.array_equal(goals[n], GOAL_DONE) and agent.recovered == n == 5  # a bounded number in a row
+    # the paper's world (exact sensing, no mover) keeps the agent as it was; so does recoveries=0
+    for env, params in ((_boxed_in_env(sensor_ideal=True), {}), (_boxed_in_env(sensor_ideal=False), {"recoveries": 0})):
+        agent = agents.make("frontier", seed=0, **params)
+        agent.reset(env, None, {})
+        assert np.array_equal(agent.act(env, None, {}), GOAL_DONE)
+    # a drifting pose is a map that may be wrong too; people walking with an exact sensor are not
+    for env, recovers in ((_boxed_in_env(sensor_ideal=True, pose_exact=False), True),
+                          (_boxed_in_env(sensor_ideal=True, movers_static=False), False)):
+        agent = agents.make("frontier", seed=0)
+        agent.reset(env, None, {})
+        assert np.array_equal(agent.act(env, None, {}), GOAL_DONE) != recovers
+    with pytest.raises(ValueError, match="recoveries must be an integer >= 0, got -1"):
+        agents.make("frontier", recoveries=-1)
+
+
+def test_frontier_does_not_recover_where_the_robot_reaches_most_of_the_map():
+    # frontiers beyond reach in a map that is whole round the robot: a finished map, not a trap
+    env = _boxed_in_env(sensor_ideal=False, cut_x=80)  # the robot's part is the larger one
+    agent = agents.make("frontier", seed=0)
+    agent.reset(env, None, {})
+    assert np.array_equal(agent.act(env, None, {}), GOAL_DONE)
 
 
 def test_registry_builds_every_name_and_rejects_unknown_ones():
