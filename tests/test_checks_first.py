@@ -145,6 +145,21 @@ def test_profile_names_a_model_of_another_env(tmp_path, capsys):
              "does not read the env of", capsys, tmp_path, within_s=30)
 
 
+@pytest.mark.parametrize("argv, named", [
+    (["--workers", "--stage", "0"], "--stage must be 1-"),
+    (["--workers", "--stage", "9"], "--stage must be 1-"),
+    (["--stage", "2"], "--stage needs --workers"),
+])
+def test_profile_names_a_stage_it_cannot_run(argv, named, tmp_path, capsys):
+    _refused(profile.main, [*argv, "--steps", "8"], named, capsys, tmp_path)
+
+
+def test_profile_refuses_an_adaptive_stage_naming_it(tmp_path, capsys):
+    config = _config(tmp_path, "curriculum:\n  - {timesteps: 64, envs: [{}]}\n  - {timesteps: 64, envs: validation}\n")
+    _refused(profile.main, ["--config", str(config), "--workers", "--stage", "2", "--steps", "8"],
+             "draws its envs from validation", capsys, tmp_path)
+
+
 @pytest.mark.parametrize("missing", ["resolution", "origin"])
 def test_a_ros_yaml_without_resolution_or_origin_is_refused_as_map_server_does(missing, tmp_path):
     import cv2

@@ -308,3 +308,20 @@ def test_the_learning_curve_draws_each_validation_set_by_its_name(tmp_path):
     from PIL import Image
 
     assert Image.open(out).size[0] > 1500  # three panels, not two
+
+
+def test_profile_times_the_workers_of_the_stage_it_is_given(tmp_path, capsys, monkeypatch):
+    # stage 2 of TINY (another size, another robot): its entries are the workers made and timed
+    from mars_gym.training import environments, profile
+
+    made = []
+    original = environments.make_vec_env
+    monkeypatch.setattr(environments, "make_vec_env",
+                        lambda cfg, envs, seed: made.append(envs) or original(cfg, envs, seed))
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump({**TINY, "workers_per_entry": 1}))
+    assert profile.main(["--workers", "--config", str(config), "--stage", "2", "--steps", "16"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("stage 2: ") and ", 2 workers, rollout 32 (16 per worker)" in out
+    (envs,) = made
+    assert [e["size"] for e in envs] == [[110, 150], [100, 140]] and envs[1]["robot"] == {"m2p": 10}

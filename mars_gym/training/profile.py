@@ -1,7 +1,7 @@
 """Where training time goes: MaskablePPO on one env of the training config, under cProfile.
 
     python -m mars_gym.training.profile [--config CONFIG.yaml] [--steps 4096] [--model warm_start.zip]
-    python -m mars_gym.training.profile --workers [--config CONFIG.yaml] [--steps 8192] [--model M]
+    python -m mars_gym.training.profile --workers [--config CONFIG.yaml] [--stage N] [--steps 8192] [--model M]
 
 Runs ``--steps`` env steps of ``learn`` in this process (one env, no workers, so every second is
 seen) and splits the wall time into the simulator (``Explorer.advance``: poses, LiDAR, markers,
@@ -9,11 +9,12 @@ planning), the observation, the env's other work, the policy's forward passes wh
 the PPO update and the rest (SB3's buffers and callbacks). With ``--model`` the policy starts
 from that model (a warm start behaves like the trained policy; a fresh policy wanders).
 
-``--workers`` measures training as ``train.py`` runs it instead, with no profiler: the first
-stage's workers (``workers_per_entry`` per entry), the config's hyperparameters and torch threads,
-and decisions/s summed over the workers, with the wall time split into PPO's update, the policy's
-forward passes while collecting, and the rest (the workers' steps and SB3). The speed settings of
-ppo.yaml were chosen with it; give a config that changes one of them to measure it.
+``--workers`` measures training as ``train.py`` runs it instead, with no profiler: stage
+``--stage``'s workers (the first by default; ``workers_per_entry`` per entry), the config's
+hyperparameters and torch threads, and decisions/s summed over the workers, with the wall time
+split into PPO's update, the policy's forward passes while collecting, and the rest (the
+workers' steps and SB3). The speed settings of ppo.yaml were chosen with it; give a config that
+changes one of them to measure it.
 """
 
 from __future__ import annotations
@@ -50,7 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=4096)
     parser.add_argument("--model", default=None, help="start from this model (e.g. a run's warm_start.zip)")
     parser.add_argument("--workers", action="store_true",
-                        help="time training as train.py runs it (the first stage's workers), no profiler")
+                        help="time training as train.py runs it (a stage's workers), no profiler")
+    parser.add_argument("--stage", type=int, default=1,
+                        help="with --workers: the curriculum stage whose workers run (1 = the first)")
     args = parser.parse_args(argv)
     from .config import DEFAULT_CONFIG, env_kwargs, load_config, policy_kwargs
     from .environments import make_env_fn
@@ -73,7 +76,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.workers:
-        return _workers(cfg, args.steps, args.model, config or DEFAULT_CONFIG)
+        from .config import is_adaptive
+
+        n = len(cfg["curriculum"])
+        if not 1 <= args.stage <= n:
+            print(f"error: --stage must be 1-{n} for {config or DEFAULT_CONFIG}, got {args.stage}", file=sys.stderr)
+            return 2
+        if is_adaptive(cfg["curriculum"][args.stage - 1]):
+            print(f"error: --stage {args.stage} of {config or DEFAULT_CONFIG} draws its envs from validation "
+                  "(an adaptive stage): give a stage that lists them", file=sys.stderr)
+            return 2
+        return _workers(cfg, args.steps, args.model, config or DEFAULT_CONFIG, args.stage)
+    if args.stage != 1:
+        print("error: --stage needs --workers", file=sys.stderr)
+        return 2
     import torch as th
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -120,8 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _workers(cfg: dict, steps: int, model_path: str | None, config) -> int:
-    """``--workers``: the first stage's workers, timed as train.py runs them."""
+def _workers(cfg: dict, steps: int, model_path: str | None, config, stage: int = 1) -> int:
+    """``--workers``: stage ``stage``'s workers (1-based), timed as train.py runs them."""
     import torch as th
     from sb3_contrib import MaskablePPO
 
@@ -132,7 +148,7 @@ def _workers(cfg: dict, steps: int, model_path: str | None, config) -> int:
 
     threads = cfg["torch_threads"]
     th.set_num_threads(int(threads["collect"]))
-    venv = make_vec_env(cfg, stages(cfg)[0][2], int(cfg.get("seed", 0)))
+    venv = make_vec_env(cfg, stages(cfg)[stage - 1][2], int(cfg.get("seed", 0)))
     try:
         if model_path:
             try:
@@ -168,7 +184,7 @@ def _workers(cfg: dict, steps: int, model_path: str | None, config) -> int:
     finally:
         venv.close()
     done = model.num_timesteps - rollout
-    print(f"{done} env steps in {wall:.1f} s: {done / wall:.0f} decisions/s, {venv.num_envs} workers, "
+    print(f"stage {stage}: {done} env steps in {wall:.1f} s: {done / wall:.0f} decisions/s, {venv.num_envs} workers, "
           f"rollout {rollout} ({model.n_steps} per worker), {model.n_epochs} epochs of batches of "
           f"{model.batch_size}, torch threads {threads['collect']} collecting / {threads['update']} updating")
     rows = [("PPO update (train)", spent["update"]), ("policy forward while collecting", spent["forward"]),
