@@ -1,4 +1,6 @@
-"""Procedural maps: rooms and corridors (BSP), office with narrow doors, cluttered warehouse, cave.
+"""Procedural maps: rooms and corridors (BSP), office with narrow doors, cluttered warehouse, cave;
+and two floor-plan families, opt-in: a house (an irregular footprint of rooms, solid outside) and
+a dungeon (rooms scattered in rock, joined by corridors).
 
 Every map is a uint8 image (255 free, 0 obstacle) with a border wall, deterministic per seed. Its
 free space is one 4-connected region (smaller pockets are filled), and every passage is at least
@@ -19,9 +21,16 @@ import numpy as np
 
 from .raster import clearance, largest_component
 
-__all__ = ["FAMILIES", "Style", "STYLES", "generate", "validate", "main", "MapSampler"]
+__all__ = ["FAMILIES", "PLAN_FAMILIES", "ALL_FAMILIES", "Style", "STYLES", "generate", "validate", "main",
+           "MapSampler"]
 
+#: the default families: training's, validation's and the generated test set's since the first build
 FAMILIES = ("bsp", "office", "warehouse", "cave")
+#: floor plans whose outside is solid, as the external HouseExpo plans and DungeonMaps are (issue
+#: 25: validation on the four families above could not see what the learned selector loses on
+#: those); opt-in, so that every config and test set that names no family is as before
+PLAN_FAMILIES = ("house", "dungeon")
+ALL_FAMILIES = FAMILIES + PLAN_FAMILIES
 
 
 @dataclass(frozen=True)
@@ -194,24 +203,118 @@ def _cave(height: int, width: int, style: Style, rng: np.random.Generator) -> np
     return out
 
 
+def _house(height: int, width: int, style: Style, rng: np.random.Generator) -> np.ndarray:
+    """Rooms off a hallway in a footprint that is not a rectangle: a BSP partition of the
+    footprint's box, then one or two of its corner rooms taken out (solid, like the outside)
+    where the rest stays one region a robot of the style drives everywhere (radius passage / 4:
+    passages are at least the robot's diameter with margin)."""
+    grid = np.zeros((height, width), np.uint8)
+    b = style.wall
+    small = replace(style, min_room=max(3 * style.passage, (3 * style.min_room) // 4))
+    # the box: 70-100 % of the map on each side, placed at random
+    bh = int(rng.integers((7 * (height - 2 * b)) // 10, height - 2 * b + 1))
+    bw = int(rng.integers((7 * (width - 2 * b)) // 10, width - 2 * b + 1))
+    y0 = b + int(rng.integers(height - 2 * b - bh + 1))
+    x0 = b + int(rng.integers(width - 2 * b - bw + 1))
+    grid[y0 : y0 + bh, x0 : x0 + bw] = 255
+    builder = _Builder(grid, small, rng, corridor_levels=1, max_depth=7)
+    builder.split(y0, y0 + bh, x0, x0 + bw)
+    grid = _keep_largest(grid)
+    corners = [r for r in builder.rooms if (r[0] == y0 or r[1] == y0 + bh) and (r[2] == x0 or r[3] == x0 + bw)]
+    order = rng.permutation(len(corners))
+    for k in order[: int(rng.integers(1, 3))]:
+        ry0, ry1, rx0, rx1 = corners[k]
+        trial = grid.copy()
+        # the room and the wall round it on the footprint's side: the plan's new outline
+        trial[max(0, ry0 - b) : ry1 + b, max(0, rx0 - b) : rx1 + b] = 0
+        kept = _keep_largest(trial)
+        left = int((kept >= 128).sum())
+        # one region still, wide enough to drive everywhere (no slit left of a door), most of the house
+        if (left == int((trial >= 128).sum()) and left > 0.4 * int((grid >= 128).sum())
+                and validate(kept, style.passage / 4.0)["drivable_share"] >= 0.999):
+            grid = kept
+    return grid
+
+
+def _dungeon(height: int, width: int, style: Style, rng: np.random.Generator) -> np.ndarray:
+    """Rooms scattered in rock (as roguelike generators place them), each joined to the nearest
+    joined one by an L-shaped corridor (Prim's tree over the centres), and a loop or two more."""
+    grid = np.zeros((height, width), np.uint8)
+    b = style.wall
+    p = style.passage
+    lo = max(2 * p, style.min_room // 3)
+    hi = max(lo + 1, style.min_room)
+    rooms: list[tuple[int, int, int, int]] = []
+    wanted = int(rng.integers(5, 13))
+    for _ in range(40 * wanted):
+        if len(rooms) == wanted:
+            break
+        rh = int(rng.integers(lo, hi + 1))
+        rw = int(rng.integers(lo, hi + 1))
+        if rh > height - 2 * b - 2 or rw > width - 2 * b - 2:
+            continue
+        y = b + 1 + int(rng.integers(height - 2 * b - 1 - rh))
+        x = b + 1 + int(rng.integers(width - 2 * b - 1 - rw))
+        if any(y < r[1] + p and r[0] < y + rh + p and x < r[3] + p and r[2] < x + rw + p for r in rooms):
+            continue
+        rooms.append((y, y + rh, x, x + rw))
+    if not rooms:  # a map too small for one room of this style: one room filling it
+        rooms.append((b + 1, height - b - 1, b + 1, width - b - 1))
+    for y0, y1, x0, x1 in rooms:
+        grid[y0:y1, x0:x1] = 255
+    centres = np.array([((r[0] + r[1]) // 2, (r[2] + r[3]) // 2) for r in rooms])
+    width_lo = p + max(2, p // 2)
+    width_hi = max(width_lo, style.door)
+
+    def carve(ya, yb, xa, xb):  # free [ya, yb) x [xa, xb), inside the border
+        grid[max(ya, b + 1) : min(yb, height - b - 1), max(xa, b + 1) : min(xb, width - b - 1)] = 255
+
+    def corridor(a, c):
+        cw = int(rng.integers(width_lo, width_hi + 1))
+        (ya, xa), (yc, xc) = (int(v) - cw // 2 for v in centres[a]), (int(v) - cw // 2 for v in centres[c])
+        if rng.integers(2):  # along a's row, then down c's column
+            carve(ya, ya + cw, min(xa, xc), max(xa, xc) + cw)
+            carve(min(ya, yc), max(ya, yc) + cw, xc, xc + cw)
+        else:  # along a's column, then across c's row
+            carve(min(ya, yc), max(ya, yc) + cw, xa, xa + cw)
+            carve(yc, yc + cw, min(xa, xc), max(xa, xc) + cw)
+
+    n = len(rooms)
+    joined = [0]
+    d = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
+    while len(joined) < n:
+        rest = [i for i in range(n) if i not in joined]
+        a, c = min(((a, c) for a in joined for c in rest), key=lambda e: d[e])
+        corridor(a, c)
+        joined.append(c)
+    for _ in range(int(rng.integers(0, 3)) if n > 2 else 0):
+        a, c = (int(v) for v in rng.choice(n, 2, replace=False))
+        corridor(a, c)
+    return grid
+
+
 def _keep_largest(grid: np.ndarray) -> np.ndarray:
     return np.where(largest_component(grid >= 128), 255, 0).astype(np.uint8)
 
 
 def generate(family: str, height: int = 300, width: int = 400, seed: int = 0,
              style: str | Style = "map3") -> np.ndarray:
-    """A map of ``family`` (one of FAMILIES), deterministic in (family, size, seed, style)."""
-    if family not in FAMILIES:
-        raise ValueError(f"unknown map family {family!r}; known: {list(FAMILIES)}")
+    """A map of ``family`` (one of ALL_FAMILIES), deterministic in (family, size, seed, style)."""
+    if family not in ALL_FAMILIES:
+        raise ValueError(f"unknown map family {family!r}; known: {list(ALL_FAMILIES)}")
     if isinstance(style, str):
         if style not in STYLES:
             raise ValueError(f"unknown map style {style!r}; known: {sorted(STYLES)}")
         style = STYLES[style]
     if height < 4 * style.passage or width < 4 * style.passage:
         raise ValueError(f"map {height}x{width} is too small for passages of {style.passage} px")
-    rng = np.random.default_rng([FAMILIES.index(family), int(seed), height, width])
+    rng = np.random.default_rng([ALL_FAMILIES.index(family), int(seed), height, width])
     if family == "cave":
         grid = _cave(height, width, style, rng)
+    elif family == "house":
+        grid = _house(height, width, style, rng)
+    elif family == "dungeon":
+        grid = _dungeon(height, width, style, rng)
     else:
         grid = np.zeros((height, width), np.uint8)
         b = style.wall
@@ -254,7 +357,8 @@ def validate(grid: np.ndarray, radius: float) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Write procedurally generated maps as PNG.")
-    parser.add_argument("--family", choices=FAMILIES + ("all",), default="all")
+    parser.add_argument("--family", choices=ALL_FAMILIES + ("all",), default="all",
+                        help=f"all: the default families {', '.join(FAMILIES)}")
     parser.add_argument("--count", type=int, default=4, help="maps per family")
     parser.add_argument("--size", default="300x400", help="HEIGHTxWIDTH in px")
     parser.add_argument("--style", choices=sorted(STYLES), default="map3", help="feature sizes of a preset")
@@ -300,8 +404,8 @@ class MapSampler:
 
     def __init__(self, families=FAMILIES, size=(200, 300), style: str = "map3", seeds=range(0, 100_000)):
         for family in families:
-            if family not in FAMILIES:
-                raise ValueError(f"unknown map family {family!r}; known: {list(FAMILIES)}")
+            if family not in ALL_FAMILIES:
+                raise ValueError(f"unknown map family {family!r}; known: {list(ALL_FAMILIES)}")
         self.families = tuple(families)
         self.size = (int(size[0]), int(size[1]))
         self.style = style

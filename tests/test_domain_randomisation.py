@@ -137,3 +137,14 @@ def test_a_run_with_a_domain_stage_trains_and_its_model_records_the_domain(tmp_p
     assert "stage 2/2" in out.stdout
     robots = json.loads(export.with_suffix(".json").read_text())["trained_on"]["robots"]
     assert {"domain": small, "sensor": "ideal", "pose": "exact", "movers": "static"} in robots
+
+
+def test_a_domain_may_draw_the_floor_plan_families():
+    # PLAN_FAMILIES are opt-in: named, they are what the domain draws, on robots between its presets
+    domain = DomainRandomisation(presets=("map3", "map2"), size_scale=(0.5, 0.5), families=("house", "dungeon"))
+    draws = [domain.draw(np.random.default_rng(s)) for s in range(20)]
+    assert {d["family"] for d in draws} == {"house", "dungeon"}
+    env = RandomisedEnv(domain, **ENV)
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    assert env.unwrapped.env.explorer.world.name.startswith(env.episode["family"])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mars_gym import Explorer, World, preset
-from mars_gym.mapgen import FAMILIES, generate, validate
+from mars_gym.mapgen import ALL_FAMILIES, FAMILIES, PLAN_FAMILIES, MapSampler, generate, validate
 from mars_gym.selection import select
 
 
@@ -23,7 +23,7 @@ EXTERNAL = _external_maps()
 ROBOT_RADIUS = {"map1": 6, "map2": 4, "map3": 2}
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", ALL_FAMILIES)
 def test_generator_is_deterministic_per_seed(family):
     a = generate(family, 300, 400, seed=4)
     b = generate(family, 300, 400, seed=4)
@@ -32,16 +32,40 @@ def test_generator_is_deterministic_per_seed(family):
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", ALL_FAMILIES)
 @pytest.mark.parametrize("style", ["map2", "map3"])
 def test_generated_maps_are_one_region_the_robot_can_drive(family, style):
+    # a floor plan's outside is solid: less of its map is free, never all of it
+    low, high = (0.3, 0.97) if family in FAMILIES else (0.15, 0.9)
     for seed in range(8):
         size = (300, 400) if style == "map3" else (600, 800)
         grid = generate(family, *size, seed=seed, style=style)
         v = validate(grid, ROBOT_RADIUS[style])
         assert v["components"] == 1 and v["largest_share"] == 1.0, (family, seed, v)
         assert v["drivable_share"] >= 0.97, (family, seed, v)
-        assert 0.3 <= v["free_share"] <= 0.97, (family, seed, v)
+        assert low <= v["free_share"] <= high, (family, seed, v)
+
+
+def test_the_default_families_are_the_maps_they_were_before_the_floor_plans():
+    # PLAN_FAMILIES came after every trained model and test set: they draw other numbers, and
+    # the four families make the same maps, so that a config naming no family is as before
+    import hashlib
+
+    before = {"bsp": "07448de2bd968e9a", "office": "0305a29994bbf773", "warehouse": "45bb1e87bb62b1ad",
+              "cave": "3ac2434267e70837"}
+    assert {f: hashlib.sha1(generate(f, 200, 300, seed=7).tobytes()).hexdigest()[:16] for f in FAMILIES} == before
+    assert MapSampler().families == FAMILIES and set(PLAN_FAMILIES).isdisjoint(FAMILIES)
+
+
+def test_a_dungeon_is_rooms_in_rock_and_a_house_has_no_free_border():
+    for seed in range(4):
+        dungeon = generate("dungeon", 400, 600, seed=seed, style="map2") >= 128
+        n, _ = cv2.connectedComponents((~dungeon).astype(np.uint8), connectivity=4)
+        # the rock is one piece round the rooms, and holds most of the map
+        assert dungeon.mean() < 0.6 and n - 1 >= 1
+        house = generate("house", 400, 600, seed=seed, style="map2") >= 128
+        b = 6  # the map2 style's wall
+        assert not house[:b].any() and not house[-b:].any() and not house[:, :b].any() and not house[:, -b:].any()
 
 
 def test_generator_rejects_bad_arguments():

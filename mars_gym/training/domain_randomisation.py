@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from mars_gym.config import PRESETS
-from mars_gym.mapgen import FAMILIES, generate
+from mars_gym.mapgen import ALL_FAMILIES, FAMILIES, generate
 from mars_gym.world import World
 
 __all__ = ["DomainRandomisation", "RandomisedEnv", "BASE_SIZES", "domain_from_table"]
@@ -65,8 +65,8 @@ class DomainRandomisation:
         if isinstance(max_m2p, bool) or not isinstance(max_m2p, (int, float)) or not max_m2p > 0:
             raise ValueError(f"domain: 'max_m2p' must be a number > 0, got {max_m2p!r}")
         for family in families:
-            if family not in FAMILIES:
-                raise ValueError(f"domain: unknown map family {family!r}; known: {list(FAMILIES)}")
+            if family not in ALL_FAMILIES:
+                raise ValueError(f"domain: unknown map family {family!r}; known: {list(ALL_FAMILIES)}")
         if len(seeds) == 0:
             raise ValueError("domain: no map seeds to draw from")
         self.presets = presets
