@@ -205,7 +205,7 @@ def _cave(height: int, width: int, style: Style, rng: np.random.Generator) -> np
 
 def _house(height: int, width: int, style: Style, rng: np.random.Generator) -> np.ndarray:
     """Rooms off a hallway in a footprint that is not a rectangle: a BSP partition of the
-    footprint's box, then one or two of its corner rooms taken out (solid, like the outside)
+    footprint's box, then up to two of its corner rooms taken out (solid, like the outside)
     where the rest stays one region a robot of the style drives everywhere (radius passage / 4:
     passages are at least the robot's diameter with margin)."""
     grid = np.zeros((height, width), np.uint8)
@@ -238,7 +238,7 @@ def _house(height: int, width: int, style: Style, rng: np.random.Generator) -> n
 
 def _dungeon(height: int, width: int, style: Style, rng: np.random.Generator) -> np.ndarray:
     """Rooms scattered in rock (as roguelike generators place them), each joined to the nearest
-    joined one by an L-shaped corridor (Prim's tree over the centres), and a loop or two more."""
+    joined one by an L-shaped corridor (Prim's tree over the centres), and up to two more (loops)."""
     grid = np.zeros((height, width), np.uint8)
     b = style.wall
     p = style.passage
