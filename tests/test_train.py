@@ -276,15 +276,16 @@ def test_the_all_robots_config_loads_and_ends_at_a_lower_learning_rate():
         assert domain_from_table(e["domain"], e["families"], range(1)).presets == ("map3", "map2", "map1")
 
 
-def test_the_floor_plan_config_resumes_the_all_robots_run_and_validates_on_plans():
-    # ppo_plans.yaml goes on from ppo_all_robots.yaml's checkpoint at 200,352 steps: its first two
-    # stages must be that run's, and its validation holds those eight sets and two of floor plans
+@pytest.mark.parametrize("name, shared", [("ppo_plans.yaml", 2), ("ppo_plans_domain.yaml", 1)])
+def test_the_floor_plan_configs_resume_the_all_robots_run_and_validate_on_plans(name, shared):
+    # each goes on from a checkpoint of ppo_all_robots.yaml's run (200,352 or 100,352 steps): the
+    # stages before it must be that run's; their validation holds its eight sets and two of floor plans
     from mars_gym.mapgen import PLAN_FAMILIES
     from mars_gym.training.config import load_config, stages, validation_sets
 
-    plans, base = load_config(ROOT / "train" / "ppo_plans.yaml"), load_config(ROOT / "train" / "ppo_all_robots.yaml")
-    assert stages(plans)[:2] == stages(base)[:2]
-    drawn = {f for e in stages(plans)[2][2] if e.get("domain") for f in e["families"]}
+    plans, base = load_config(ROOT / "train" / name), load_config(ROOT / "train" / "ppo_all_robots.yaml")
+    assert stages(plans)[:shared] == stages(base)[:shared] and stages(plans)[shared] != stages(base)[shared]
+    drawn = {f for e in stages(plans)[shared][2] if e.get("domain") for f in e["families"]}
     assert set(PLAN_FAMILIES) <= drawn
     sets = validation_sets(plans)
     assert sets[:8] == validation_sets(base) and all(set(s["families"]) == set(PLAN_FAMILIES) for s in sets[8:])
