@@ -37,6 +37,15 @@ from .base import Agent
 __all__ = ["FrontierAgent", "frontier_clusters"]
 
 
+def _mark_near(raster: np.ndarray | None, goal, shape, cfg) -> np.ndarray:
+    """``raster`` (made when None) with the cells near a tried ``goal`` set: within the reach
+    radius of the cells half a marker spacing from it."""
+    if raster is None:
+        raster = np.zeros(shape, np.uint8)
+    paint_disk_at(raster, goal[0], goal[1], (cfg.gamma_px / 2.0) ** 2 + cfg.reach_px ** 2, 1)
+    return raster
+
+
 @njit
 def _frontier_clusters(grid, free, unknown, min_size):
     """Frontier cells (free, with an unknown 4-neighbour) labelled 8-connected by a flood fill
@@ -149,9 +158,7 @@ class FrontierAgent(Agent):
         """Blacklist ``goal``: a raster of the cells near tried goals keeps the per-candidate
         test O(1), however many goals were tried (thousands on map3)."""
         self.blacklist.append(goal)
-        if self._blocked is None:
-            self._blocked = np.zeros(shape, np.uint8)
-        paint_disk_at(self._blocked, goal[0], goal[1], (cfg.gamma_px / 2.0) ** 2 + cfg.reach_px ** 2, 1)
+        self._blocked = _mark_near(self._blocked, goal, shape, cfg)
 
     def act(self, env, obs, info):
         base = env.unwrapped
@@ -191,9 +198,7 @@ class FrontierAgent(Agent):
             if goal is not None:
                 self._recovering += 1
                 self.recovered += 1
-                if self._recovery_tried is None:
-                    self._recovery_tried = np.zeros(grid.shape, np.uint8)
-                paint_disk_at(self._recovery_tried, goal[0], goal[1], (cfg.gamma_px / 2.0) ** 2 + cfg.reach_px ** 2, 1)
+                self._recovery_tried = _mark_near(self._recovery_tried, goal, grid.shape, cfg)
         self._last_goal = goal
         return GOAL_DONE if goal is None else np.array(goal, dtype=np.float64)
 

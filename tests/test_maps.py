@@ -59,12 +59,12 @@ def test_the_default_families_are_the_maps_they_were_before_the_floor_plans():
 
 def test_a_dungeon_is_rooms_in_rock_and_a_house_has_no_free_border():
     for seed in range(4):
-        dungeon = generate("dungeon", 400, 600, seed=seed, style="map2") >= 128
-        n, _ = cv2.connectedComponents((~dungeon).astype(np.uint8), connectivity=4)
-        # the rock is one piece round the rooms, and holds most of the map
-        assert dungeon.mean() < 0.6 and n - 1 >= 1
-        house = generate("house", 400, 600, seed=seed, style="map2") >= 128
         b = 6  # the map2 style's wall
+        dungeon = generate("dungeon", 400, 600, seed=seed, style="map2") >= 128
+        # rock holds most of the map, round every room and corridor
+        assert dungeon.mean() < 0.6 and not (dungeon[:b].any() or dungeon[-b:].any() or dungeon[:, :b].any()
+                                             or dungeon[:, -b:].any())
+        house = generate("house", 400, 600, seed=seed, style="map2") >= 128
         assert not house[:b].any() and not house[-b:].any() and not house[:, :b].any() and not house[:, -b:].any()
 
 
