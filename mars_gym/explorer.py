@@ -67,7 +67,7 @@ from .state import (
     EV_GROW,
     EV_LOST,
 )
-from .visibility import range_offsets, viewpoints_kernel
+from .visibility import linked_cells, range_offsets, viewpoints_kernel
 from .world import MapError, World, load_map, observable_mask, truth_as_knowledge
 
 __all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "check_planning", "default_target_pose_cap"]
@@ -970,6 +970,7 @@ class Explorer:
         # nearer a wall, and a view target there may never be reached within VIEW_REACH
         at_ease = stand.view(np.uint8) + (stand & (self.d2 > cfg.obstacle_dist ** 2)).view(np.uint8)
         vx, vy, fx, fy = viewpoints_kernel(free, tx.astype(np.int64), ty.astype(np.int64), at_ease,
+                                           linked_cells(free, at_ease),
                                            *self._range_offsets, self.offsets.gamma_x, self.offsets.gamma_y)
         m = self.marker_list
         added = 0

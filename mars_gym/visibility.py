@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from ._jit import njit
 
-__all__ = ["walk_clear", "sees", "range_offsets", "observable_kernel", "viewpoints_kernel"]
+__all__ = ["walk_clear", "sees", "range_offsets", "observable_kernel", "viewpoints_kernel", "linked_cells"]
 
 
 @njit(inline="always")
@@ -112,14 +113,42 @@ def _cell_before(free, ax, ay, bx, by):
     return x, y
 
 
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
+
+
+def linked_cells(free: np.ndarray, stand: np.ndarray) -> np.ndarray:
+    """The cells from which a walk may reach a cell where the robot may stand (``stand != 0``):
+    those cells themselves, and every free cell joined by 4-steps over free cells to a free cell
+    beside one (uint8, 1 where linked). A walk (``_walk``) steps 4-adjacent cells, all free
+    between its ends, so a target with no linked 4-neighbour is seen from no such cell: the
+    completion check skips it without walking (noise leaves specks of free cells in the unknown,
+    whose unknown neighbours would each cost a failed walk from every cell in range)."""
+    labels_n, labels = cv2.connectedComponents(free.view(np.uint8), connectivity=4)
+    stand_u8 = (stand != 0).view(np.uint8)
+    touched = labels[(cv2.dilate(stand_u8, _CROSS) > 0) & (free != 0)]
+    linked_label = np.zeros(labels_n, dtype=np.uint8)
+    linked_label[touched] = 1
+    linked_label[0] = 0  # the label of every cell that is not free
+    return linked_label[labels] | stand_u8
+
+
+@njit(inline="always")
+def _beside_linked(linked, x, y):
+    """A 4-neighbour of cell (x, y) is linked (``linked_cells``)."""
+    h, w = linked.shape
+    return ((x > 0 and linked[y, x - 1] != 0) or (x + 1 < w and linked[y, x + 1] != 0)
+            or (y > 0 and linked[y - 1, x] != 0) or (y + 1 < h and linked[y + 1, x] != 0))
+
+
 @njit
-def viewpoints_kernel(free, targets_x, targets_y, stand, off_x, off_y, gap_x, gap_y):
+def viewpoints_kernel(free, targets_x, targets_y, stand, linked, off_x, off_y, gap_x, gap_y):
     """For each target cell in turn (an unknown cell of G: it need not be free), the nearest cell
     where the robot may stand that sees it over ``free`` cells, and the free cell before the
     target on that line: (vx, vy, fx, fy) per target, -1 where none sees it or where a target
     given a view lies within the ``gap`` offsets (markers gamma apart: A2's spacing). ``stand``
     is 2 where the robot stands at ease (clear of its obstacle cone), 1 where it may stand: the
-    nearest cell at ease wins, else the nearest where it may."""
+    nearest cell at ease wins, else the nearest where it may. ``linked`` is
+    ``linked_cells(free, stand)``: a target with no linked neighbour is seen from nowhere."""
     h, w = free.shape
     n = targets_x.shape[0]
     out_vx = np.full(n, -1, dtype=np.int64)
@@ -130,7 +159,7 @@ def viewpoints_kernel(free, targets_x, targets_y, stand, off_x, off_y, gap_x, ga
     for j in range(n):
         x = targets_x[j]
         y = targets_y[j]
-        if claimed[y, x]:
+        if claimed[y, x] or not _beside_linked(linked, x, y):
             continue
         for i in range(off_x.shape[0]):
             px = x + off_x[i]

@@ -175,3 +175,36 @@ def test_the_completion_check_finds_every_frontier_a_drivable_pose_sees_into(nam
         assert np.hypot(mx - ux, my - uy).min() <= cfg.gamma_px + 1.5, (ux, uy)
     for vx, vy, ux, uy in ex._views.values():
         assert stand[vy, vx] and sees(free, vx, vy, ux, uy)
+
+
+def test_the_completion_check_skips_only_targets_no_walk_reaches():
+    """``linked_cells`` lets the check skip a target without walking (a speck of free cells out in
+    the unknown, as a noisy LiDAR leaves them): on a noisy G the views are exactly those of the
+    unpruned search (every cell linked), and the specks are skipped."""
+    from mars_gym.visibility import linked_cells, range_offsets, viewpoints_kernel
+
+    rng = np.random.default_rng(5)
+    h, w = 60, 80
+    free = np.zeros((h, w), np.uint8)
+    free[10:50, 5:40] = 1                                  # a room the robot stands in
+    free[rng.random((h, w)) < 0.04] = 0                    # noise: cells marked occupied or unknown
+    free[25:28, 38:70] = 1                                 # a corridor out into the unknown
+    specks = rng.integers([0, 45], [h, w], size=(60, 2))  # free specks in the unknown, seen through
+    free[specks[:, 0], specks[:, 1]] = 1
+    stand = np.zeros((h, w), np.uint8)
+    stand[15:45, 10:35] = free[15:45, 10:35]
+    stand[20:40, 15:30] *= 2                               # at ease in the middle
+    beside_free = cv2.dilate(free, np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)) > 0
+    ty, tx = np.nonzero((free == 0) & beside_free)
+    off_x, off_y = range_offsets(30.0)
+    gap_x, gap_y = range_offsets(3.0)
+    args = (tx.astype(np.int64), ty.astype(np.int64), stand)
+    linked = linked_cells(free, stand)
+    pruned = viewpoints_kernel(free, *args, linked, off_x, off_y, gap_x, gap_y)
+    every = viewpoints_kernel(free, *args, np.ones_like(free), off_x, off_y, gap_x, gap_y)
+    for a, b in zip(pruned, every):
+        np.testing.assert_array_equal(a, b)
+    assert (pruned[0] >= 0).sum() > 10                     # views are found, beside the room and corridor
+    lone = [(y, x) for y, x in specks if free[max(y - 1, 0):y + 2, max(x - 1, 0):x + 2].sum() == 1]
+    assert lone and not any(linked[y, x] for y, x in lone)
+    assert linked[30, 20] and linked[26, 60]               # the room and the corridor are linked
