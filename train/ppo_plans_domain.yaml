@@ -3,6 +3,8 @@
 # the domain stage at 1e-4 with the house and dungeon families drawn beside the four (where the
 # earlier runs gained; ppo_plans.yaml, which adds them at 3e-5 after the peak, drifted), then a
 # third of the learning rate. Validation as ppo_plans.yaml's: the eight sets and two of floor plans.
+# Its run (docs/ppo.md): best 0.869 at 300,352 steps, against the default's 0.856 on the same 72
+# episodes, so the default stays.
 #   mkdir -p runs/ppo_plans_domain/checkpoints
 #   cp runs/ppo_all_robots_t/warm_start.* runs/ppo_plans_domain/
 #   cp runs/ppo_all_robots_t/checkpoints/ppo_100352_steps.zip runs/ppo_plans_domain/checkpoints/
