@@ -160,3 +160,30 @@ def test_two_sweeps_into_one_folder_lose_no_row(tmp_path):
     on_disk = read_runs(path)
     assert on_disk == merged
     assert [(r["agent"], r["poses"]) for r in on_disk] == [("msp", "100"), ("ppo", "70"), ("ttr", "80")]
+
+
+def test_a_run_records_follow_replan_and_older_runs_files_still_read(maps_dir, tmp_path):
+    """``follow_replan`` is part of a run's settings key and of its row; a runs.csv written before
+    the column existed reads it as "" (not recorded) and is written back with it, while a file
+    that lacks any other column is still refused."""
+    from mars_gym.evaluation import cli
+    from mars_gym.evaluation.report import COLUMNS, read_runs, write_runs
+    from mars_gym.evaluation.sweep import run_task
+
+    for extra, recorded in (([], 0), (["--follow-replan"], 1)):
+        args = cli.build_parser().parse_args(["--maps", str(maps_dir / "office.png"), "--preset", "map3",
+                                              "--agents", "msp", "--seeds", "1", *extra])
+        row = run_task(cli.build_tasks(args)[0][0])
+        assert not row["error"] and row["follow_replan"] == recorded and int(row["poses"]) > 0
+
+    path = tmp_path / "runs.csv"
+    old_columns = [c for c in COLUMNS if c != "follow_replan"]
+    path.write_text(",".join(old_columns) + "\n" + ",".join("1" if c == "poses" else "" for c in old_columns) + "\n")
+    rows = read_runs(path)
+    assert rows[0]["follow_replan"] == "" and rows[0]["poses"] == "1"
+    write_runs(path, rows)
+    assert path.read_text().splitlines()[0].split(",") == COLUMNS
+    no_pose = [c for c in old_columns if c != "pose"]
+    path.write_text(",".join(no_pose) + "\n" + "," * (len(no_pose) - 1) + "\n")
+    with pytest.raises(ValueError, match="missing columns"):
+        read_runs(path)

@@ -16,7 +16,7 @@ from mars_gym.files import write_atomic
 from .stats import paired_poses, ratio_summary
 
 COLUMNS = ["map", "map_digest", "map_set", "preset", "agent", "agent_params", "seed", "settings", "sensor", "pose",
-           "movers", "planner", "prune", "poses", "completeness", "completeness_reachable", "accuracy",
+           "movers", "planner", "prune", "follow_replan", "poses", "completeness", "completeness_reachable", "accuracy",
            "occupied_precision", "occupied_recall", "false_free", "pose_error_rms_px", "pose_error_max_px",
            "collisions", "false_markers", "lost", "ghost_cells", "ghost_share", "stale_ghost_cells",
            "stale_ghost_share", "ghost_cells_peak", "mover_collisions", "abandoned_by_movers", "movers_retried",
@@ -41,14 +41,24 @@ PAPER_MC = {"map3": {"mst": (99.8, 0.5), "msp": (99.5, 1.4)}}
 PAPER_PT = {"map1": {"aco": 1756.0}, "map2": {"aco": 11459.0}, "map3": {"aco": 118235.0}}
 
 
+#: columns added since runs.csv files that are still read were written: a row of such a file reads
+#: "" there (not recorded; its ``settings`` key still tells the runs apart) and is written back
+#: with the column
+LATER_COLUMNS = ("follow_replan",)
+
+
 def read_runs(path: Path) -> list[dict]:
     if not path.is_file():
         return []
     with path.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
-    if rows and set(COLUMNS) - set(rows[0]):
+    missing = set(COLUMNS) - set(rows[0]) if rows else set()
+    if missing - set(LATER_COLUMNS):
         raise ValueError(f"{path}: not a runs.csv of this version of eval.py (missing columns "
-                         f"{sorted(set(COLUMNS) - set(rows[0]))}); give a new --out")
+                         f"{sorted(missing)}); give a new --out")
+    for column in missing:
+        for row in rows:
+            row[column] = ""
     return rows
 
 

@@ -226,7 +226,7 @@ def _run(task: RunTask, world: World | None) -> dict:
     env = MarsExploreEnv(map=world, preset=task.preset, robot=task.overrides, sensor=task.sensor, pose=task.pose,
                          movers=task.movers_config(), **options)
     result = agents.run_episode(agent, env, seed=task.seed)
-    out = {"planner": env.planner, "prune": int(env.prune_unreachable)}
+    out = {"planner": env.planner, "prune": int(env.prune_unreachable), "follow_replan": int(env.follow_replan)}
     if task.image:
         # the final map comes back as PNG bytes, for the sweep to write: a worker on another
         # machine of a cluster could not write into the sweep's folder
