@@ -123,9 +123,10 @@ def linked_cells(free: np.ndarray, stand: np.ndarray) -> np.ndarray:
     between its ends, so a target with no linked 4-neighbour is seen from no such cell: the
     completion check skips it without walking (noise leaves specks of free cells in the unknown,
     whose unknown neighbours would each cost a failed walk from every cell in range)."""
-    labels_n, labels = cv2.connectedComponents(free.view(np.uint8), connectivity=4)
+    free_u8 = (free != 0).view(np.uint8)
+    labels_n, labels = cv2.connectedComponents(free_u8, connectivity=4)
     stand_u8 = (stand != 0).view(np.uint8)
-    touched = labels[(cv2.dilate(stand_u8, _CROSS) > 0) & (free != 0)]
+    touched = labels[(cv2.dilate(stand_u8, _CROSS) > 0) & (free_u8 != 0)]
     linked_label = np.zeros(labels_n, dtype=np.uint8)
     linked_label[touched] = 1
     linked_label[0] = 0  # the label of every cell that is not free
