@@ -67,15 +67,13 @@ from .state import (
     EV_GROW,
     EV_LOST,
 )
-from .visibility import linked_cells, range_offsets, viewpoints_kernel
+from .visibility import CROSS, linked_cells, range_offsets, viewpoints_kernel
 from .world import MapError, World, load_map, observable_mask, truth_as_knowledge
 
 __all__ = ["Explorer", "MarkerView", "PLANNERS", "PLAN_ON", "check_planning", "default_target_pose_cap"]
 
 PLANNERS = ("a5", "astar")
 PLAN_ON = ("knowledge", "truth")
-#: a cell and its 4 neighbours (the completion check's "beside known free space")
-_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
 
 
 @njit
@@ -964,7 +962,7 @@ class Explorer:
         stand |= plannable_cells(self.grid, self.d2, x, y, cfg.radius)
         born = self.poses
         free = (self.grid == FREE).view(np.uint8)
-        beside_free = cv2.dilate(free, _CROSS) > 0
+        beside_free = cv2.dilate(free, CROSS) > 0  # beside known free space
         ty, tx = np.nonzero((self.grid == UNKNOWN) & beside_free & (self.unobservable == 0))
         # the robot stands at ease where no obstacle of G lies within mOd: its cone evasion fires
         # nearer a wall, and a view target there may never be reached within VIEW_REACH

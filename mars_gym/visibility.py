@@ -22,7 +22,7 @@ import numpy as np
 
 from ._jit import njit
 
-__all__ = ["walk_clear", "sees", "range_offsets", "observable_kernel", "viewpoints_kernel", "linked_cells"]
+__all__ = ["walk_clear", "sees", "range_offsets", "observable_kernel", "viewpoints_kernel", "linked_cells", "CROSS"]
 
 
 @njit(inline="always")
@@ -113,7 +113,8 @@ def _cell_before(free, ax, ay, bx, by):
     return x, y
 
 
-_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
+#: a cell and its 4 neighbours (the 4-steps a walk takes), for ``cv2.dilate``
+CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
 
 
 def linked_cells(free: np.ndarray, stand: np.ndarray) -> np.ndarray:
@@ -126,7 +127,7 @@ def linked_cells(free: np.ndarray, stand: np.ndarray) -> np.ndarray:
     free_u8 = (free != 0).view(np.uint8)
     labels_n, labels = cv2.connectedComponents(free_u8, connectivity=4)
     stand_u8 = (stand != 0).view(np.uint8)
-    touched = labels[(cv2.dilate(stand_u8, _CROSS) > 0) & (free_u8 != 0)]
+    touched = labels[(cv2.dilate(stand_u8, CROSS) > 0) & (free_u8 != 0)]
     linked_label = np.zeros(labels_n, dtype=np.uint8)
     linked_label[touched] = 1
     linked_label[0] = 0  # the label of every cell that is not free
