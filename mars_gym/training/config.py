@@ -15,7 +15,8 @@ from mars_gym.observation import feature_names
 
 __all__ = ["DEFAULT_CONFIG", "load_config", "check_config", "merge_config", "env_kwargs", "stages",
            "is_adaptive", "validation_sets", "validation_weighted_envs", "FROM_VALIDATION", "LOSS_WEIGHT_POWER",
-           "total_timesteps", "worker_env", "resume_problem", "policy_kwargs", "stage_learning_rate", "STAGE_KEYS"]
+           "total_timesteps", "worker_env", "resume_problem", "policy_kwargs", "stage_learning_rate", "STAGE_KEYS",
+           "env_processes", "SPEED_ONLY_KEYS"]
 
 #: the shipped hyperparameters and training env (package data); a config file gives the keys it changes
 DEFAULT_CONFIG = Path(str(importlib.resources.files("mars_gym.training") / "ppo.yaml"))
@@ -265,6 +266,9 @@ def check_config(cfg: dict) -> None:
         except ValueError as exc:
             raise ValueError(f"'validation.sets[{i}]': {exc}") from exc
     _positive_int("workers_per_entry", cfg["workers_per_entry"])
+    processes = cfg["env_processes"]
+    if processes != "auto" and (not isinstance(processes, int) or isinstance(processes, bool) or processes < 1):
+        raise ValueError(f"'env_processes' must be auto or an integer >= 1, got {processes!r}")
     threads = cfg["torch_threads"]
     if not isinstance(threads, dict) or set(threads) != {"collect", "update"}:
         raise ValueError(f"'torch_threads' must be a table of 'collect' and 'update', got {threads!r}")
@@ -338,6 +342,20 @@ def _fill_missing(given: dict, defaults: dict) -> dict:
     return out
 
 
+#: keys that change how fast a run goes, never what it trains: a run may resume under other values
+SPEED_ONLY_KEYS = ("env_processes",)
+
+
+def env_processes(cfg: dict, n_envs: int) -> int:
+    """The processes ``n_envs`` training envs step in (``env_processes``): ``auto`` is one per core this
+    process may run on, and never more than the envs."""
+    import os
+
+    given = cfg["env_processes"]
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(n_envs, cores if given == "auto" else int(given)))
+
+
 def resume_problem(saved: dict, cfg: dict) -> str | None:
     """Why a run made with ``saved`` cannot go on under ``cfg`` (None when it can): everything
     must be the same, except that ``cfg`` may append stages to the curriculum (a longer run). A run
@@ -346,7 +364,7 @@ def resume_problem(saved: dict, cfg: dict) -> str | None:
                                               **(c.get("env") or {})}}, OLD_DEFAULTS)
                   for c in (saved, cfg))
     for key in sorted(set(saved) | set(cfg)):
-        if key != "curriculum" and saved.get(key) != cfg.get(key):
+        if key != "curriculum" and key not in SPEED_ONLY_KEYS and saved.get(key) != cfg.get(key):
             return f"the run was made with another {key!r}"
     done = saved.get("curriculum") or []
     if cfg["curriculum"][: len(done)] != done:

@@ -1,6 +1,7 @@
 """The training envs: each worker a Monitor-wrapped ``MarsExplore-v0`` made from a config's
-keywords (``config.env_kwargs``), in a SubprocVecEnv (one process per worker) or, for one worker,
-a DummyVecEnv, under ``ObservedActionMasks``."""
+keywords (``config.env_kwargs``), in a ``BatchedSubprocVecEnv`` (the config's ``env_processes``
+processes, each stepping its share of the workers) or, for one worker, a DummyVecEnv, under
+``ObservedActionMasks``."""
 
 from __future__ import annotations
 
@@ -40,11 +41,15 @@ def make_env_fn(kwargs: dict, rank: int, seed: int):
 
 
 def make_vec_env(cfg: dict, envs: list[dict], seed: int):
-    """One worker per env section of ``envs`` (a curriculum stage's)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    """One worker per env section of ``envs`` (a curriculum stage's), stepped in
+    ``config.env_processes`` processes: the episodes are the same for any number of them."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from .batched_vec_env import BatchedSubprocVecEnv
+    from .config import env_processes
 
     fns = [make_env_fn(env_kwargs(cfg, env), rank, seed) for rank, env in enumerate(envs)]
-    venv = SubprocVecEnv(fns, start_method="spawn") if len(fns) > 1 else DummyVecEnv(fns)
+    venv = BatchedSubprocVecEnv(fns, env_processes(cfg, len(fns))) if len(fns) > 1 else DummyVecEnv(fns)
     venv.seed(seed)
     return ObservedActionMasks(venv)
 

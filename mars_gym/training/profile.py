@@ -10,11 +10,11 @@ the PPO update and the rest (SB3's buffers and callbacks). With ``--model`` the 
 from that model (a warm start behaves like the trained policy; a fresh policy wanders).
 
 ``--workers`` measures training as ``train.py`` runs it instead, with no profiler: stage
-``--stage``'s workers (the first by default; ``workers_per_entry`` per entry), the config's
-hyperparameters and torch threads, and decisions/s summed over the workers, with the wall time
-split into PPO's update, the policy's forward passes while collecting, and the rest (the
-workers' steps and SB3). The speed settings of ppo.yaml were chosen with it; give a config that
-changes one of them to measure it.
+``--stage``'s workers (the first by default; ``workers_per_entry`` per entry) in the config's
+``env_processes``, its hyperparameters and torch threads, and decisions/s summed over the
+workers, with the wall time split into PPO's update, the policy's forward passes while
+collecting, and the rest (the workers' steps and SB3). The speed settings of ppo.yaml were
+chosen with it; give a config that changes one of them to measure it.
 """
 
 from __future__ import annotations
@@ -184,7 +184,9 @@ def _workers(cfg: dict, steps: int, model_path: str | None, config, stage: int =
     finally:
         venv.close()
     done = model.num_timesteps - rollout
-    print(f"stage {stage}: {done} env steps in {wall:.1f} s: {done / wall:.0f} decisions/s, {venv.num_envs} workers, "
+    processes = len(getattr(venv.venv, "processes", [None]))  # the workers' processes; a DummyVecEnv's is this one
+    print(f"stage {stage}: {done} env steps in {wall:.1f} s: {done / wall:.0f} decisions/s, {venv.num_envs} workers "
+          f"in {processes} process{'es' if processes > 1 else ''}, "
           f"rollout {rollout} ({model.n_steps} per worker), {model.n_epochs} epochs of batches of "
           f"{model.batch_size}, torch threads {threads['collect']} collecting / {threads['update']} updating")
     rows = [("PPO update (train)", spent["update"]), ("policy forward while collecting", spent["forward"]),
