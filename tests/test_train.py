@@ -121,6 +121,30 @@ def test_ppo_agent_reloads_evaluates_and_never_picks_a_masked_marker(tiny_model)
     assert result["poses"] > 0 and result["completeness"] > 50.0
 
 
+@pytest.mark.slow  # a training run in a subprocess, then validation in spawned processes
+def test_validation_in_two_processes_is_validation_in_one(tiny_model):
+    from sb3_contrib import MaskablePPO
+
+    from mars_gym.training.config import load_config
+    from mars_gym.training.validation import validate, validation_baseline
+
+    run, _, _, _ = tiny_model
+    cfg = load_config(run / "config.yaml", saved_run=True)
+    baseline = validation_baseline(cfg, run)
+    model = MaskablePPO.load(run / "model.zip", device="cpu")
+    one, two = (validate(model.policy, cfg, baseline, processes=n) for n in (1, 2))
+    del one["seconds"], two["seconds"]
+    assert one == two and one["episodes"] == len(baseline) == 4
+
+
+def test_tasks_in_processes_come_back_in_their_order():
+    from mars_gym.training.validation import in_processes
+
+    tasks = [(2, i) for i in range(7)]
+    assert in_processes(pow, tasks, 2, costs=[i % 3 for i in range(7)]) == [2 ** i for i in range(7)]
+    assert in_processes(pow, tasks, 1) == [2 ** i for i in range(7)]
+
+
 def test_missing_model_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="no model at"):
         agents.make("ppo", model_path=tmp_path / "nothing.zip")

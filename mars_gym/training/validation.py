@@ -21,10 +21,10 @@ import numpy as np
 
 from mars_gym.files import atomic_path, write_atomic
 
-from .config import env_kwargs, validation_sets
+from .config import env_kwargs, env_processes, validation_sets
 
 __all__ = ["validation_sets", "validation_episodes", "validation_env", "validation_baseline", "validate",
-           "run_validation", "read_validation", "append_validation", "VALIDATION_COLUMNS"]
+           "run_validation", "read_validation", "append_validation", "in_processes", "VALIDATION_COLUMNS"]
 
 
 def validation_episodes(cfg: dict) -> list[tuple[int, str, int, int]]:
@@ -60,41 +60,70 @@ def validation_baseline(cfg: dict, run: Path) -> list[dict]:
             return saved
         raise ValueError(f"{path} holds other validation episodes than the config's validation.sets, map_seeds "
                          "and start_seeds; a run keeps its validation (move the file aside to make it again)")
-    import agents
-
     rule = "ttr" if cfg["warm_start"].get("rule", "ttr") == "ttr" else "msp"
-    out = []
-    for set_index, family, map_seed, start in episodes:
-        agent = agents.make(rule)
-        env = validation_env(cfg, family, map_seed, set_index=set_index, **agent.env_options)
-        r = agents.run_episode(agent, env, seed=start)
-        out.append({"set": set_index, "family": family, "map_seed": map_seed, "start": start, "agent": rule,
-                    "poses": int(r["poses"]), "completeness": float(r["completeness"])})
+    tasks = [(rule, cfg, set_index, family, map_seed, start) for set_index, family, map_seed, start in episodes]
+    out = in_processes(_rule_episode, tasks, env_processes(cfg, len(tasks)))
     write_atomic(path, json.dumps(out, indent=1) + "\n")
     return out
 
 
-def validate(policy, cfg: dict, baseline: list[dict]) -> dict:
+def _rule_episode(rule: str, cfg: dict, set_index: int, family: str, map_seed: int, start: int) -> dict:
+    """One baseline episode of the scripted rule (a process of ``in_processes`` runs it)."""
+    import agents
+
+    agent = agents.make(rule)
+    env = validation_env(cfg, family, map_seed, set_index=set_index, **agent.env_options)
+    r = agents.run_episode(agent, env, seed=start)
+    return {"set": set_index, "family": family, "map_seed": map_seed, "start": start, "agent": rule,
+            "poses": int(r["poses"]), "completeness": float(r["completeness"])}
+
+
+def _policy_episode(greedy, cfg: dict, b: dict, max_episode_poses: int) -> dict:
+    """The greedy policy on baseline episode ``b``, cut at ``max_episode_poses``."""
+    env = validation_env(cfg, b["family"], b["map_seed"], max_episode_poses=max_episode_poses,
+                         set_index=int(b.get("set", 0)))
+    obs, info = env.reset(seed=b["start"])
+    while True:
+        obs, _, terminated, trunc, info = env.step(greedy(obs, env.action_masks()))
+        if terminated or trunc:
+            break
+    return {"poses": info["poses"], "completeness": info["completeness"], "decisions": info["decisions"],
+            "truncated": bool(trunc)}
+
+
+def in_processes(function, tasks: list[tuple], processes: int, costs: list[float] | None = None) -> list:
+    """``function(*task)`` for every task, in order. With ``processes`` > 1 they run in that many
+    spawned processes (``concurrent.futures``), the costliest first so that none is left to run
+    alone at the end; an episode depends on its task only, so the answers are those of one process."""
+    if processes <= 1 or len(tasks) <= 1:
+        return [function(*task) for task in tasks]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    order = sorted(range(len(tasks)), key=lambda i: -costs[i]) if costs is not None else range(len(tasks))
+    with ProcessPoolExecutor(min(processes, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {i: pool.submit(function, *tasks[i]) for i in order}
+        return [futures[i].result() for i in range(len(tasks))]
+
+
+def validate(policy, cfg: dict, baseline: list[dict], processes: int | None = None) -> dict:
     """The greedy policy on the validation episodes: geometric-mean ratio of poses to the rule's,
-    paired episode by episode; an episode past ``pose_limit`` x the rule's poses is truncated."""
+    paired episode by episode; an episode past ``pose_limit`` x the rule's poses is truncated. The
+    episodes run in ``processes`` processes (default the config's ``env_processes``); the result
+    does not depend on how many."""
     limit = float(cfg["validation"]["pose_limit"])
-    ratios, completeness, truncated, decisions, poses, sets = [], [], 0, 0, 0, []
     t0 = time.perf_counter()
     greedy = policy.frozen_actor()  # the weights do not change during a validation
-    for b in baseline:
-        env = validation_env(cfg, b["family"], b["map_seed"], max_episode_poses=int(limit * b["poses"]),
-                             set_index=int(b.get("set", 0)))
-        obs, info = env.reset(seed=b["start"])
-        while True:
-            obs, _, terminated, trunc, info = env.step(greedy(obs, env.action_masks()))
-            if terminated or trunc:
-                break
-        truncated += int(trunc)
-        ratios.append(info["poses"] / b["poses"])
-        sets.append(int(b.get("set", 0)))
-        completeness.append(info["completeness"] - b["completeness"])
-        decisions += info["decisions"]
-        poses += info["poses"]
+    tasks = [(greedy, cfg, b, int(limit * b["poses"])) for b in baseline]
+    costs = [b["poses"] for b in baseline]  # the rule's poses: the longest episodes start first
+    runs = in_processes(_policy_episode, tasks, env_processes(cfg, len(tasks)) if processes is None else processes,
+                        costs)
+    ratios = [r["poses"] / b["poses"] for r, b in zip(runs, baseline, strict=True)]
+    completeness = [r["completeness"] - b["completeness"] for r, b in zip(runs, baseline, strict=True)]
+    sets = [int(b.get("set", 0)) for b in baseline]
+    truncated = sum(int(r["truncated"]) for r in runs)
+    decisions = sum(r["decisions"] for r in runs)
+    poses = sum(r["poses"] for r in runs)
     logs, sets = np.log(ratios), np.array(sets)
     set_ratios = ";".join(f"{np.exp(logs[sets == i].mean()):.4f}" for i in sorted(set(sets.tolist())))
     return {"ratio": float(np.exp(logs.mean())), "worst": float(max(ratios)), "set_ratios": set_ratios,
