@@ -110,7 +110,8 @@ def validate(policy, cfg: dict, baseline: list[dict], processes: int | None = No
     """The greedy policy on the validation episodes: geometric-mean ratio of poses to the rule's,
     paired episode by episode; an episode past ``pose_limit`` x the rule's poses is truncated. The
     episodes run in ``processes`` processes (default the config's ``env_processes``); the result
-    does not depend on how many."""
+    does not depend on how many. Spawned processes import the caller's main module, so a script
+    that calls this with more than one needs Python's ``if __name__ == "__main__":`` guard."""
     limit = float(cfg["validation"]["pose_limit"])
     t0 = time.perf_counter()
     greedy = policy.frozen_actor()  # the weights do not change during a validation
