@@ -133,3 +133,14 @@ def test_an_env_that_fails_is_named_and_the_others_close(tmp_path):
         venv.step(np.zeros(2, dtype=int))
     venv.close()
     assert all(not p.is_alive() for p in venv.processes)
+
+
+def _unmakeable():
+    raise ValueError("no such map: nowhere.png")
+
+
+@pytest.mark.slow  # spawns worker processes
+def test_an_env_that_cannot_be_made_is_named(tmp_path):
+    fns = _env_fns(tmp_path)[:1]
+    with pytest.raises(RuntimeError, match=r"(?s)'get_spaces' failed in worker process 1 .*nowhere.png"):
+        BatchedSubprocVecEnv([fns[0], _unmakeable], 2)

@@ -49,12 +49,18 @@ def _step(env: gym.Env, action, reset_info: dict) -> tuple:
 
 def _worker(remote, parent_remote, env_fns_wrapper: CloudpickleWrapper) -> None:
     """A process's loop: each command applies to the envs of its group that the command names (all
-    of them for step, reset and close), and one answer goes back: ("ok", results) or ("error", text)."""
+    of them for step, reset and close), and one answer goes back: ("ok", results) or ("error",
+    (whether it is an AttributeError, the traceback)). Envs that cannot be made answer every
+    command with the error that stopped them."""
     from stable_baselines3.common.env_util import is_wrapped
     from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
     parent_remote.close()
-    envs = [_patch_env(fn()) for fn in env_fns_wrapper.var]
+    try:
+        envs = [_patch_env(fn()) for fn in env_fns_wrapper.var]
+        unmade = None
+    except Exception:
+        envs, unmade = [], traceback.format_exc()
     reset_infos: list[dict] = [{} for _ in envs]
     while True:
         try:
@@ -62,6 +68,8 @@ def _worker(remote, parent_remote, env_fns_wrapper: CloudpickleWrapper) -> None:
         except (EOFError, KeyboardInterrupt):
             break
         try:
+            if unmade is not None and cmd != "close":
+                raise RuntimeError(f"the envs could not be made:\n{unmade}")
             if cmd == "step":
                 out = []
                 for i, (env, action) in enumerate(zip(envs, data, strict=True)):
@@ -80,7 +88,7 @@ def _worker(remote, parent_remote, env_fns_wrapper: CloudpickleWrapper) -> None:
                 remote.close()
                 break
             elif cmd == "get_spaces":
-                out = (envs[0].observation_space, envs[0].action_space)
+                out = [(env.observation_space, env.action_space) for env in envs]
             elif cmd == "render":
                 out = [envs[i].render() for i in data]
             elif cmd == "env_method":
@@ -148,8 +156,13 @@ class BatchedSubprocVecEnv(VecEnv):
         for p, group in enumerate(self.groups):
             for local, i in enumerate(group):
                 self._where[i] = (p, local)
-        self.remotes[0].send(("get_spaces", None))
-        observation_space, action_space = self._answer(0, "get_spaces")
+        for remote in self.remotes:
+            remote.send(("get_spaces", None))
+        try:
+            observation_space, action_space = self._gather("get_spaces")[0]
+        except RuntimeError:  # an env that could not be made: the other processes go too
+            self.close()
+            raise
         super().__init__(len(env_fns), observation_space, action_space)
 
     def _answer(self, process: int, cmd: str):
