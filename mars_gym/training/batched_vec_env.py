@@ -2,13 +2,14 @@
 item 1).
 
 SB3's ``SubprocVecEnv`` runs one env per process and makes a round trip to every process at every
-step. With 8 envs on 2 cores a step of ours (0.5-0.8 ms of simulation) costs less than the round
-trips: the learner wakes 8 processes, each takes a core from the others, and the learner waits on
-8 pipes. ``BatchedSubprocVecEnv`` deals the envs out to fewer processes (``process_groups``), and
-each process steps its group in turn, with one message each way per step. Every env steps,
-resets and auto-resets exactly as in ``SubprocVecEnv`` (the same calls in the same order, the same
-``terminal_observation`` and ``TimeLimit.truncated`` infos), so the episodes, and the weights a
-run trains, do not depend on the number of processes; only the speed does.
+step: with 8 envs on 2 cores the learner wakes 8 processes, each takes a core from the others,
+and the learner waits on 8 pipes. ``BatchedSubprocVecEnv`` deals the envs out to fewer
+processes (``process_groups``), and each process steps its group in turn, with one message each
+way per step. Every env steps, resets and auto-resets exactly as in ``SubprocVecEnv`` (the same
+calls in the same order, the same ``terminal_observation`` and ``TimeLimit.truncated`` infos, the
+observations stacked by its own function), so the episodes, and the weights a run trains, do not
+depend on the number of processes; only the speed does (docs/ppo.md has the figures: a run's
+validation, which runs its episodes the same way, gains the most).
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnv, VecEnvIndices
+from stable_baselines3.common.vec_env.subproc_vec_env import _stack_obs  # SubprocVecEnv's own stacking
 
 __all__ = ["BatchedSubprocVecEnv", "process_groups"]
 
@@ -121,15 +122,6 @@ def _worker(remote, parent_remote, env_fns_wrapper: CloudpickleWrapper) -> None:
         remote.send(("ok", out))
 
 
-def _stack(observations: list, space: spaces.Space):
-    """The envs' observations stacked on a first axis, as ``SubprocVecEnv`` stacks them."""
-    if isinstance(space, spaces.Dict):
-        return {key: np.stack([o[key] for o in observations]) for key in space.spaces}
-    if isinstance(space, spaces.Tuple):
-        return tuple(np.stack([o[i] for o in observations]) for i in range(len(space.spaces)))
-    return np.stack(observations)
-
-
 class BatchedSubprocVecEnv(VecEnv):
     """``SubprocVecEnv`` with the envs dealt out to ``n_processes`` processes (``process_groups``),
     each stepping its group in turn: one message each way per process and step.
@@ -152,10 +144,8 @@ class BatchedSubprocVecEnv(VecEnv):
             process.start()
             self.processes.append(process)
             work_remote.close()
-        self._where = [(0, 0)] * len(env_fns)  # env i: (its process, its place in the process's group)
-        for p, group in enumerate(self.groups):
-            for local, i in enumerate(group):
-                self._where[i] = (p, local)
+        # env i: (its process, its place in the process's group)
+        self._where = {i: (p, local) for p, group in enumerate(self.groups) for local, i in enumerate(group)}
         for remote in self.remotes:
             remote.send(("get_spaces", None))
         try:
@@ -206,7 +196,7 @@ class BatchedSubprocVecEnv(VecEnv):
         finally:
             self.waiting = False  # every answer is read, failed or not
         obs, rews, dones, infos, self.reset_infos = zip(*results, strict=True)
-        return _stack(list(obs), self.observation_space), np.stack(rews), np.stack(dones), infos
+        return _stack_obs(obs, self.observation_space), np.stack(rews), np.stack(dones), infos
 
     def reset(self):
         for remote, group in zip(self.remotes, self.groups, strict=True):
@@ -215,7 +205,7 @@ class BatchedSubprocVecEnv(VecEnv):
         obs, self.reset_infos = zip(*results, strict=True)
         self._reset_seeds()  # seeds and options are used once, as SubprocVecEnv uses them
         self._reset_options()
-        return _stack(list(obs), self.observation_space)
+        return _stack_obs(obs, self.observation_space)
 
     def close(self) -> None:
         if self.closed:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.resources
 import math
+import os
 from pathlib import Path
 
 import yaml
@@ -349,8 +350,6 @@ SPEED_ONLY_KEYS = ("env_processes",)
 def env_processes(cfg: dict, n_envs: int) -> int:
     """The processes ``n_envs`` training envs step in (``env_processes``): ``auto`` is one per core this
     process may run on, and never more than the envs."""
-    import os
-
     given = cfg["env_processes"]
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(n_envs, cores if given == "auto" else int(given)))
