@@ -194,14 +194,15 @@ def test_a_run_made_before_the_speed_settings_resumes_as_it_ran(tmp_path):
     assert new["workers_per_entry"] == 2 and len(stages(new)[0][2]) == 2 * len(TINY["curriculum"][0]["envs"])
     old = yaml.safe_load(yaml.safe_dump(new))
     del old["workers_per_entry"], old["torch_threads"], old["validation"]["sets"]  # what such a run saved
-    del old["env_processes"]
+    del old["env_processes"], old["rollouts"]
     del old["env"]["reward_unit"]
     old["env"]["reward_scale"] = 1000.0
-    assert set(OLD_DEFAULTS) == {"workers_per_entry", "torch_threads", "validation", "env"}
+    assert set(OLD_DEFAULTS) == {"rollouts", "workers_per_entry", "torch_threads", "validation", "env"}
     saved = tmp_path / "config.yaml"
     saved.write_text(yaml.safe_dump(old))
     as_saved = load_config(saved, saved_run=True)  # what train.py --resume reads from the run folder
     assert as_saved["workers_per_entry"] == 1 and as_saved["torch_threads"] == {"collect": 1, "update": 1}
+    assert as_saved["rollouts"] == "lockstep" and new["rollouts"] == "workers"  # SB3's own collection, as it ran
     assert as_saved["validation"]["sets"] == [{}]  # the base env alone, as it validated
     assert (as_saved["env"]["reward_unit"], as_saved["env"]["reward_scale"]) == ("pose", 1000.0)  # rewards in poses
     assert resume_problem(old, as_saved) is None
@@ -209,11 +210,14 @@ def test_a_run_made_before_the_speed_settings_resumes_as_it_ran(tmp_path):
     # the processes the envs step in change no episode: a run resumes under any number of them
     assert as_saved["env_processes"] == "auto"
     assert resume_problem(as_saved, {**as_saved, "env_processes": 1}) is None
+    # where the actions' draws come from changes the episodes: a run keeps its way of collecting
+    assert "'rollouts'" in resume_problem(as_saved, {**as_saved, "rollouts": "workers"})
 
 
 @pytest.mark.parametrize("key, value, named", [("workers_per_entry", 0, "workers_per_entry"),
                                                ("env_processes", 0, "'env_processes' must be auto or an integer"),
                                                ("env_processes", "many", "'env_processes' must be auto"),
+                                               ("rollouts", "async", "'rollouts' must be one of"),
                                                ("torch_threads", {"learn": 2}, "torch_threads.learn"),
                                                ("torch_threads", {"collect": 1, "update": 0}, "torch_threads.update")])
 def test_bad_speed_settings_are_named(tmp_path, key, value, named):
@@ -367,6 +371,7 @@ def test_profile_times_the_workers_of_the_stage_it_is_given(tmp_path, capsys, mo
     config.write_text(yaml.safe_dump({**TINY, "workers_per_entry": 1}))
     assert profile.main(["--workers", "--config", str(config), "--stage", "2", "--steps", "16"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("stage 2: ") and ", 2 workers in 2 processes, rollout 32 (16 per worker)" in out
+    assert out.startswith("stage 2: ")
+    assert ", 2 workers in 2 processes, rollouts workers, rollout 32 (16 per worker)" in out
     (envs,) = made
     assert [e["size"] for e in envs] == [[110, 150], [100, 140]] and envs[1]["robot"] == {"m2p": 10}

@@ -63,6 +63,7 @@ def _worker(remote, parent_remote, env_fns_wrapper: CloudpickleWrapper) -> None:
     except Exception:
         envs, unmade = [], traceback.format_exc()
     reset_infos: list[dict] = [{} for _ in envs]
+    observations: list = [None] * len(envs)  # each env's latest observation, where a segment starts
     while True:
         try:
             cmd, data = remote.recv()
@@ -75,13 +76,22 @@ def _worker(remote, parent_remote, env_fns_wrapper: CloudpickleWrapper) -> None:
                 out = []
                 for i, (env, action) in enumerate(zip(envs, data, strict=True)):
                     *result, reset_infos[i] = _step(env, action, reset_infos[i])
+                    observations[i] = result[0]
                     out.append((*result, reset_infos[i]))
             elif cmd == "reset":
                 out = []
                 for i, (env, (seed, options)) in enumerate(zip(envs, data, strict=True)):
                     maybe_options = {"options": options} if options else {}
                     observation, reset_infos[i] = env.reset(seed=seed, **maybe_options)
+                    observations[i] = observation
                     out.append((observation, reset_infos[i]))
+            elif cmd == "collect":
+                from .rollouts import collect_segment
+
+                weights, n_steps, seeds, gamma = data
+                if any(o is None for o in observations):
+                    raise RuntimeError("collect before reset: the envs have no observation to start from")
+                out = collect_segment(envs, observations, reset_infos, weights, n_steps, seeds, gamma)
             elif cmd == "close":
                 for env in envs:
                     env.close()
@@ -197,6 +207,15 @@ class BatchedSubprocVecEnv(VecEnv):
             self.waiting = False  # every answer is read, failed or not
         obs, rews, dones, infos, self.reset_infos = zip(*results, strict=True)
         return _stack_obs(obs, self.observation_space), np.stack(rews), np.stack(dones), infos
+
+    def collect_segments(self, weights, n_steps: int, seeds: list, gamma: float) -> list[dict]:
+        """Each env's next ``n_steps`` steps, collected in its process under ``weights`` with its own
+        generator (``seeds[i]``; ``rollouts.collect_segment``), in env order."""
+        for remote, group in zip(self.remotes, self.groups, strict=True):
+            remote.send(("collect", (weights, n_steps, [seeds[i] for i in group], gamma)))
+        segments = self._gather("collect")
+        self.reset_infos = [s["reset_info"] for s in segments]
+        return segments
 
     def reset(self):
         for remote, group in zip(self.remotes, self.groups, strict=True):

@@ -270,6 +270,10 @@ def check_config(cfg: dict) -> None:
     processes = cfg["env_processes"]
     if processes != "auto" and (not isinstance(processes, int) or isinstance(processes, bool) or processes < 1):
         raise ValueError(f"'env_processes' must be auto or an integer >= 1, got {processes!r}")
+    from .rollouts import ROLLOUTS
+
+    if cfg["rollouts"] not in ROLLOUTS:
+        raise ValueError(f"'rollouts' must be one of {list(ROLLOUTS)}, got {cfg['rollouts']!r}")
     threads = cfg["torch_threads"]
     if not isinstance(threads, dict) or set(threads) != {"collect", "update"}:
         raise ValueError(f"'torch_threads' must be a table of 'collect' and 'update', got {threads!r}")
@@ -328,7 +332,8 @@ def check_config(cfg: dict) -> None:
 
 
 #: what a config made before these keys existed ran with
-OLD_DEFAULTS = {"workers_per_entry": 1, "torch_threads": {"collect": 1, "update": 1}, "validation": {"sets": [{}]},
+OLD_DEFAULTS = {"rollouts": "lockstep", "workers_per_entry": 1, "torch_threads": {"collect": 1, "update": 1},
+                "validation": {"sets": [{}]},
                 "env": {"reward_unit": "pose", "critic_truth": False}}
 
 

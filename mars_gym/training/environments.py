@@ -74,6 +74,13 @@ class ObservedActionMasks(VecEnvWrapper):
         self._last = obs
         return obs, rewards, dones, infos
 
+    def collect_segments(self, weights, n_steps: int, seeds: list, gamma: float) -> list[dict]:
+        """The workers' segments (``BatchedSubprocVecEnv.collect_segments``); the last observation is
+        kept for the masks, as after a step."""
+        segments = self.venv.collect_segments(weights, n_steps, seeds, gamma)
+        self._last = {key: np.stack([s["last_obs"][key] for s in segments]) for key in segments[0]["last_obs"]}
+        return segments
+
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
         if method_name == "action_masks" and indices is None and isinstance(self._last, dict) \
                 and "mask" in self._last and not method_args and not method_kwargs:

@@ -419,7 +419,7 @@ def _head_weights(actor: SlotActor) -> tuple:
             np.float32(actor.score.bias.item()))
 
 
-@njit(fastmath=True)
+@njit
 def _layer_norm_rows(x, weight, bias, eps):
     """torch's LayerNorm over each row of ``x``, in place."""
     n, d = x.shape
@@ -437,7 +437,7 @@ def _layer_norm_rows(x, weight, bias, eps):
             x[i, j] = (x[i, j] - mean) * inverse * weight[j] + bias[j]
 
 
-@njit(fastmath=True)
+@njit
 def _relu(x):
     """max(x, 0) in place."""
     for i in range(x.shape[0]):
@@ -446,7 +446,7 @@ def _relu(x):
                 x[i, j] = 0.0
 
 
-@njit(fastmath=True)
+@njit
 def _self_attention(x, in_w, in_b, out_w, out_b, heads):
     """Multi-head self-attention over the n rows of ``x``: every row is a key (the empty slots are
     left out, where the network masks them, which gives them weight zero either way)."""
@@ -476,7 +476,7 @@ def _self_attention(x, in_w, in_b, out_w, out_b, heads):
     return np.dot(mixed, out_w) + out_b
 
 
-@njit(fastmath=True)
+@njit
 def _slot_embeddings(markers, robot, enc_w_markers, enc_w_robot, enc_b, enc2_w, enc2_b, in_w, in_b, out_w, out_b,
                      ff1_w, ff1_b, ff2_w, ff2_b, norm1_w, norm1_b, norm2_w, norm2_b, eps, norm_first, heads):
     """The extractor's slot embeddings (n, d) of the n occupied slots ``markers`` (n, F) beside the
@@ -505,7 +505,7 @@ def _slot_embeddings(markers, robot, enc_w_markers, enc_w_robot, enc_b, enc2_w, 
     return x
 
 
-@njit(fastmath=True)
+@njit
 def _pointer_head(x, act_w, act_b, score_w, score_b):
     """The actor's per-slot MLP and score: one logit per row of the embeddings ``x``."""
     hidden = np.dot(x, act_w) + act_b
@@ -513,7 +513,7 @@ def _pointer_head(x, act_w, act_b, score_w, score_b):
     return np.dot(hidden, score_w) + score_b
 
 
-@njit(fastmath=True)
+@njit
 def _pooled_value(x, robot, truth, robot_w, robot_b, truth_w, truth_b, c1_w, c1_b, c2_w, c2_b, value_w, value_b):
     """The critic's value of one observation from its occupied slots' embeddings ``x``: mean and
     max over the rows, the robot's encoding, the privileged ``truth``'s (where ``truth_w`` is not
@@ -543,7 +543,7 @@ def _pooled_value(x, robot, truth, robot_w, robot_b, truth_w, truth_b, c1_w, c1_
     return np.dot(hidden[0], value_w) + value_b
 
 
-@njit(fastmath=True)
+@njit
 def _rollout_outputs(markers, counts, robot, truth, slot_weights, head, critic):
     """Logits (B, K; 0 for the empty slots, which the masks rule out) and values (B,) of a batch."""
     b, k = markers.shape[0], markers.shape[1]

@@ -75,6 +75,7 @@ policy:
 checkpoint_freq: 20000
 seed: 0
 workers_per_entry: 2        # each curriculum entry runs in this many workers: 8 envs, one batched forward pass
+rollouts: workers           # workers: each process collects its envs' rollout on its own (rollouts.py); lockstep: SB3's
 env_processes: auto         # the processes the envs step in (BatchedSubprocVecEnv): auto, one per core, or a number; speed only
 torch_threads: {collect: 1, update: 2}   # the learner's torch threads: 1 while the workers step, 2 in PPO's update
 ppo:

@@ -139,12 +139,12 @@ def main(argv: list[str] | None = None) -> int:
 def _workers(cfg: dict, steps: int, model_path: str | None, config, stage: int = 1) -> int:
     """``--workers``: stage ``stage``'s workers (1-based), timed as train.py runs them."""
     import torch as th
-    from sb3_contrib import MaskablePPO
 
     from .callbacks import TorchThreadsCallback
     from .config import policy_kwargs, stages
     from .environments import make_vec_env
     from .policy import MarkerSetPolicy
+    from .rollouts import WorkerRolloutPPO
 
     threads = cfg["torch_threads"]
     th.set_num_threads(int(threads["collect"]))
@@ -152,13 +152,14 @@ def _workers(cfg: dict, steps: int, model_path: str | None, config, stage: int =
     try:
         if model_path:
             try:
-                model = MaskablePPO.load(model_path, env=venv, device="cpu", custom_objects=dict(cfg["ppo"]))
+                model = WorkerRolloutPPO.load(model_path, env=venv, device="cpu", custom_objects=dict(cfg["ppo"]))
             except ValueError as exc:
                 print(f"error: --model {model_path!r} does not read the env of {config} ({exc})", file=sys.stderr)
                 return 2
         else:
-            model = MaskablePPO(MarkerSetPolicy, venv, device="cpu", seed=0, policy_kwargs=policy_kwargs(cfg),
+            model = WorkerRolloutPPO(MarkerSetPolicy, venv, device="cpu", seed=0, policy_kwargs=policy_kwargs(cfg),
                                 **cfg["ppo"])
+        model.worker_rollouts = cfg["rollouts"] == "workers"
         callback = TorchThreadsCallback(threads["collect"], threads["update"])
         rollout = model.n_steps * venv.num_envs
         model.learn(rollout, callback=callback)  # start the workers, compile their kernels
@@ -186,7 +187,7 @@ def _workers(cfg: dict, steps: int, model_path: str | None, config, stage: int =
     done = model.num_timesteps - rollout
     processes = len(getattr(venv.venv, "processes", [None]))  # the workers' processes; a DummyVecEnv's is this one
     print(f"stage {stage}: {done} env steps in {wall:.1f} s: {done / wall:.0f} decisions/s, {venv.num_envs} workers "
-          f"in {processes} process{'es' if processes > 1 else ''}, "
+          f"in {processes} process{'es' if processes > 1 else ''}, rollouts {cfg['rollouts']}, "
           f"rollout {rollout} ({model.n_steps} per worker), {model.n_epochs} epochs of batches of "
           f"{model.batch_size}, torch threads {threads['collect']} collecting / {threads['update']} updating")
     rows = [("PPO update (train)", spent["update"]), ("policy forward while collecting", spent["forward"]),

@@ -119,10 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     write_atomic(run / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
 
     import torch as th
-    from sb3_contrib import MaskablePPO
 
     from .callbacks import training_callbacks
     from .policy import MarkerSetPolicy
+    from .rollouts import WorkerRolloutPPO
 
     th.set_num_threads(int(cfg["torch_threads"]["collect"]))  # the workers hold the other core
     seed = int(cfg.get("seed", 0))
@@ -143,15 +143,16 @@ def main(argv: list[str] | None = None) -> int:
         steps = checkpoint_steps(start_from)
         index = next((i for i, (_, end, _) in enumerate(plan) if steps < end), len(plan) - 1)
         venv = make_vec_env(cfg, _stage_envs(cfg, run, plan, index, steps)[0], seed + 100 * index + steps)
-        model = MaskablePPO.load(start_from, env=venv, device="cpu", tensorboard_log=tb,
+        model = WorkerRolloutPPO.load(start_from, env=venv, device="cpu", tensorboard_log=tb,
                                  custom_objects=dict(cfg["ppo"]))
         venv_key = _venv_key(cfg, index, steps)
     else:
         venv = make_vec_env(cfg, plan[0][2], seed)
-        model = MaskablePPO(MarkerSetPolicy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
+        model = WorkerRolloutPPO(MarkerSetPolicy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
                             policy_kwargs=policy_kwargs(cfg), **cfg["ppo"])
         warm_start(model, cfg, run, seed)
         venv_key = _venv_key(cfg, 0, 0)
+    model.worker_rollouts = cfg["rollouts"] == "workers"
     try:
         baseline = validation_baseline(cfg, run)
     except ValueError as exc:  # the run folder's baseline is of other episodes than the config's
