@@ -144,3 +144,17 @@ def test_an_env_that_cannot_be_made_is_named(tmp_path):
     fns = _env_fns(tmp_path)[:1]
     with pytest.raises(RuntimeError, match=r"(?s)'get_spaces' failed in worker process 1 .*nowhere.png"):
         BatchedSubprocVecEnv([fns[0], _unmakeable], 2)
+
+
+def _dying():
+    import os
+
+    os._exit(3)
+
+
+@pytest.mark.slow  # spawns worker processes
+def test_a_process_that_dies_is_named_with_its_exit_code(tmp_path):
+    fns = _env_fns(tmp_path)[:1]
+    with pytest.raises(RuntimeError, match=r"worker process 1 \(envs \[1\]\) ended before answering 'get_spaces', "
+                                           r"exit code 3"):
+        BatchedSubprocVecEnv([fns[0], _dying], 2)

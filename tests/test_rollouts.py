@@ -155,6 +155,13 @@ def test_a_truncated_episode_gets_the_value_of_its_terminal_observation(tmp_path
     assert segment["bootstrap"][2] == pytest.approx(0.9 * value, abs=1e-4)
     assert segment["bootstrap"][[0, 1, 3, 4]].tolist() == [0.0] * 4
     np.testing.assert_array_equal(observations[0]["markers"], segment["last_obs"]["markers"])
+    # a model saved by WorkerRolloutPPO is MaskablePPO's, without the collection setting
+    from sb3_contrib import MaskablePPO
+
+    model.save(tmp_path / "model.zip")
+    loaded = MaskablePPO.load(tmp_path / "model.zip", device="cpu")
+    assert not hasattr(loaded, "worker_rollouts")
+    assert WorkerRolloutPPO.load(tmp_path / "model.zip", device="cpu").worker_rollouts is False
 
 
 @pytest.mark.slow  # two interpreters, each compiling the kernels

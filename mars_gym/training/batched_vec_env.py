@@ -166,7 +166,13 @@ class BatchedSubprocVecEnv(VecEnv):
         super().__init__(len(env_fns), observation_space, action_space)
 
     def _answer(self, process: int, cmd: str):
-        status, out = self.remotes[process].recv()
+        try:
+            status, out = self.remotes[process].recv()
+        except (EOFError, ConnectionResetError) as exc:  # the process is gone: say which, and how it ended
+            self.processes[process].join(timeout=5)
+            raise RuntimeError(f"BatchedSubprocVecEnv: worker process {process} (envs {self.groups[process]}) ended "
+                               f"before answering {cmd!r}, exit code {self.processes[process].exitcode}; a script "
+                               "that makes these envs needs the `if __name__ == '__main__':` guard (spawn)") from exc
         if status == "error":
             missing_attribute, text = out
             kind = AttributeError if missing_attribute else RuntimeError  # VecEnv's get_attr callers catch the first
@@ -233,11 +239,14 @@ class BatchedSubprocVecEnv(VecEnv):
             for remote in self.remotes:
                 remote.recv()
         for remote in self.remotes:
-            remote.send(("close", None))
+            try:
+                remote.send(("close", None))
+            except (BrokenPipeError, ConnectionResetError):  # a process that died hears nothing
+                pass
         for remote in self.remotes:
             try:
                 remote.recv()
-            except EOFError:  # a process that died has nothing to say
+            except (EOFError, ConnectionResetError):  # and has nothing to say
                 pass
         for process in self.processes:
             process.join()

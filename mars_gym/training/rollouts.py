@@ -157,13 +157,16 @@ def _segment_env(env: VecEnv):
 
 
 class WorkerRolloutPPO(MaskablePPO):
-    """MaskablePPO whose rollouts are collected inside the worker processes (``rollouts = True``,
-    module docstring) where its env can (a ``BatchedSubprocVecEnv``) and its policy's kernels know
-    the layers; in lockstep, as MaskablePPO's own, otherwise. It trains, saves and loads as
-    MaskablePPO: a model it saved loads in either class."""
+    """MaskablePPO whose rollouts are collected inside the worker processes (``worker_rollouts``,
+    module docstring) where its env can (a ``BatchedSubprocVecEnv`` under ``ObservedActionMasks``)
+    and its policy's kernels know the layers; in lockstep, as MaskablePPO's own, otherwise. It
+    trains, saves and loads as MaskablePPO: a model it saved loads in either class."""
 
-    #: whether to collect in the workers (train.py sets it from the config's ``rollouts``)
+    #: whether to collect in the workers (train.py sets it from the config's ``rollouts``; not saved)
     worker_rollouts: bool = False
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "worker_rollouts"]
 
     def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int, use_masking: bool = True) -> bool:
         segment_env = _segment_env(env) if self.worker_rollouts and use_masking else None
