@@ -115,7 +115,8 @@ def collect_segment(envs: list, observations: list[dict], reset_infos: list[dict
     (``batched_vec_env._step``). Per env: the observations acted on (stacked, key by key), the
     masks, actions, values, log-probabilities, rewards, dones and infos of each step, the value
     term that SB3 adds to a truncated episode's last reward (gamma times the value of its terminal
-    observation; 0 elsewhere), and the observation after the last step."""
+    observation; 0 elsewhere), the observation after the last step, and the info of the env's last
+    reset."""
     from .batched_vec_env import _step
 
     out = []
