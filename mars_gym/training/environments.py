@@ -7,10 +7,19 @@ from __future__ import annotations
 
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
+from stable_baselines3.common.vec_env.subproc_vec_env import _stack_obs  # SubprocVecEnv's own stacking
 
 from .config import env_kwargs
 
-__all__ = ["make_env_fn", "make_training_env", "make_vec_env", "ObservedActionMasks"]
+__all__ = ["make_env_fn", "make_training_env", "make_vec_env", "ObservedActionMasks", "observed_masks"]
+
+
+def observed_masks(obs: dict) -> np.ndarray:
+    """The env's action masks read from its observation (one, or a stacked batch): the occupied
+    slots, and slot 0 where none is (``MarsExploreEnv.action_masks``)."""
+    masks = np.asarray(obs["mask"]) > 0.5
+    masks[..., 0] = True
+    return masks
 
 
 def make_training_env(kwargs: dict):
@@ -78,13 +87,11 @@ class ObservedActionMasks(VecEnvWrapper):
         """The workers' segments (``BatchedSubprocVecEnv.collect_segments``); the last observation is
         kept for the masks, as after a step."""
         segments = self.venv.collect_segments(weights, n_steps, seeds, gamma)
-        self._last = {key: np.stack([s["last_obs"][key] for s in segments]) for key in segments[0]["last_obs"]}
+        self._last = _stack_obs([s["last_obs"] for s in segments], self.observation_space)
         return segments
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
         if method_name == "action_masks" and indices is None and isinstance(self._last, dict) \
                 and "mask" in self._last and not method_args and not method_kwargs:
-            masks = np.asarray(self._last["mask"]) > 0.5
-            masks[:, 0] = True
-            return list(masks)
+            return list(observed_masks(self._last))
         return self.venv.env_method(method_name, *method_args, indices=indices, **method_kwargs)

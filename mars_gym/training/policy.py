@@ -572,12 +572,18 @@ def _occupied(obs: dict, fx: MarkerSetExtractor) -> tuple[th.Tensor, th.Tensor]:
     return th.from_numpy(markers[None]), th.from_numpy(robot[None])
 
 
-def _masked_argmax(logits: np.ndarray, masks) -> int:
-    """The best of the n occupied slots' logits that ``masks`` allows; a mask allowing a slot past
-    them belongs to another step's observation."""
-    n = logits.shape[0]
+def check_mask(masks, n: int) -> np.ndarray:
+    """``masks`` as booleans, checked against an observation with ``n`` occupied slots: a mask allowing
+    a slot past them belongs to another step's observation."""
     masks = np.asarray(masks, dtype=bool)
     if masks[n:].any():
         raise ValueError(f"the action mask allows slot {int(np.flatnonzero(masks[n:])[0]) + n}, but the "
                          f"observation has {n} occupied slot(s): mask and observation are of different steps")
+    return masks
+
+
+def _masked_argmax(logits: np.ndarray, masks) -> int:
+    """The best of the n occupied slots' logits that ``masks`` allows (``check_mask``)."""
+    n = logits.shape[0]
+    masks = check_mask(masks, n)
     return int(np.argmax(np.where(masks[:n], logits, -np.inf)))

@@ -158,7 +158,7 @@ def _workers(cfg: dict, steps: int, model_path: str | None, config, stage: int =
                 return 2
         else:
             model = WorkerRolloutPPO(MarkerSetPolicy, venv, device="cpu", seed=0, policy_kwargs=policy_kwargs(cfg),
-                                **cfg["ppo"])
+                                     **cfg["ppo"])
         model.worker_rollouts = cfg["rollouts"] == "workers"
         callback = TorchThreadsCallback(threads["collect"], threads["update"])
         rollout = model.n_steps * venv.num_envs

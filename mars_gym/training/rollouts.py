@@ -25,8 +25,12 @@ import torch as th
 from gymnasium import spaces
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.subproc_vec_env import _stack_obs  # SubprocVecEnv's own stacking
 
 from mars_gym.observation import TRUTH_KEY
+
+from .batched_vec_env import _step
+from .environments import observed_masks
 
 __all__ = ["KernelWeights", "collect_segment", "sample_slot", "segment_seed", "WorkerRolloutPPO", "ROLLOUTS"]
 
@@ -59,9 +63,8 @@ class KernelWeights(NamedTuple):
         return cls(kernel.n_slots, kernel.n_slot_features, kernel.n_truth, kernel.slot_weights, kernel.head,
                    kernel.critic)
 
-    def outputs(self, obs: dict) -> tuple[np.ndarray, float, int]:
-        """One observation's logits over its occupied slots (slot 0's alone when none is), its value,
-        and the number of those slots."""
+    def outputs(self, obs: dict) -> tuple[np.ndarray, float]:
+        """One observation's logits over its occupied slots (slot 0's alone when none is) and its value."""
         from .policy import _rollout_outputs
 
         n = max(1, int(np.count_nonzero(np.asarray(obs["mask"]) > 0.5)))
@@ -72,24 +75,16 @@ class KernelWeights(NamedTuple):
                  else np.zeros((1, 0), np.float32))
         logits, values = _rollout_outputs(markers, np.array([n], np.int64), robot, truth, self.slot_weights,
                                           self.head, self.critic)
-        return logits[0, :n], float(values[0]), n
-
-
-def action_mask(obs: dict) -> np.ndarray:
-    """The env's action mask, from its observation: the occupied slots, and slot 0 when none is
-    (``MarsExploreEnv.action_masks``; ``environments.ObservedActionMasks`` reads it the same way)."""
-    mask = np.asarray(obs["mask"]) > 0.5
-    mask[0] = True
-    return mask
+        return logits[0, :n], float(values[0])
 
 
 def sample_slot(logits: np.ndarray, mask: np.ndarray, u: float) -> tuple[int, float]:
     """A slot drawn from the masked softmax of ``logits`` (the occupied slots') by inverse transform
     of ``u`` in [0, 1), and its log-probability, as SB3's MaskableCategorical gives it."""
+    from .policy import check_mask
+
     n = logits.shape[0]
-    if mask[n:].any():
-        raise ValueError(f"the action mask allows slot {int(np.flatnonzero(mask[n:])[0]) + n}, but the observation "
-                         f"has {n} occupied slot(s)")
+    mask = check_mask(mask, n)
     masked = np.where(mask[:n], logits.astype(np.float64), MASKED_LOGIT)
     top = masked.max()
     log_norm = top + np.log(np.exp(masked - top).sum())
@@ -117,8 +112,6 @@ def collect_segment(envs: list, observations: list[dict], reset_infos: list[dict
     term that SB3 adds to a truncated episode's last reward (gamma times the value of its terminal
     observation; 0 elsewhere), the observation after the last step, and the info of the env's last
     reset."""
-    from .batched_vec_env import _step
-
     out = []
     for i, env in enumerate(envs):
         rng = np.random.default_rng(seeds[i])
@@ -128,8 +121,8 @@ def collect_segment(envs: list, observations: list[dict], reset_infos: list[dict
         values, log_probs, rewards, bootstrap = (np.zeros(n_steps, np.float64) for _ in range(4))
         dones = np.zeros(n_steps, bool)
         for t in range(n_steps):
-            mask = action_mask(obs)
-            logits, values[t], _ = weights.outputs(obs)
+            mask = observed_masks(obs)
+            logits, values[t] = weights.outputs(obs)
             actions[t], log_probs[t] = sample_slot(logits, mask, rng.random())
             seen.append(obs)
             masks.append(mask)
@@ -183,7 +176,7 @@ class WorkerRolloutPPO(MaskablePPO):
         stacked = {key: np.stack([s[key] for s in segments], axis=1)
                    for key in ("masks", "actions", "values", "log_probs", "rewards", "bootstrap", "dones")}
         obs = {key: np.stack([s["obs"][key] for s in segments], axis=1) for key in segments[0]["obs"]}
-        last_obs = {key: np.stack([s["last_obs"][key] for s in segments]) for key in segments[0]["last_obs"]}
+        last_obs = _stack_obs([s["last_obs"] for s in segments], env.observation_space)
         for t in range(n_rollout_steps):
             actions, dones = stacked["actions"][t], stacked["dones"][t]
             rewards = stacked["rewards"][t].copy()

@@ -144,12 +144,12 @@ def main(argv: list[str] | None = None) -> int:
         index = next((i for i, (_, end, _) in enumerate(plan) if steps < end), len(plan) - 1)
         venv = make_vec_env(cfg, _stage_envs(cfg, run, plan, index, steps)[0], seed + 100 * index + steps)
         model = WorkerRolloutPPO.load(start_from, env=venv, device="cpu", tensorboard_log=tb,
-                                 custom_objects=dict(cfg["ppo"]))
+                                      custom_objects=dict(cfg["ppo"]))
         venv_key = _venv_key(cfg, index, steps)
     else:
         venv = make_vec_env(cfg, plan[0][2], seed)
         model = WorkerRolloutPPO(MarkerSetPolicy, venv, seed=seed, verbose=0, tensorboard_log=tb, device="cpu",
-                            policy_kwargs=policy_kwargs(cfg), **cfg["ppo"])
+                                 policy_kwargs=policy_kwargs(cfg), **cfg["ppo"])
         warm_start(model, cfg, run, seed)
         venv_key = _venv_key(cfg, 0, 0)
     model.worker_rollouts = cfg["rollouts"] == "workers"
