@@ -105,6 +105,20 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     assert steps == sorted(set(steps)) and steps[-1] == 384
 
 
+@pytest.mark.slow  # the tiny run's checkpoint
+def test_a_checkpoint_goes_on_under_the_configs_seed_not_the_one_saved_in_it(tiny_model):
+    from mars_gym.training.config import load_config
+    from mars_gym.training.train import load_checkpoint
+
+    run = tiny_model[0]
+    checkpoint = sorted((run / "checkpoints").glob("ppo_*_steps.zip"))[0]
+    cfg = load_config(run / "config.yaml", saved_run=True)
+    assert load_checkpoint(checkpoint, None, cfg).seed == cfg["seed"] == 0
+    # a run folder started from another run's checkpoint (the A/B recipe of docs/ppo.md) draws its own
+    reseeded = load_checkpoint(checkpoint, None, {**cfg, "seed": 5, "ppo": {**cfg["ppo"], "n_epochs": 3}})
+    assert reseeded.seed == 5 and reseeded.n_epochs == 3
+
+
 @pytest.mark.slow  # a training run in a subprocess
 def test_ppo_agent_reloads_evaluates_and_never_picks_a_masked_marker(tiny_model):
     _, export, _, _ = tiny_model
@@ -135,6 +149,20 @@ def test_validation_in_two_processes_is_validation_in_one(tiny_model):
     one, two = (validate(model.policy, cfg, baseline, processes=n) for n in (1, 2))
     del one["seconds"], two["seconds"]
     assert one == two and one["episodes"] == len(baseline) == 4
+
+
+def test_a_run_with_extra_marker_features_runs_its_rule_without_them(tmp_path):
+    from mars_gym.training.config import load_config
+    from mars_gym.training.validation import validation_env
+
+    config = tmp_path / "extra.yaml"
+    config.write_text(yaml.safe_dump({**TINY, "env": {**TINY["env"], "marker_features": ["path_distance"]}}))
+    cfg = load_config(config)
+    rule = validation_env(cfg, "office", 900000, **agents.make("ttr").env_options)  # the baseline's env
+    policy = validation_env(cfg, "office", 900000)
+    assert rule.unwrapped.observer.name == "none"
+    assert policy.unwrapped.observer.features[-1] == "path_distance"
+    assert policy.observation_space["markers"].shape == (8 * policy.unwrapped.observer.n_features,)
 
 
 def test_tasks_in_processes_come_back_in_their_order():

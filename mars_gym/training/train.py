@@ -143,8 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         steps = checkpoint_steps(start_from)
         index = next((i for i, (_, end, _) in enumerate(plan) if steps < end), len(plan) - 1)
         venv = make_vec_env(cfg, _stage_envs(cfg, run, plan, index, steps)[0], seed + 100 * index + steps)
-        model = WorkerRolloutPPO.load(start_from, env=venv, device="cpu", tensorboard_log=tb,
-                                      custom_objects=dict(cfg["ppo"]))
+        model = load_checkpoint(start_from, venv, cfg, tb)
         venv_key = _venv_key(cfg, index, steps)
     else:
         venv = make_vec_env(cfg, plan[0][2], seed)
@@ -191,6 +190,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.export:
         export(run, cfg, Path(args.export))
     return 0
+
+
+def load_checkpoint(path: Path, venv, cfg: dict, tensorboard_log: str | None = None):
+    """A checkpoint or warm start loaded to go on under ``cfg``: its hyperparameters and its seed.
+    SB3's ``load`` reseeds the model and its envs with the seed saved in the file, so without this a
+    run folder started from another run's checkpoint would replay that run's draws whatever its own
+    config's ``seed`` (in a run's own folder the two are equal: ``resume_problem`` keeps the seed)."""
+    from .rollouts import WorkerRolloutPPO
+
+    return WorkerRolloutPPO.load(path, env=venv, device="cpu", tensorboard_log=tensorboard_log,
+                                 custom_objects={**cfg["ppo"], "seed": int(cfg.get("seed", 0))})
 
 
 def _stage_envs(cfg: dict, run: Path, plan: list, index: int, steps: int) -> tuple[list[dict], int]:

@@ -47,7 +47,10 @@ def validation_env(cfg: dict, family: str, map_seed: int, max_episode_poses: int
     e = validation_sets(cfg)[set_index]
     grid = generate(family, *e["size"], seed=map_seed, style=e["style"])
     world = World.from_image(grid, name=f"{family}_{e['style']}_{map_seed}")
-    return MarsExploreEnv(**{**env_kwargs(cfg, e, maps=world), "max_episode_poses": max_episode_poses, **options})
+    kwargs = {**env_kwargs(cfg, e, maps=world), "max_episode_poses": max_episode_poses, **options}
+    if kwargs["observation"] == "none":  # a rule that reads no observation: the run's extra features are the policy's
+        kwargs["marker_features"] = ()
+    return MarsExploreEnv(**kwargs)
 
 
 def validation_baseline(cfg: dict, run: Path) -> list[dict]:
