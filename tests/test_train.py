@@ -403,3 +403,31 @@ def test_profile_times_the_workers_of_the_stage_it_is_given(tmp_path, capsys, mo
     assert ", 2 workers in 2 processes, rollouts workers, rollout 32 (16 per worker)" in out
     (envs,) = made
     assert [e["size"] for e in envs] == [[110, 150], [100, 140]] and envs[1]["robot"] == {"m2p": 10}
+
+
+@pytest.mark.slow  # two warm starts
+def test_the_warm_start_is_the_same_from_the_same_seed(tmp_path):
+    import torch as th
+
+    from mars_gym.training.config import load_config, policy_kwargs, stages
+    from mars_gym.training.environments import make_vec_env
+    from mars_gym.training.policy import MarkerSetPolicy
+    from mars_gym.training.rollouts import WorkerRolloutPPO
+    from mars_gym.training.warm_start import warm_start
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump({**TINY, "warm_start": {**TINY["warm_start"], "episodes": 2}}))
+    cfg = load_config(config)
+    reports, weights = [], []
+    for name in ("a", "b"):
+        venv = make_vec_env(cfg, stages(cfg)[0][2], 0)
+        model = WorkerRolloutPPO(MarkerSetPolicy, venv, seed=0, device="cpu", policy_kwargs=policy_kwargs(cfg),
+                                 **cfg["ppo"])
+        (tmp_path / name).mkdir()
+        report = warm_start(model, cfg, tmp_path / name, 0)
+        venv.close()
+        reports.append([{k: v for k, v in r.items() if k != "seconds"} for r in report["rounds"]]
+                       + [{k: v for k, v in report["value"].items() if k != "seconds"}])
+        weights.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
+    assert reports[0] == reports[1] and reports[0][0]["labels"] > 0
+    assert th.equal(weights[0], weights[1])
