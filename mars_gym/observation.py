@@ -289,7 +289,7 @@ class MarkerObservation(ObservationType):
         self.features = V2_FEATURES + self.extra
         self.n_features = len(self.features)
         self.column = {name: i for i, name in enumerate(self.features)}
-        self._field = None  # (x, y, field) of the last path distance field
+        self._field = None  # (x, y, field, grid, x0, y0) of the last path distance field, its window from (x0, y0)
 
     def space(self) -> spaces.Dict:
         k, f = self.max_markers, self.n_features
@@ -359,10 +359,16 @@ class MarkerObservation(ObservationType):
         cached = self._field
         moved = math.inf if cached is None else math.hypot(cached[0] - x, cached[1] - y)
         if cached is None or cached[3] is not explorer.grid or moved >= PATH_REUSE_PX:
-            passable = passable_mask(explorer.grid, explorer.d2, x, y, cfg.radius)
-            field = geodesic_distance(passable, int(x), int(y), bound)
-            self._field = cached = (x, y, field, explorer.grid)
-        return _window_min(cached[2], xs, ys, int(math.ceil(cfg.reach_px)), bound)
+            # the search settles no cell farther than the bound in either axis (a step is at least
+            # one px), so the field over a window of that half-size round the robot is the whole map's
+            h, w = explorer.grid.shape
+            half = int(math.ceil(bound)) + 2
+            x0, y0 = max(0, int(x) - half), max(0, int(y) - half)
+            window = slice(y0, min(h, int(y) + half + 1)), slice(x0, min(w, int(x) + half + 1))
+            passable = passable_mask(explorer.grid[window], explorer.d2[window], x - x0, y - y0, cfg.radius)
+            field = geodesic_distance(passable, int(x) - x0, int(y) - y0, bound)
+            self._field = cached = (x, y, field, explorer.grid, x0, y0)
+        return _window_min(cached[2], xs, ys, int(math.ceil(cfg.reach_px)), bound, cached[4], cached[5])
 
 
 @njit
@@ -400,14 +406,15 @@ def _slot_rows(rows, order, distance, turn_poses, bearing, age, free, xs, ys, al
 
 
 @njit
-def _window_min(field, xs, ys, reach, bound):
+def _window_min(field, xs, ys, reach, bound, x0=0, y0=0):
     """A marker borders unknown space: the nearest passable cell within the reach radius stands
-    for it (its distance plus the reach), capped at ``bound``."""
+    for it (its distance plus the reach), capped at ``bound``. ``field`` covers the map from cell
+    (x0, y0) on; cells outside it are unreached."""
     h, w = field.shape
     out = np.empty(xs.shape[0])
     for i in range(xs.shape[0]):
-        mx = int(xs[i])
-        my = int(ys[i])
+        mx = int(xs[i]) - x0
+        my = int(ys[i]) - y0
         best = np.inf
         for yy in range(max(0, my - reach), min(h, my + reach + 1)):
             for xx in range(max(0, mx - reach), min(w, mx + reach + 1)):

@@ -295,3 +295,28 @@ def test_could_reach_passes_a_gap_the_robot_fits_and_no_narrower_one():
     # the gap's middle cell has clearance 2: open to a robot of radius 2, closed to radius 3
     assert could_reach(grid, d2, 10.5, 10.5, 10.0, 45.0, 4.0, 2.0)
     assert not could_reach(grid, d2, 10.5, 10.5, 10.0, 45.0, 4.0, 3.0)
+
+
+def test_path_distance_over_a_window_round_the_robot_is_the_whole_maps():
+    from mars_gym.observation import DRIVE_RANGES, _window_min
+    from mars_gym.planning import geodesic_distance, passable_mask
+
+    env = MarsExploreEnv(map="map3", marker_features=("path_distance",))
+    obs, _ = env.reset(seed=2)
+    observer, ex, cfg = env.observer, env.explorer, env.config
+    rng = np.random.default_rng(0)
+    bound = DRIVE_RANGES * cfg.max_range
+    compared = 0
+    for _ in range(40):
+        view = ex.markers()
+        observer._field = None  # a fresh field at this pose, as the observation makes it
+        windowed = observer._path_distance(ex, view.x, view.y)
+        x, y = ex.position
+        full = geodesic_distance(passable_mask(ex.grid, ex.d2, x, y, cfg.radius), int(x), int(y), bound)
+        assert np.array_equal(windowed, _window_min(full, view.x, view.y, int(math.ceil(cfg.reach_px)), bound))
+        assert observer._field[2].size < full.size  # the window, not the map
+        compared += int(np.sum(windowed < bound))
+        obs, _, terminated, truncated, _ = env.step(int(rng.integers(max(1, int(obs["mask"].sum())))))
+        if terminated or truncated:
+            break
+    assert compared > 40  # markers within the bound, where the field decides
