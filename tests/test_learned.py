@@ -157,6 +157,24 @@ def test_the_shipped_model_loads_into_a_default_env_and_its_json_says_what_it_re
     assert meta["trained_on"]["robots"] and meta["validation"]["ratio_to_rule"] < 1.0
 
 
+def test_the_path_distance_model_builds_its_env_and_finishes_an_episode():
+    from agents.ppo import DEFAULT_MODEL
+
+    agent = PPOAgent(DEFAULT_MODEL.with_name("ppo_path.zip"))
+    assert agent.env_options["marker_features"] == ("path_distance",)
+    env = agent.make_env(map=rooms_map(), preset="map3")
+    assert env.observer.features[-1] == "path_distance"
+    obs, info = env.reset(seed=0)
+    agent.reset(env, obs, info, seed=0)
+    for _ in range(5000):
+        action = agent.act(env, obs, info)
+        assert env.action_masks()[action]
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and info["completeness"] > 0.99
+
+
 def _episode_observations(env, count, seed=0):
     """Observations along an episode driven by slot 0, with their action masks."""
     obs, _ = env.reset(seed=seed)
