@@ -431,3 +431,13 @@ def test_the_warm_start_is_the_same_from_the_same_seed(tmp_path):
         weights.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
     assert reports[0] == reports[1] and reports[0][0]["labels"] > 0
     assert th.equal(weights[0], weights[1])
+
+
+def test_the_path_distance_config_loads_from_a_path_given_as_a_string():
+    from mars_gym.training.config import load_config, stages
+
+    cfg = load_config(str(ROOT / "train" / "ppo_path.yaml"))
+    assert cfg["env"]["marker_features"] == ["path_distance"]
+    assert any("house" in env.get("families", ()) for _, _, envs in stages(cfg) for env in envs)
+    with pytest.raises(ValueError, match="no config file"):
+        load_config(str(ROOT / "train" / "no_such.yaml"))

@@ -6,6 +6,8 @@
 # behind a wall. A new observation, so a new run from its own warm start:
 #   python train/train.py --config train/ppo_path.yaml --run runs/ppo_path --no-progress
 # Validation as ppo_plans.yaml's: the eight sets and two of floor plans (72 episodes), every 50,000 steps.
+# Its best model (150,000 steps, validation 0.826) is agents/models/ppo_path.zip; docs/ppo.md,
+# "The path distance to each marker".
 env:
   marker_features: [path_distance]
 curriculum:

@@ -153,12 +153,13 @@ def total_timesteps(cfg: dict) -> int:
     return stages(cfg)[-1][1]
 
 
-def load_config(path: Path, env_overrides: dict | None = None, saved_run: bool = False) -> dict:
+def load_config(path: str | Path, env_overrides: dict | None = None, saved_run: bool = False) -> dict:
     """A training config: the keys it gives over the defaults of ppo.yaml (``DEFAULT_CONFIG``), then
     ``env_overrides`` over its ``env`` table (train.py's --sensor, --pose and --movers), checked before
     anything is made, so that a partial config runs and a bad one fails naming file and key. A run
     folder's own config (``saved_run``) lacks only keys added since it was made: those take
     ``OLD_DEFAULTS``, what the run ran with, so that it resumes as it was."""
+    path = Path(path)
     if not path.is_file():
         raise ValueError(f"no config file {path}")
     try:
