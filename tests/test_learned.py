@@ -7,6 +7,7 @@ import pytest
 import torch as th
 from sb3_contrib import MaskablePPO
 
+import agents
 from agents.ppo import PPOAgent
 from mars_gym.envs import MarsExploreEnv
 from mars_gym.training.policy import MarkerSetPolicy
@@ -164,15 +165,8 @@ def test_the_path_distance_model_builds_its_env_and_finishes_an_episode():
     assert agent.env_options["marker_features"] == ("path_distance",)
     env = agent.make_env(map=rooms_map(), preset="map3")
     assert env.observer.features[-1] == "path_distance"
-    obs, info = env.reset(seed=0)
-    agent.reset(env, obs, info, seed=0)
-    for _ in range(5000):
-        action = agent.act(env, obs, info)
-        assert env.action_masks()[action]
-        obs, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
-            break
-    assert terminated and not truncated and info["completeness"] > 0.99
+    result = agents.run_episode(agent, env, seed=0, max_steps=5000)
+    assert result["terminated"] and not result["truncated"] and result["completeness"] > 99.0
 
 
 def _episode_observations(env, count, seed=0):
