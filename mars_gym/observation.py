@@ -289,7 +289,7 @@ class MarkerObservation(ObservationType):
         self.features = V2_FEATURES + self.extra
         self.n_features = len(self.features)
         self.column = {name: i for i, name in enumerate(self.features)}
-        self._field = None  # (x, y, field, grid, x0, y0) of the last path distance field, its window from (x0, y0)
+        self._field = None  # (x, y, PathSearch, grid) of the last path distance search
 
     def space(self) -> spaces.Dict:
         k, f = self.max_markers, self.n_features
@@ -348,27 +348,20 @@ class MarkerObservation(ObservationType):
         }
 
     def _path_distance(self, explorer, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-        """Path length (px) to each point, the bound (8 mS) where unreachable or farther. The field
-        is bounded and reused while the robot has moved less than PATH_REUSE_PX (G may have grown
-        meanwhile: a slightly stale field, for a thousandfold less work)."""
-        from .planning import geodesic_distance, passable_mask
+        """Path length (px) to each point, the bound (8 mS) where unreachable or farther. The search
+        (``planning.PathSearch``) is kept and goes on while the robot has moved less than
+        PATH_REUSE_PX (G may have grown meanwhile: a slightly stale field, for a thousandfold less
+        work); it stops once the points asked for are settled."""
+        from .planning import PathSearch
 
         cfg = explorer.config
         x, y = explorer.position
-        bound = DRIVE_RANGES * cfg.max_range
         cached = self._field
         moved = math.inf if cached is None else math.hypot(cached[0] - x, cached[1] - y)
         if cached is None or cached[3] is not explorer.grid or moved >= PATH_REUSE_PX:
-            # the search settles no cell farther than the bound in either axis (a step is at least
-            # one px), so the field over a window of that half-size round the robot is the whole map's
-            h, w = explorer.grid.shape
-            half = int(math.ceil(bound)) + 2
-            x0, y0 = max(0, int(x) - half), max(0, int(y) - half)
-            window = slice(y0, min(h, int(y) + half + 1)), slice(x0, min(w, int(x) + half + 1))
-            passable = passable_mask(explorer.grid[window], explorer.d2[window], x - x0, y - y0, cfg.radius)
-            field = geodesic_distance(passable, int(x) - x0, int(y) - y0, bound)
-            self._field = cached = (x, y, field, explorer.grid, x0, y0)
-        return _window_min(cached[2], xs, ys, int(math.ceil(cfg.reach_px)), bound, cached[4], cached[5])
+            search = PathSearch(explorer.grid, explorer.d2, x, y, cfg.radius, DRIVE_RANGES * cfg.max_range)
+            self._field = cached = (x, y, search, explorer.grid)
+        return cached[2].distances(xs, ys, int(math.ceil(cfg.reach_px)))
 
 
 @njit

@@ -17,7 +17,7 @@ from .raster import neighbour
 from .selection import segment_clear
 
 __all__ = ["pathfind_a5", "astar", "could_reach", "reachable_cells", "plannable_cells", "geodesic_distance",
-           "passable_mask"]
+           "passable_mask", "PathSearch"]
 
 
 @njit
@@ -334,3 +334,174 @@ def geodesic_distance(passable, x0, y0, max_dist=np.inf):
     for cur in settled:
         out[cur // w, cur % w] = dist[cur] / 2.0
     return out
+
+
+_UNREACHED = np.int32(2**31 - 1)
+
+
+class PathSearch:
+    """Path distance from the robot to points near unknown space, searched only as far as they need.
+
+    The same distances, to the bit, as ``geodesic_distance`` over ``passable_mask`` (cut at
+    ``bound``) followed by the minimum over each point's reach window (the observation's
+    ``path_distance``), but the search stops once every point asked for is settled, and a later
+    ask goes on from where it stopped. It searches a snapshot of G's passable cells in a window
+    round the robot (of half-size the bound plus two cells: no cell farther in either axis is
+    settled), so a later ask reads the G of the first, as a kept distance field did. On map3 about
+    half the asks stop short of the bound; with the flat-array stacks it costs half the field's time
+    (docs/ppo.md, "The path distance to each marker").
+    """
+
+    def __init__(self, grid, d2, x: float, y: float, radius: float, bound: float):
+        h, w = grid.shape
+        half = int(math.ceil(bound)) + 2
+        self.x0, self.y0 = max(0, int(x) - half), max(0, int(y) - half)
+        x1, y1 = min(w, int(x) + half + 1), min(h, int(y) + half + 1)
+        self.sx, self.sy = int(x) - self.x0, int(y) - self.y0
+        # passable_mask's rule, on a copy with a border of impassable cells (no edge tests in the search)
+        self.passable = _passable_snapshot(grid, d2, self.x0, x1, self.y0, y1, self.sx, self.sy,
+                                           (radius + 1.0) ** 2, float(radius * radius))
+        self.bound = float(bound)
+        self.d_max = int(math.floor(2.0 * bound))  # in half px: geodesic_distance settles d <= 2 bound
+        self.dist = np.full(self.passable.size, _UNREACHED, dtype=np.int32)
+        start = (self.sy + 1) * self.passable.shape[1] + self.sx + 1
+        self.dist[start] = 0
+        # Dial's buckets (distance % 4) as four stacks, kept between asks: a bucket takes no cell
+        # while it is emptied (steps are 2 and 3) and holds a cell once at most (one distance a time)
+        self.stacks = np.empty((4, self.passable.size), dtype=np.int32)
+        self.stacks[0, 0] = start
+        self.tops = np.array([1, 0, 0, 0], dtype=np.int64)
+        self.cover = np.zeros(self.passable.size, dtype=np.int32)  # the kernel's scratch, all 0 between asks
+        self.done = -1  # every cell within this many half px is settled
+
+    def distances(self, xs: np.ndarray, ys: np.ndarray, reach: int) -> np.ndarray:
+        """Path length (px) to the passable cell nearest each point within ``reach`` (Chebyshev),
+        plus ``reach``; ``bound`` where none is within the bound."""
+        best = np.empty(xs.shape[0], dtype=np.int64)
+        self.done = _search_until(
+            self.passable, self.dist, self.cover, self.stacks, self.tops, self.done, self.d_max,
+            np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64), self.x0 - 1, self.y0 - 1,
+            self.sx + 1, self.sy + 1, reach, best)
+        return _distances_of(best, reach, self.bound)
+
+
+def _passable_snapshot(grid, d2, x0, x1, y0, y1, sx, sy, block_r2, start_r2):
+    """``passable_mask`` of the window [y0, y1) x [x0, x1), with a one-cell border of 0 (uint8)."""
+    out = np.zeros((y1 - y0 + 2, x1 - x0 + 2), dtype=np.bool_)
+    inner = out[1:-1, 1:-1]
+    np.greater(d2[y0:y1, x0:x1], np.int32(math.floor(block_r2)), out=inner)  # d2 is whole: > floor(r2) is > r2
+    inner &= grid[y0:y1, x0:x1] == FREE
+    return _open_round_start(out, grid, d2, x0, x1, y0, y1, sx, sy, start_r2).view(np.uint8)
+
+
+@njit
+def _open_round_start(out, grid, d2, x0, x1, y0, y1, sx, sy, start_r2):
+    """Within two cells of the start the clearance need only exceed the radius; the start itself
+    is always passable (passable_mask's rule)."""
+    for y in range(max(y0, y0 + sy - 2), min(y1, y0 + sy + 3)):
+        for x in range(max(x0, x0 + sx - 2), min(x1, x0 + sx + 3)):
+            if grid[y, x] == FREE and d2[y, x] > start_r2:
+                out[y - y0 + 1, x - x0 + 1] = True
+    out[sy + 1, sx + 1] = True
+    return out
+
+
+@njit
+def _distances_of(best, reach, bound):
+    out = np.empty(best.shape[0])
+    for i in range(best.shape[0]):
+        half_px = np.inf if best[i] < 0 else best[i] / 2.0
+        out[i] = min(bound, half_px + reach)
+    return out
+
+
+@njit
+def _search_until(passable, dist, cover, stacks, tops, done, d_max, xs, ys, x0, y0, sx, sy, reach, best):
+    """``PathSearch.distances``'s kernel: Dial's bucket queue on the 2-3 chamfer metric, as
+    ``geodesic_distance`` runs it, resumed from the stacks past ``done`` and stopped after the
+    bucket in which the last open point is reached. The snapshot's border is never passable, so a
+    neighbour is one offset away. Fills ``best`` (half px, -1 unreached); returns the new done."""
+    h, w = passable.shape
+    n = xs.shape[0]
+    cx = np.empty(n, dtype=np.int64)
+    cy = np.empty(n, dtype=np.int64)
+    open_points = 0
+    for i in range(n):
+        cx[i] = int(xs[i]) - x0
+        cy[i] = int(ys[i]) - y0
+        # the window minus the border: the cells of the map's window
+        lo_y, hi_y = max(1, cy[i] - reach), min(h - 1, cy[i] + reach + 1)
+        lo_x, hi_x = max(1, cx[i] - reach), min(w - 1, cx[i] + reach + 1)
+        found = -1
+        any_passable = False
+        for yy in range(lo_y, hi_y):
+            for xx in range(lo_x, hi_x):
+                c = yy * w + xx
+                v = dist[c]
+                if v <= done and (found < 0 or v < found):
+                    found = v
+                any_passable |= passable[yy, xx] != 0
+        best[i] = found
+        if found >= 0 or done >= d_max or tops.sum() == 0 or not any_passable:
+            continue
+        # its window's nearest cell is at least the straight line's chamfer length away (2 per step
+        # along the longer axis, 1 more per diagonal step): beyond d_max it is never settled
+        gx = max(0, abs(cx[i] - sx) - reach)
+        gy = max(0, abs(cy[i] - sy) - reach)
+        if 2 * max(gx, gy) + min(gx, gy) > d_max:
+            continue
+        for yy in range(lo_y, hi_y):
+            for xx in range(lo_x, hi_x):
+                cover[yy * w + xx] += 1
+        best[i] = -2  # open
+        open_points += 1
+    flat = passable.ravel()
+    if open_points > 0:
+        n_buckets = 4
+        queued = tops.sum()
+        offsets = np.array([-1, 1, -w, w, -w - 1, -w + 1, w - 1, w + 1], dtype=np.int64)
+        d = done + 1
+        while queued > 0 and d <= d_max:
+            b = d % n_buckets
+            while tops[b] > 0:
+                tops[b] -= 1
+                cur = np.int64(stacks[b, tops[b]])
+                queued -= 1
+                if dist[cur] != d:
+                    continue
+                if cover[cur] > 0:
+                    px = cur % w
+                    py = cur // w
+                    for i in range(n):
+                        if best[i] == -2 and abs(px - cx[i]) <= reach and abs(py - cy[i]) <= reach:
+                            best[i] = d
+                            open_points -= 1
+                            for yy in range(max(1, cy[i] - reach), min(h - 1, cy[i] + reach + 1)):
+                                for xx in range(max(1, cx[i] - reach), min(w - 1, cx[i] + reach + 1)):
+                                    cover[yy * w + xx] -= 1
+                for nb in range(8):
+                    nxt = cur + offsets[nb]
+                    if flat[nxt] == 0:
+                        continue
+                    nd = d + (2 if nb < 4 else 3)
+                    if nd < dist[nxt]:
+                        dist[nxt] = nd
+                        bb = nd % n_buckets
+                        stacks[bb, tops[bb]] = nxt
+                        tops[bb] += 1
+                        queued += 1
+            if open_points == 0:
+                break
+            d += 1
+        if queued == 0 or d > d_max:
+            done = d_max  # exhausted, or every cell within the bound settled
+            tops[:] = 0
+        else:
+            done = d
+    for i in range(n):
+        if best[i] == -2:  # open still: out of reach; its window leaves the scratch
+            best[i] = -1
+            for yy in range(max(1, cy[i] - reach), min(h - 1, cy[i] + reach + 1)):
+                for xx in range(max(1, cx[i] - reach), min(w - 1, cx[i] + reach + 1)):
+                    cover[yy * w + xx] -= 1
+    return done

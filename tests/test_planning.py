@@ -1,9 +1,10 @@
 """A5 and A* on tiny hand-made grids (design §8)."""
 
 import numpy as np
+import pytest
 
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
-from mars_gym.planning import astar, geodesic_distance, passable_mask, pathfind_a5
+from mars_gym.planning import PathSearch, astar, geodesic_distance, passable_mask, pathfind_a5
 from mars_gym.raster import disk_offsets, paint_min
 from mars_gym.selection import segment_clear
 
@@ -111,3 +112,50 @@ def test_a_robot_touching_a_wall_still_gets_a_distance_field():
     assert dist[30, 30] == 17.0
     wx, wy, ok = astar(grid, d2, x, y, 30.5, 30.5, 1.0, (radius + 1) ** 2, radius**2, 0.0, 0.0)
     assert ok  # A* agrees: it expands its start whatever the clearance
+
+
+def _window_minimum(field, xs, ys, reach, bound):
+    out = []
+    for x, y in zip(xs, ys):
+        window = field[max(0, int(y) - reach): int(y) + reach + 1, max(0, int(x) - reach): int(x) + reach + 1]
+        out.append(min(bound, (window.min() if window.size else np.inf) + reach))
+    return np.array(out)
+
+
+def _clutter(seed, shape=(90, 120)):
+    """Scattered obstacles and a wall with a door on a known map: many equal chamfer paths."""
+    rng = np.random.default_rng(seed)
+    free = rng.random(shape) > 0.03
+    free[10:80, 75] = False  # a wall with a door: paths round it
+    free[60:64, 75] = True
+    free[40:50, 50:70] = True
+    return _known(free)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_path_search_asked_in_parts_gives_the_bounded_fields_window_minimum(seed):
+    grid, d2 = _clutter(seed)
+    x, y, radius, bound, reach = 60.5, 45.5, 0.0, 40.0, 2
+    full = geodesic_distance(passable_mask(grid, d2, x, y, radius), int(x), int(y), bound)
+    rng = np.random.default_rng(seed)
+    xs, ys = rng.uniform(0, 120, 60), rng.uniform(0, 90, 60)
+    order = np.argsort(np.hypot(xs - x, ys - y))
+    search = PathSearch(grid, d2, x, y, radius, bound)
+    for part in [*np.array_split(order, 6), order[::-1]]:  # the nearest first: each ask resumes the last
+        got = search.distances(xs[part], ys[part], reach)
+        assert np.array_equal(got, _window_minimum(full, xs[part], ys[part], reach, bound))
+    assert np.sum(_window_minimum(full, xs, ys, reach, bound) < bound) > 10
+    assert search.done < search.d_max or np.all(full[np.isfinite(full)] <= bound)
+
+
+def test_path_search_stops_at_the_points_and_reads_the_g_it_started_on():
+    free = np.ones((40, 200), bool)
+    grid, d2 = _known(free)
+    search = PathSearch(grid, d2, 10.5, 20.5, 1.0, 150.0)
+    assert search.distances(np.array([20.5]), np.array([20.5]), 1)[0] == 9.0 + 1
+    assert search.done < 20  # stopped near the point, not at the bound
+    grid[:, 100] = OCCUPIED  # a wall seen after the search began: the search goes on over its snapshot
+    assert search.distances(np.array([150.5]), np.array([20.5]), 1)[0] == 139.0 + 1
+    assert search.distances(np.array([195.5]), np.array([20.5]), 1)[0] == 150.0  # beyond the bound
+    fresh = PathSearch(grid, d2, 10.5, 20.5, 1.0, 150.0)
+    assert fresh.distances(np.array([150.5]), np.array([20.5]), 1)[0] == 150.0  # behind the wall

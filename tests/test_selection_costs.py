@@ -10,7 +10,7 @@ from mars_gym.envs import MarsExploreEnv
 from mars_gym.explorer import Explorer
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
 from mars_gym.markers import can_host, remove_unhostable
-from mars_gym.observation import CLUSTER_LINK_GAMMAS, V2_FEATURES, V2_ROBOT
+from mars_gym.observation import CLUSTER_LINK_GAMMAS, DRIVE_RANGES, V2_FEATURES, V2_ROBOT, Slots
 from mars_gym.raster import disk_offsets, paint_min
 from mars_gym.selection import TURN_WEIGHT, select, select_index
 
@@ -297,26 +297,47 @@ def test_could_reach_passes_a_gap_the_robot_fits_and_no_narrower_one():
     assert not could_reach(grid, d2, 10.5, 10.5, 10.0, 45.0, 4.0, 3.0)
 
 
-def test_path_distance_over_a_window_round_the_robot_is_the_whole_maps():
-    from mars_gym.observation import DRIVE_RANGES, _window_min
-    from mars_gym.planning import geodesic_distance, passable_mask
+class _WholeFieldPathDistance:
+    """The path distance as the observation made it before ``PathSearch``: the bounded field over
+    the whole map, kept while the robot moves less than PATH_REUSE_PX, its window minimum."""
 
-    env = MarsExploreEnv(map="map3", marker_features=("path_distance",))
-    obs, _ = env.reset(seed=2)
-    observer, ex, cfg = env.observer, env.explorer, env.config
-    rng = np.random.default_rng(0)
-    bound = DRIVE_RANGES * cfg.max_range
-    compared = 0
-    for _ in range(40):
-        view = ex.markers()
-        observer._field = None  # a fresh field at this pose, as the observation makes it
-        windowed = observer._path_distance(ex, view.x, view.y)
+    def __init__(self):
+        self.kept = None
+
+    def __call__(self, ex, xs, ys):
+        from mars_gym.observation import DRIVE_RANGES, PATH_REUSE_PX, _window_min
+        from mars_gym.planning import geodesic_distance, passable_mask
+
+        cfg = ex.config
         x, y = ex.position
-        full = geodesic_distance(passable_mask(ex.grid, ex.d2, x, y, cfg.radius), int(x), int(y), bound)
-        assert np.array_equal(windowed, _window_min(full, view.x, view.y, int(math.ceil(cfg.reach_px)), bound))
-        assert observer._field[2].size < full.size  # the window, not the map
-        compared += int(np.sum(windowed < bound))
+        bound = DRIVE_RANGES * cfg.max_range
+        if self.kept is None or math.hypot(self.kept[0] - x, self.kept[1] - y) >= PATH_REUSE_PX:
+            passable = passable_mask(ex.grid, ex.d2, x, y, cfg.radius)
+            self.kept = (x, y, geodesic_distance(passable, int(x), int(y), bound))
+        return _window_min(self.kept[2], xs, ys, int(math.ceil(cfg.reach_px)), bound)
+
+
+@pytest.mark.parametrize("map_name, seed", [("map3", 2), ("map2", 0)])
+def test_path_search_gives_the_whole_maps_field_kept_and_resumed(map_name, seed):
+    """PathSearch stops once the markers asked for are settled and goes on for later ones, over a
+    snapshot of G round the robot: at every step, fresh or kept, the same distances to the bit as
+    the whole map's field kept as before, for the slots' markers and for every marker."""
+    env = MarsExploreEnv(map=map_name, marker_features=("path_distance",))
+    obs, _ = env.reset(seed=seed)
+    observer, ex = env.observer, env.explorer
+    reference = _WholeFieldPathDistance()
+    rng = np.random.default_rng(0)
+    bound = DRIVE_RANGES * env.config.max_range
+    compared = kept = 0
+    for _ in range(60):
+        view = ex.markers()
+        slots = Slots(ex, observer)
+        before = observer._field
+        for xs, ys in ((view.x[slots.order], view.y[slots.order]), (view.x, view.y)):
+            assert np.array_equal(observer._path_distance(ex, xs, ys), reference(ex, xs, ys))
+        kept += before is not None and observer._field is before
+        compared += int(np.sum(reference(ex, view.x, view.y) < bound))
         obs, _, terminated, truncated, _ = env.step(int(rng.integers(max(1, int(obs["mask"].sum())))))
         if terminated or truncated:
             break
-    assert compared > 40  # markers within the bound, where the field decides
+    assert compared > 40 and kept > 5  # markers within the bound, and searches gone on with
