@@ -272,8 +272,9 @@ class MarkerObservation(ObservationType):
     scaled to [-1, 1]; the poses of a half turn in place in T (clipped at 1), which tells presets
     apart by how dear turning is.
 
-    ``path_distance`` costs a bounded distance field (radius 8 mS), reused while the robot has
-    moved less than ``PATH_REUSE_PX``; the rest costs well under 1 ms per decision on map3
+    ``path_distance`` costs a search bounded at 8 mS that stops once the slots' markers are settled
+    (``planning.PathSearch``), kept and resumed while the robot has moved less than
+    ``PATH_REUSE_PX``; the rest costs well under 1 ms per decision on map3
     (``python -m mars_gym.simulator_speed --decisions``).
     """
 
