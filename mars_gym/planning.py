@@ -386,7 +386,9 @@ class PathSearch:
 
 
 def _passable_snapshot(grid, d2, x0, x1, y0, y1, sx, sy, block_r2, start_r2):
-    """``passable_mask`` of the window [y0, y1) x [x0, x1), with a one-cell border of 0 (uint8)."""
+    """``passable_mask`` of the window [y0, y1) x [x0, x1), with a one-cell border of 0 (uint8).
+    Its own copy of the rule: ``passable_mask`` itself (a float compare, temporaries, a copy into the
+    border) cost about 0.1 ms more a decision on map3."""
     out = np.zeros((y1 - y0 + 2, x1 - x0 + 2), dtype=np.bool_)
     inner = out[1:-1, 1:-1]
     np.greater(d2[y0:y1, x0:x1], np.int32(math.floor(block_r2)), out=inner)  # d2 is whole: > floor(r2) is > r2
@@ -404,6 +406,14 @@ def _open_round_start(out, grid, d2, x0, x1, y0, y1, sx, sy, start_r2):
                 out[y - y0 + 1, x - x0 + 1] = True
     out[sy + 1, sx + 1] = True
     return out
+
+
+@njit
+def _add_to_window(cover, w, h, cx, cy, reach, delta):
+    """Add ``delta`` to the cells of (cx, cy)'s reach window, the border left out."""
+    for yy in range(max(1, cy - reach), min(h - 1, cy + reach + 1)):
+        for xx in range(max(1, cx - reach), min(w - 1, cx + reach + 1)):
+            cover[yy * w + xx] += delta
 
 
 @njit
@@ -442,7 +452,7 @@ def _search_until(passable, dist, cover, stacks, tops, done, d_max, xs, ys, x0, 
                     found = v
                 any_passable |= passable[yy, xx] != 0
         best[i] = found
-        if found >= 0 or done >= d_max or tops.sum() == 0 or not any_passable:
+        if found >= 0 or done >= d_max or not any_passable:
             continue
         # its window's nearest cell is at least the straight line's chamfer length away (2 per step
         # along the longer axis, 1 more per diagonal step): beyond d_max it is never settled
@@ -450,9 +460,7 @@ def _search_until(passable, dist, cover, stacks, tops, done, d_max, xs, ys, x0, 
         gy = max(0, abs(cy[i] - sy) - reach)
         if 2 * max(gx, gy) + min(gx, gy) > d_max:
             continue
-        for yy in range(lo_y, hi_y):
-            for xx in range(lo_x, hi_x):
-                cover[yy * w + xx] += 1
+        _add_to_window(cover, w, h, cx[i], cy[i], reach, 1)
         best[i] = -2  # open
         open_points += 1
     flat = passable.ravel()
@@ -476,9 +484,7 @@ def _search_until(passable, dist, cover, stacks, tops, done, d_max, xs, ys, x0, 
                         if best[i] == -2 and abs(px - cx[i]) <= reach and abs(py - cy[i]) <= reach:
                             best[i] = d
                             open_points -= 1
-                            for yy in range(max(1, cy[i] - reach), min(h - 1, cy[i] + reach + 1)):
-                                for xx in range(max(1, cx[i] - reach), min(w - 1, cx[i] + reach + 1)):
-                                    cover[yy * w + xx] -= 1
+                            _add_to_window(cover, w, h, cx[i], cy[i], reach, -1)
                 for nb in range(8):
                     nxt = cur + offsets[nb]
                     if flat[nxt] == 0:
@@ -501,7 +507,5 @@ def _search_until(passable, dist, cover, stacks, tops, done, d_max, xs, ys, x0, 
     for i in range(n):
         if best[i] == -2:  # open still: out of reach; its window leaves the scratch
             best[i] = -1
-            for yy in range(max(1, cy[i] - reach), min(h - 1, cy[i] + reach + 1)):
-                for xx in range(max(1, cx[i] - reach), min(w - 1, cx[i] + reach + 1)):
-                    cover[yy * w + xx] -= 1
+            _add_to_window(cover, w, h, cx[i], cy[i], reach, -1)
     return done

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from mars_gym.knowledge import FREE, OCCUPIED, UNKNOWN, new_knowledge
+from mars_gym.observation import _window_min
 from mars_gym.planning import PathSearch, astar, geodesic_distance, passable_mask, pathfind_a5
 from mars_gym.raster import disk_offsets, paint_min
 from mars_gym.selection import segment_clear
@@ -114,14 +115,6 @@ def test_a_robot_touching_a_wall_still_gets_a_distance_field():
     assert ok  # A* agrees: it expands its start whatever the clearance
 
 
-def _window_minimum(field, xs, ys, reach, bound):
-    out = []
-    for x, y in zip(xs, ys):
-        window = field[max(0, int(y) - reach): int(y) + reach + 1, max(0, int(x) - reach): int(x) + reach + 1]
-        out.append(min(bound, (window.min() if window.size else np.inf) + reach))
-    return np.array(out)
-
-
 def _clutter(seed, shape=(90, 120)):
     """Scattered obstacles and a wall with a door on a known map: many equal chamfer paths."""
     rng = np.random.default_rng(seed)
@@ -143,8 +136,8 @@ def test_path_search_asked_in_parts_gives_the_bounded_fields_window_minimum(seed
     search = PathSearch(grid, d2, x, y, radius, bound)
     for part in [*np.array_split(order, 6), order[::-1]]:  # the nearest first: each ask resumes the last
         got = search.distances(xs[part], ys[part], reach)
-        assert np.array_equal(got, _window_minimum(full, xs[part], ys[part], reach, bound))
-    assert np.sum(_window_minimum(full, xs, ys, reach, bound) < bound) > 10
+        assert np.array_equal(got, _window_min(full, xs[part], ys[part], reach, bound))
+    assert np.sum(_window_min(full, xs, ys, reach, bound) < bound) > 10
     assert search.done < search.d_max or np.all(full[np.isfinite(full)] <= bound)
 
 
